@@ -1,0 +1,5 @@
+# MLflow: embedded SQLite store in the project; MLFLOW_TRACKING_URI overrides it.
+uri: sqlite:///${paths.root_dir}/mlflow.db
+artifact_location: ${paths.root_dir}/mlartifacts
+experiment: tdcr-mdn
+enabled: true

@@ -1,0 +1,1 @@
+"""tdcr_mdn.evaluation"""
