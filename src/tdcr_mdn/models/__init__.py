@@ -1,1 +1,5 @@
-"""tdcr_mdn.models"""
+"""Mixture density network over the robot's body: mixture maths, network, training."""
+
+from tdcr_mdn.models.mixture import GaussianMixture
+
+__all__ = ["GaussianMixture"]
