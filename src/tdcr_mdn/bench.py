@@ -108,7 +108,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
         setup_mlflow(cfg.tracking.uri, cfg.tracking.experiment, cfg.tracking.artifact_location)
         with mlflow.start_run(run_name=f"bench-{name}", tags={"stage": "bench", "bench": name}):
-            mlflow.log_params({"bench": name, **{f"machine.{k}": v for k, v in report["machine"].items()}})
+            machine = {f"machine.{k}": v for k, v in report["machine"].items()}
+            mlflow.log_params({"bench": name, **machine})
             mlflow.log_params(
                 {f"bench.{k}": str(v) for k, v in OmegaConf.to_container(cfg.bench).items()}
             )

@@ -1,0 +1,37 @@
+import json
+
+import numpy as np
+import pytest
+
+from tdcr_mdn.io import atomic_open, atomic_save_npy, atomic_write_json, sha256_file
+
+
+def test_atomic_write_replaces_whole_file(tmp_path):
+    path = tmp_path / "sub" / "a.json"
+    atomic_write_json(path, {"b": 1, "a": [1, 2]})
+    assert json.loads(path.read_text()) == {"a": [1, 2], "b": 1}
+    assert path.read_text().index('"a"') < path.read_text().index('"b"')  # sorted keys
+    assert [p.name for p in path.parent.iterdir()] == ["a.json"]
+
+
+def test_failed_write_leaves_original_and_no_temp_file(tmp_path):
+    path = tmp_path / "a.txt"
+    path.write_text("original")
+    with pytest.raises(RuntimeError, match="boom"), atomic_open(path, "w") as f:
+        f.write("half")
+        raise RuntimeError("boom")
+    assert path.read_text() == "original"
+    assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+
+
+def test_atomic_save_npy_round_trip_and_hash(tmp_path):
+    a = np.arange(12, dtype=np.float32).reshape(3, 4)
+    digest = atomic_save_npy(tmp_path / "a.npy", a)
+    assert digest == sha256_file(tmp_path / "a.npy")
+    np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), a)
+    assert atomic_save_npy(tmp_path / "b.npy", a.copy()) == digest  # same bytes for same array
+
+
+def test_atomic_open_rejects_append_mode(tmp_path):
+    with pytest.raises(ValueError, match="mode='a'"), atomic_open(tmp_path / "x", "a"):
+        pass
