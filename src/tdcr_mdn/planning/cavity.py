@@ -1,0 +1,186 @@
+"""A procedurally generated, seeded, watertight chamber for the 0.2 m reference robot.
+
+Geometry, in the robot-base frame (base at the origin, pointing along +z):
+
+* an insertion port: a cylinder of radius ``port_radius`` from ``z = -port_depth``
+  up to the chamber floor at ``z = floor_height`` (the base sits inside it);
+* the chamber: a flat floor and a spherical dome of radius ``chamber_radius``
+  centred on the axis at floor height. The straight robot (0.2 m) and the bent
+  robot's tip (within about 0.2 m of the base) fit inside it;
+* ``n_obstacles`` spheres floating inside the chamber, placed by a seeded
+  generator off the robot's axis (the straight home shape stays clear by
+  ``axis_clearance``), away from the wall, the floor and each other. Bending
+  motions sweep through them, so straight-line motions between configurations on
+  either side of an obstacle collide.
+
+The wall is one surface of revolution and the obstacles are separate closed
+spheres, so the union is watertight and ray parity gives "inside the chamber and
+outside every obstacle": free space under the ``"cavity"`` rule. About 6,000
+triangles with the defaults.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from tdcr_mdn.planning.environment import Environment
+
+
+def chamber_profile(
+    *,
+    chamber_radius: float,
+    port_radius: float,
+    port_depth: float,
+    floor_height: float,
+    n_arc: int,
+) -> np.ndarray:
+    """The wall's profile ``[M, 2]`` (radius, height) m, from the bottom pole to the top one."""
+    theta = np.linspace(0.0, np.pi / 2, n_arc)
+    dome = np.column_stack(
+        [chamber_radius * np.cos(theta), floor_height + chamber_radius * np.sin(theta)]
+    )
+    dome[-1, 0] = 0.0
+    floor = np.linspace(port_radius, chamber_radius, 8)[1:-1]
+    return np.vstack(
+        [
+            [[0.0, -port_depth], [port_radius, -port_depth], [port_radius, floor_height]],
+            np.column_stack([floor, np.full_like(floor, floor_height)]),
+            dome,
+        ]
+    )
+
+
+def place_obstacles(
+    rng: np.random.Generator,
+    *,
+    n_obstacles: int,
+    radius_range: tuple[float, float],
+    distance_range: tuple[float, float],
+    polar_range_deg: tuple[float, float],
+    chamber_radius: float,
+    floor_height: float,
+    axis_clearance: float,
+    wall_gap: float,
+    robot_length: float,
+    max_tries: int = 10_000,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Seeded rejection sampling of sphere obstacles. Returns centres ``[n, 3]`` m, radii ``[n]`` m.
+
+    Azimuths are spread evenly (with jitter) so the obstacles surround the axis.
+    """
+    centres: list[np.ndarray] = []
+    radii: list[float] = []
+    for k in range(n_obstacles):
+        for _ in range(max_tries):
+            r = rng.uniform(*radius_range)
+            dist = rng.uniform(*distance_range)
+            polar = np.radians(rng.uniform(*polar_range_deg))
+            azimuth = 2 * np.pi * (k + rng.uniform(-0.3, 0.3)) / max(n_obstacles, 1)
+            c = dist * np.array(
+                [np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)]
+            )
+            # Distance from the straight home shape (segment from 0 to robot_length on z).
+            nearest_on_axis = np.array([0.0, 0.0, np.clip(c[2], 0.0, robot_length)])
+            ok = (
+                np.linalg.norm(c - nearest_on_axis) >= r + axis_clearance
+                and c[2] - r >= floor_height + wall_gap
+                and np.linalg.norm(c - [0.0, 0.0, floor_height]) + r <= chamber_radius - wall_gap
+                and all(
+                    np.linalg.norm(c - c2) >= r + r2 + wall_gap
+                    for c2, r2 in zip(centres, radii, strict=True)
+                )
+            )
+            if ok:
+                centres.append(c)
+                radii.append(r)
+                break
+        else:
+            raise ValueError(
+                f"cavity: could not place obstacle {k + 1} of {n_obstacles} in {max_tries} tries; "
+                "use fewer or smaller obstacles (env.n_obstacles, env.obstacle_radius)"
+            )
+    return np.reshape(centres, (-1, 3)), np.asarray(radii, dtype=np.float64)
+
+
+def make_cavity(
+    seed: int = 0,
+    *,
+    chamber_radius: float = 0.26,
+    port_radius: float = 0.012,
+    port_depth: float = 0.03,
+    floor_height: float = 0.01,
+    n_obstacles: int = 4,
+    obstacle_radius: tuple[float, float] = (0.02, 0.035),
+    obstacle_distance: tuple[float, float] = (0.10, 0.17),
+    obstacle_polar_deg: tuple[float, float] = (30.0, 70.0),
+    axis_clearance: float = 0.03,
+    wall_gap: float = 0.01,
+    robot_length: float = 0.2,
+    sections: int = 64,
+    arc_points: int = 30,
+    obstacle_subdivisions: int = 2,
+    name: str = "cavity",
+) -> Environment:
+    """Build the seeded cavity environment (mesh in the robot-base frame, metres).
+
+    Args:
+        seed: seeds obstacle placement; same seed, same mesh.
+        chamber_radius: dome radius, m, centred on the axis at floor height.
+        port_radius, port_depth: insertion port radius and depth below the base, m.
+        floor_height: chamber floor height above the base, m.
+        n_obstacles: number of floating spheres.
+        obstacle_radius, obstacle_distance: ranges for sphere radius and centre
+            distance from the base, m.
+        obstacle_polar_deg: range of the centres' angle from the +z axis, degrees.
+        axis_clearance: gap between obstacles and the straight home shape, m.
+        wall_gap: gap between obstacles and the wall, the floor and each other, m.
+        robot_length: length of the straight home shape kept clear, m.
+        sections, arc_points, obstacle_subdivisions: tessellation (triangle count).
+        name: environment name.
+
+    Returns:
+        A watertight ``"cavity"`` :class:`Environment` with its base at the origin.
+    """
+    if not 0 < port_radius < chamber_radius:
+        raise ValueError(
+            f"port_radius={port_radius} must be positive and below chamber_radius={chamber_radius}"
+        )
+    if robot_length >= chamber_radius - wall_gap:
+        raise ValueError(
+            f"chamber_radius={chamber_radius} m leaves no room for a robot of "
+            f"robot_length={robot_length} m"
+        )
+    if n_obstacles < 0:
+        raise ValueError(f"n_obstacles={n_obstacles}: must be >= 0")
+    rng = np.random.default_rng(seed)
+    profile = chamber_profile(
+        chamber_radius=chamber_radius,
+        port_radius=port_radius,
+        port_depth=port_depth,
+        floor_height=floor_height,
+        n_arc=arc_points,
+    )
+    parts = [trimesh.creation.revolve(profile, sections=sections)]
+    centres, radii = place_obstacles(
+        rng,
+        n_obstacles=n_obstacles,
+        radius_range=tuple(obstacle_radius),
+        distance_range=tuple(obstacle_distance),
+        polar_range_deg=tuple(obstacle_polar_deg),
+        chamber_radius=chamber_radius,
+        floor_height=floor_height,
+        axis_clearance=axis_clearance,
+        wall_gap=wall_gap,
+        robot_length=robot_length,
+    )
+    for c, r in zip(centres, radii, strict=True):
+        sphere = trimesh.creation.icosphere(subdivisions=obstacle_subdivisions, radius=r)
+        sphere.apply_translation(c)
+        parts.append(sphere)
+    mesh = trimesh.util.concatenate(parts)
+    mesh.merge_vertices()
+    info = {"seed": seed, "obstacle_centres": centres, "obstacle_radii": radii}
+    env = Environment(mesh, free_space="cavity", name=name, info=info)
+    env.check_base()
+    return env
