@@ -246,6 +246,31 @@ def _flying_pixels(depth: np.ndarray, config: SensorConfig, rng: np.random.Gener
     return out
 
 
+def clean_points(
+    points: np.ndarray,
+    *,
+    crop_min: Sequence[float],
+    crop_max: Sequence[float],
+    voxel_size: float,
+    outlier_neighbors: int,
+    outlier_std_ratio: float,
+) -> np.ndarray:
+    """The usual clean-up of a cloud ``[n, 3]`` m with open3d; returns ``[m, 3]`` float64 m.
+
+    Crop to the box [crop_min, crop_max] m, voxel down-sampling (each occupied voxel of edge
+    ``voxel_size`` m becomes the mean of its points; 0 = off), then statistical outlier
+    removal (``outlier_neighbors`` neighbours, 0 = off; ``outlier_std_ratio`` std multiple).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    inside = np.all((points >= np.asarray(crop_min)) & (points <= np.asarray(crop_max)), axis=1)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[inside]))
+    if voxel_size > 0 and len(pcd.points):
+        pcd = pcd.voxel_down_sample(float(voxel_size))
+    if outlier_neighbors > 0 and len(pcd.points) > outlier_neighbors:
+        pcd, _ = pcd.remove_statistical_outlier(int(outlier_neighbors), float(outlier_std_ratio))
+    return np.asarray(pcd.points, dtype=np.float64).reshape(-1, 3)
+
+
 class DepthSensor:
     """The camera rig of ``SensorConfig``: capture a mesh, return a cleaned base-frame cloud."""
 
@@ -299,14 +324,14 @@ class DepthSensor:
     def clean(self, points: np.ndarray) -> np.ndarray:
         """Crop to the workspace, voxel down-sample, remove statistical outliers: ``[n, 3]`` m."""
         cfg = self.config
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        inside = np.all((points >= cfg.crop_min) & (points <= cfg.crop_max), axis=1)
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[inside]))
-        if cfg.voxel_size > 0 and len(pcd.points):
-            pcd = pcd.voxel_down_sample(cfg.voxel_size)
-        if cfg.outlier_neighbors > 0 and len(pcd.points) > cfg.outlier_neighbors:
-            pcd, _ = pcd.remove_statistical_outlier(cfg.outlier_neighbors, cfg.outlier_std_ratio)
-        return np.asarray(pcd.points, dtype=np.float64).reshape(-1, 3)
+        return clean_points(
+            points,
+            crop_min=cfg.crop_min,
+            crop_max=cfg.crop_max,
+            voxel_size=cfg.voxel_size,
+            outlier_neighbors=cfg.outlier_neighbors,
+            outlier_std_ratio=cfg.outlier_std_ratio,
+        )
 
     def capture(
         self, vertices: np.ndarray, faces: np.ndarray, rng: np.random.Generator
