@@ -156,7 +156,7 @@ def displacement_slice(
     for n, (name, v) in enumerate(values.items()):
         v = _vector(v, f"values[{name!r}]", len(d))
         ax = fig.add_subplot(1, len(values), n + 1)
-        points = ax.scatter(d[:, i] * _MM, d[:, j] * _MM, c=v, cmap="magma", s=16)
+        points = ax.scatter(d[:, i] * _MM, d[:, j] * _MM, c=v, cmap="viridis", s=16)
         fig.colorbar(points, ax=ax, label=name)
         ax.set(xlabel=f"tendon {i} displacement (mm)", ylabel=f"tendon {j} displacement (mm)")
     return fig
