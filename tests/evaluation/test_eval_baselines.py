@@ -73,14 +73,27 @@ def test_fitted_radius_is_recovered():
     fit = fit_tube_sigma(backbones, clouds, max_points_per_configuration=1000, seed=3)
     assert fit.sigma == pytest.approx(sigma, rel=0.03)
     assert fit.n_points == 3000
-    assert fit.nll == pytest.approx(
-        np.mean(np.concatenate(point_nll(tube_mixture(backbones, fit.sigma), clouds))), abs=0.05
-    )
+    nll_all = np.concatenate(point_nll(tube_mixture(backbones, fit.sigma), clouds))
+    assert fit.nll == pytest.approx(nll_all.mean(), abs=0.05)  # 1000 of 1500 points fitted
+    whole = fit_tube_sigma(backbones, clouds, max_points_per_configuration=1500)
+    exact = np.concatenate(point_nll(tube_mixture(backbones, whole.sigma), clouds)).mean()
+    assert whole.nll == pytest.approx(exact, abs=1e-8)  # nearest-node truncation is exact
     # the fitted tube is calibrated on fresh data from the same process
     test = [_tube_points(b, sigma, 1500, rng) for b in backbones]
     levels = np.array([0.25, 0.5, 0.75])
     cov = hdr_coverage(tube_mixture(backbones, fit.sigma), test, levels, n_samples=4000, seed=4)
     np.testing.assert_allclose(cov, levels, atol=0.03)
+
+
+def test_wide_tube_fit_uses_enough_nodes():
+    # sigma = 15 mm spans more than the first 48 nodes at 1 mm: the fit must widen its set
+    rng = np.random.default_rng(5)
+    backbones = np.stack([_arc(length=0.2, radius=0.3)])
+    clouds = [_tube_points(backbones[0], 15e-3, 1500, rng)]
+    fit = fit_tube_sigma(backbones, clouds, max_points_per_configuration=1500)
+    exact = point_nll(tube_mixture(backbones, fit.sigma), clouds)[0].mean()
+    assert fit.nll == pytest.approx(exact, abs=1e-8)
+    assert fit.sigma == pytest.approx(15e-3, rel=0.05)
 
 
 def test_resample_polyline_keeps_ends_and_spacing():

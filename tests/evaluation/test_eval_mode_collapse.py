@@ -1,4 +1,4 @@
-"""Mode-collapse statistics: uniform, collapsed and half-dead weights."""
+"""Mode-collapse statistics: uniform, collapsed and specialised weights."""
 
 from __future__ import annotations
 
@@ -11,22 +11,28 @@ from tdcr_mdn.evaluation import mode_collapse_statistics, mode_collapse_table
 def test_uniform_and_collapsed_weights():
     uniform = mode_collapse_statistics(np.full((4, 5), 0.2))
     assert uniform["mode/effective_k"] == pytest.approx(5.0)
+    assert uniform["mode/effective_k_per_config"] == pytest.approx(5.0)
     assert uniform["mode/min_weight"] == pytest.approx(0.2)
     assert uniform["mode/dead_fraction"] == 0.0
     collapsed = mode_collapse_statistics(np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
     assert collapsed["mode/effective_k"] == pytest.approx(1.0)
+    assert collapsed["mode/effective_k_per_config"] == pytest.approx(1.0)
     assert collapsed["mode/min_weight"] == 0.0
     assert collapsed["mode/dead_fraction"] == pytest.approx(0.75)
 
 
-def test_dead_means_dead_over_the_split():
-    # component 0 dominates config 0, component 1 config 1: neither is dead over the split
+def test_specialised_components_are_not_dead():
+    # component 0 serves config 0, component 1 config 1: both alive over the split,
+    # while each configuration uses about one component
     w = np.array([[0.995, 0.004, 0.001], [0.004, 0.995, 0.001]])
-    stats = mode_collapse_statistics(w, dead_threshold=0.01)
+    stats = mode_collapse_statistics(w, dead_weight=0.01)
     assert stats["mode/dead_fraction"] == pytest.approx(1 / 3)
     assert stats["mode/min_weight"] == pytest.approx(0.001)
+    mean = w.mean(0)
+    assert stats["mode/effective_k"] == pytest.approx(np.exp(-(mean * np.log(mean)).sum()))
     h = -(w[0] * np.log(w[0])).sum()
-    assert stats["mode/effective_k"] == pytest.approx(np.exp(h))
+    assert stats["mode/effective_k_per_config"] == pytest.approx(np.exp(h))
+    assert stats["mode/effective_k"] > 2 > 1.1 > stats["mode/effective_k_per_config"]
 
 
 def test_table_per_k():
@@ -39,3 +45,5 @@ def test_table_per_k():
         mode_collapse_table({3: np.full((3, 2), 0.5)}, {3: 1.0})
     with pytest.raises(ValueError, match="sum to 1"):
         mode_collapse_statistics(np.full((2, 2), 0.3))
+    with pytest.raises(ValueError, match="dead_weight"):
+        mode_collapse_statistics(np.full((2, 2), 0.5), dead_weight=1.5)

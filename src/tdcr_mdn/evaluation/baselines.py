@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize_scalar
+from scipy.spatial import cKDTree
 from scipy.special import logsumexp
 
 from tdcr_mdn.evaluation._arrays import (
@@ -145,20 +146,39 @@ def fit_tube_sigma(
     if not 0 < lo < hi:
         raise ValueError(f"bounds: expected 0 < low < high in m, got {bounds!r}")
     nodes = resample_polyline(poly, _n_nodes(poly, node_spacing))
+    k = nodes.shape[1]
     rng = np.random.default_rng(seed)
     used = [c if len(c) <= cap else c[rng.choice(len(c), size=cap, replace=False)] for c in clouds]
     n_points = sum(len(c) for c in used)
+    trees = [cKDTree(n) for n in nodes]
+    n_near = min(k, 48)
+    while True:
+        # Only the nearest n_near nodes of each point enter the likelihood; the check
+        # below bounds what the others could add and widens the set if it matters.
+        nearest = [
+            tree.query(c, k=n_near)[0].reshape(len(c), n_near) ** 2
+            for tree, c in zip(trees, used, strict=True)
+        ]
+        d2_min = np.concatenate([d[:, 0] for d in nearest])
+        d2_rel = np.concatenate([d - d[:, :1] for d in nearest]).astype(np.float32)
 
-    def mean_nll(log_sigma: float) -> float:
-        sigma = math.exp(log_sigma)
-        total = sum(
-            float(tube_log_prob(n, c, sigma).sum()) for n, c in zip(nodes, used, strict=True)
+        def mean_nll(log_sigma: float, d2_min=d2_min, d2_rel=d2_rel) -> float:
+            inv = 0.5 * math.exp(-2.0 * log_sigma)
+            log_p = -inv * d2_min + logsumexp(-inv * d2_rel.astype(np.float64), axis=1)
+            return float(
+                -log_p.mean() + math.log(k) + 3.0 * log_sigma + 1.5 * math.log(2 * math.pi)
+            )
+
+        result = minimize_scalar(
+            mean_nll, bounds=(math.log(lo), math.log(hi)), method="bounded", options={"xatol": 1e-5}
         )
-        return -total / n_points
-
-    result = minimize_scalar(
-        mean_nll, bounds=(math.log(lo), math.log(hi)), method="bounded", options={"xatol": 1e-5}
-    )
+        if n_near == k:
+            break
+        # relative mass of the omitted nodes, at most (k - n_near) exp(-gap / (2 sigma^2))
+        gap = float(d2_rel[:, -1].min())
+        if gap * 0.5 * math.exp(-2.0 * float(result.x)) > math.log((k - n_near) / 1e-9):
+            break
+        n_near = min(k, 2 * n_near)
     sigma = math.exp(float(result.x))
     if not (lo * 1.001 < sigma < hi / 1.001):
         raise ValueError(
