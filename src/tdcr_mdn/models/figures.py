@@ -1,0 +1,101 @@
+"""Training figures: predicted samples beside captured clouds, and NLL against K.
+
+Figures are built on ``matplotlib.figure.Figure`` directly (no pyplot state), so they
+are safe in worker processes and tests; save them with ``tdcr_mdn.io.atomic_savefig``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from matplotlib.figure import Figure
+
+from tdcr_mdn.data.split import DataSplit
+from tdcr_mdn.models.network import MixtureDensityNetwork
+
+
+def samples_figure(
+    network: MixtureDensityNetwork,
+    split: DataSplit,
+    configs: Sequence[int],
+    *,
+    n_points: int = 600,
+    seed: int = 0,
+) -> Figure:
+    """Top row: captured points of each configuration; bottom row: MDN samples (by component).
+
+    Axes in millimetres, robot-base frame; one column per configuration.
+    """
+    configs = [int(c) for c in configs]
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+    d = torch.from_numpy(np.asarray(split.configs[configs], dtype=np.float32))
+    gmm = network.predict(d)
+    samples = gmm.sample(n_points, generator=gen).numpy()
+    comp = gmm.responsibilities(torch.from_numpy(samples)).argmax(1).numpy()
+    dmm = [", ".join(f"{v * 1e3:.1f}" for v in row) for row in d.tolist()]
+    fig = Figure(figsize=(3.2 * len(configs), 6.4), layout="constrained")
+    for col, c in enumerate(configs):
+        cloud = np.asarray(split.cloud(c))
+        if cloud.shape[0] > n_points:
+            cloud = cloud[rng.choice(cloud.shape[0], n_points, replace=False)]
+        both = np.concatenate([cloud, samples[col]]) * 1e3
+        lo, hi = both.min(0), both.max(0)
+        centre, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1.0)
+        for row, (pts, colours, title) in enumerate(
+            (
+                (cloud * 1e3, "captured", f"captured, config {c}\nd = [{dmm[col]}] mm"),
+                (samples[col] * 1e3, comp[col], f"MDN samples (K={gmm.n_components})"),
+            )
+        ):
+            ax = fig.add_subplot(2, len(configs), row * len(configs) + col + 1, projection="3d")
+            colour = (
+                {"c": "0.25"}
+                if isinstance(colours, str)
+                else {"c": colours % 10, "cmap": "tab10", "vmin": 0, "vmax": 9}
+            )
+            ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1.5, depthshade=False, **colour)
+            for setter, k in ((ax.set_xlim, 0), (ax.set_ylim, 1), (ax.set_zlim, 2)):
+                setter(centre[k] - half, centre[k] + half)
+            ax.set_box_aspect((1, 1, 1))
+            ax.set_title(title, fontsize=8)
+            ax.set_xlabel("x [mm]", fontsize=7)
+            ax.set_ylabel("y [mm]", fontsize=7)
+            ax.set_zlabel("z [mm]", fontsize=7)
+            ax.tick_params(labelsize=6)
+    fig.suptitle("captured points (top) and samples of the predicted mixture (bottom)", fontsize=9)
+    return fig
+
+
+def nll_vs_k_figure(rows: Sequence[Mapping[str, Any]]) -> Figure:
+    """Validation and test NLL (nats per point, metres) against K; collapse and choice marked."""
+    rows = sorted(rows, key=lambda r: r["n_components"])
+    k = np.array([r["n_components"] for r in rows])
+    val = np.array([r["val_nll"] for r in rows])
+    test = np.array([r["test_nll"] for r in rows])
+    collapsed = np.array([bool(r["collapsed"]) for r in rows])
+    fig = Figure(figsize=(6.0, 4.0), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(k, val, "o-", label="validation NLL")
+    ax.plot(k, test, "s--", label="test NLL (not used to choose)")
+    if collapsed.any():
+        ax.plot(
+            k[collapsed], val[collapsed], "x", color="red", markersize=10, label="mode collapse"
+        )
+    chosen = [r for r in rows if r.get("selected")]
+    if chosen:
+        ax.axvline(
+            chosen[0]["n_components"],
+            color="0.5",
+            linestyle=":",
+            label=f"selected K = {chosen[0]['n_components']}",
+        )
+    ax.set_xlabel("number of mixture components K")
+    ax.set_ylabel("mean NLL per point [nats, metres]")
+    ax.set_xticks(k)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig

@@ -1,0 +1,163 @@
+"""LightningModule that trains a ``MixtureDensityNetwork`` by negative log-likelihood.
+
+The module only coordinates: the network lives in ``network.py``, the mixture maths
+in ``mixture.py``, the collapse statistics in ``collapse.py``. One ``_common_step``
+serves train, val and test.
+
+Metrics (per epoch):
+    ``{split}/nll``  mean negative log-likelihood per captured point, in nats, with
+                     coordinates in metres (a density per m^3; lower is better).
+    ``{split}/mode/min_weight``, ``{split}/mode/effective_k``, ``{split}/mode/dead_fraction``,
+    ``{split}/mode/effective_k_per_config``, ``{split}/mode/weight_kNN`` (see collapse.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from torch import Tensor
+
+from tdcr_mdn.models.collapse import collapse_metrics
+from tdcr_mdn.models.network import MixtureDensityNetwork
+
+SPLITS = ("train", "val", "test")
+
+
+class MDNModule(pl.LightningModule):
+    """Train an MDN on batches ``{"tendon_displacements" [B, T] m, "points" [B, S, 3] m}``.
+
+    Args:
+        n_components: mixture components K.
+        width, depth, activation: trunk architecture (see ``MixtureDensityNetwork``).
+        optimizer: ``functools.partial`` of a torch optimizer (Hydra ``_partial_: true``).
+        scheduler: optional partial of an LR scheduler; ReduceLROnPlateau monitors
+            ``val/nll``.
+        dead_weight: a component whose split-mean weight is below this is dead.
+        n_tendons, normalisation, robot_config, data_format_version: filled in from the
+            training data by ``tdcr_mdn.train``; they go into the checkpoint.
+    """
+
+    def __init__(
+        self,
+        n_components: int,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        width: int = 128,
+        depth: int = 3,
+        activation: str = "silu",
+        scheduler: Callable[..., Any] | None = None,
+        dead_weight: float = 0.01,
+        n_tendons: int = 4,
+        normalisation: Mapping[str, Sequence[float]] | None = None,
+        robot_config: Mapping[str, Any] | None = None,
+        data_format_version: int | None = None,
+    ) -> None:
+        super().__init__()
+        if not 0.0 <= float(dead_weight) < 1.0:
+            raise ValueError(f"dead_weight={dead_weight!r}: allowed is 0 <= dead_weight < 1")
+        normalisation = dict(normalisation or {})
+        allowed = {"input_mean", "input_scale", "output_mean", "output_scale"}
+        if set(normalisation) - allowed:
+            raise ValueError(
+                f"normalisation keys {sorted(set(normalisation) - allowed)}: "
+                f"allowed {sorted(allowed)}"
+            )
+        self.network = MixtureDensityNetwork(
+            n_tendons=n_tendons,
+            n_components=n_components,
+            width=width,
+            depth=depth,
+            activation=activation,
+            robot_config=robot_config,
+            data_format_version=data_format_version,
+            **{k: list(map(float, v)) for k, v in normalisation.items()},
+        )
+        # everything the checkpoint needs to rebuild the network, as plain values
+        self.save_hyperparameters(
+            {"network_config": self.network.config, "dead_weight": float(dead_weight)},
+            logger=False,
+        )
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.dead_weight = float(dead_weight)
+        self._weight_sums: dict[str, Tensor] = {}
+        self._effective_k_sums: dict[str, Tensor] = {}
+        self._counts: dict[str, Tensor] = {}
+
+    def forward(self, tendon_displacements: Tensor):
+        return self.network.mixture(tendon_displacements)
+
+    def _common_step(self, batch: Mapping[str, Tensor], split: str) -> Tensor:
+        d, x = batch["tendon_displacements"], batch["points"]
+        net = self.network
+        gmm = net.normalised_mixture(d)
+        # NLL in metres = NLL in normalised coordinates + sum(log output_scale)
+        nll = -gmm.log_prob(net.normalise_points(x)).mean() + net.log_scale()
+        self.log(
+            f"{split}/nll",
+            nll,
+            on_step=False,
+            on_epoch=True,
+            batch_size=d.shape[0],
+            sync_dist=split != "train",
+            prog_bar=split == "val",
+        )
+        self._accumulate(split, gmm.log_weights.detach())
+        return nll
+
+    def _accumulate(self, split: str, log_weights: Tensor) -> None:
+        w = log_weights.exp()
+        entropy = -(w * log_weights).nan_to_num().sum(-1)  # per configuration, nats
+        if split not in self._weight_sums:
+            self._weight_sums[split] = torch.zeros_like(w[0])
+            self._effective_k_sums[split] = torch.zeros((), dtype=w.dtype, device=w.device)
+            self._counts[split] = torch.zeros((), dtype=w.dtype, device=w.device)
+        self._weight_sums[split] += w.sum(0)
+        self._effective_k_sums[split] += entropy.exp().sum()
+        self._counts[split] += w.shape[0]
+
+    def _log_collapse(self, split: str) -> None:
+        if split not in self._weight_sums:
+            return
+        reduce = self.trainer.strategy.reduce
+        sums = reduce(self._weight_sums.pop(split), reduce_op="sum")
+        eff = reduce(self._effective_k_sums.pop(split), reduce_op="sum")
+        count = reduce(self._counts.pop(split), reduce_op="sum")
+        metrics = collapse_metrics(sums / count, self.dead_weight)
+        metrics["effective_k_per_config"] = float(eff / count)
+        self.log_dict({f"{split}/mode/{k}": v for k, v in metrics.items()}, sync_dist=False)
+
+    def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
+        return self._common_step(batch, "train")
+
+    def validation_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
+        return self._common_step(batch, "val")
+
+    def test_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
+        return self._common_step(batch, "test")
+
+    def on_train_epoch_end(self) -> None:
+        self._log_collapse("train")
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_collapse("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_collapse("test")
+
+    def configure_optimizers(self) -> Any:
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer=optimizer)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {
+                "scheduler": scheduler,
+                "monitor": "val/nll",
+                "interval": "epoch",
+                "frequency": 1,
+            },
+        }
