@@ -7,6 +7,7 @@ captured points are a list of ``[n_i, 3]`` arrays or a padded ``[B, N, 3]`` arra
 a boolean ``mask [B, N]``. NLL is in nats per point with coordinates in metres.
 """
 
+from tdcr_mdn.evaluation._arrays import CloudSet
 from tdcr_mdn.evaluation.baselines import (
     TubeFit,
     fit_tube_sigma,
@@ -58,6 +59,7 @@ from tdcr_mdn.evaluation.shape import (
 __all__ = [
     "DEFAULT_LEVELS",
     "Centreline",
+    "CloudSet",
     "NLLSummary",
     "OracleFit",
     "OracleGap",

@@ -2,8 +2,8 @@
 
 Clouds of captured points have a different size per configuration. Every metric
 accepts them either as a list of ``[n_i, 3]`` arrays or as a padded ``[B, N, 3]``
-array with a boolean ``mask [B, N]`` (True = a real point), and works internally on
-the padded float64 form.
+array with a boolean ``mask [B, N]`` (True = a real point), and reads them one
+configuration at a time through ``CloudSet`` (float64, validated on access).
 """
 
 from __future__ import annotations
@@ -53,62 +53,78 @@ def as_points(value: Any, name: str, *, min_points: int = 1) -> np.ndarray:
     return arr
 
 
-def as_padded_clouds(
-    x: Clouds,
-    mask: Any = None,
-    *,
-    batch_size: int | None = None,
-    name: str = "x",
-) -> tuple[np.ndarray, np.ndarray]:
-    """Clouds as ``(points [B, N, 3] float64, mask [B, N] bool)``.
+class CloudSet(Sequence[np.ndarray]):
+    """Read-only view of ``B`` clouds of captured points.
 
-    ``x`` is a padded ``[B, N, 3]`` array/tensor (with an optional ``mask [B, N]``) or a
-    list of ``B`` arrays ``[n_i, 3]`` (then ``mask`` must be None). Padding entries are
-    replaced by the configuration's first real point so that they stay finite; every
-    configuration must hold at least one real point.
+    ``x`` is a list of ``B`` arrays ``[n_i, 3]`` (then ``mask`` must be None) or a padded
+    ``[B, N, 3]`` array/tensor with an optional boolean ``mask [B, N]`` (True = a real
+    point). Nothing is copied up front: item ``i`` is a fresh, validated float64
+    ``[n_i, 3]`` array, so memory stays at one cloud however large the split.
     """
-    if isinstance(x, list | tuple):
-        if mask is not None:
-            raise ValueError(f"{name}: mask must be None when the clouds are given as a list")
-        clouds = [as_points(c, f"{name}[{i}]") for i, c in enumerate(x)]
-        if not clouds:
-            raise ValueError(f"{name}: empty list of clouds")
-        n_max = max(len(c) for c in clouds)
-        points = np.empty((len(clouds), n_max, 3))
-        valid = np.zeros((len(clouds), n_max), dtype=bool)
-        for i, c in enumerate(clouds):
-            points[i, : len(c)] = c
-            points[i, len(c) :] = c[0]
-            valid[i, : len(c)] = True
-    else:
-        points = as_float64(x, name).copy()
-        if points.ndim != 3 or points.shape[2] != 3:
-            raise ValueError(f"{name}: expected shape [B, N, 3], got {points.shape}")
-        if mask is None:
-            valid = np.ones(points.shape[:2], dtype=bool)
+
+    def __init__(
+        self, x: Clouds, mask: Any = None, *, batch_size: int | None = None, name: str = "x"
+    ) -> None:
+        self._name = name
+        if isinstance(x, CloudSet):
+            if mask is not None:
+                raise ValueError(f"{name}: mask must be None when the clouds are a CloudSet")
+            self._items, self._padded, self._mask = x._items, x._padded, x._mask
+            self.sizes = x.sizes
+        elif isinstance(x, list | tuple):
+            if mask is not None:
+                raise ValueError(f"{name}: mask must be None when the clouds are given as a list")
+            if not x:
+                raise ValueError(f"{name}: empty list of clouds")
+            items = [to_numpy(c, f"{name}[{i}]") for i, c in enumerate(x)]
+            for i, c in enumerate(items):
+                if c.ndim != 2 or c.shape[1] != 3:
+                    raise ValueError(f"{name}[{i}]: expected shape [n, 3], got {c.shape}")
+            self._items, self._padded, self._mask = items, None, None
+            self.sizes = np.array([len(c) for c in items], dtype=np.int64)
         else:
-            valid = to_numpy(mask, "mask")
-            if valid.dtype != np.bool_:
-                raise TypeError(f"mask: expected a boolean array, got dtype {valid.dtype}")
-            if valid.shape != points.shape[:2]:
-                raise ValueError(
-                    f"mask: expected shape {points.shape[:2]} (the [B, N] of {name}), "
-                    f"got {valid.shape}"
-                )
-            valid = valid.copy()
-        empty = np.flatnonzero(~valid.any(axis=1))
+            padded = to_numpy(x, name)
+            if padded.ndim != 3 or padded.shape[2] != 3:
+                raise ValueError(f"{name}: expected shape [B, N, 3], got {padded.shape}")
+            if mask is not None:
+                valid = to_numpy(mask, "mask")
+                if valid.dtype != np.bool_:
+                    raise TypeError(f"mask: expected a boolean array, got dtype {valid.dtype}")
+                if valid.shape != padded.shape[:2]:
+                    raise ValueError(
+                        f"mask: expected shape {padded.shape[:2]} (the [B, N] of {name}), "
+                        f"got {valid.shape}"
+                    )
+                self.sizes = valid.sum(axis=1).astype(np.int64)
+            else:
+                valid = None
+                self.sizes = np.full(padded.shape[0], padded.shape[1], dtype=np.int64)
+            self._items, self._padded, self._mask = None, padded, valid
+        empty = np.flatnonzero(self.sizes == 0)
         if empty.size:
             raise ValueError(f"{name}: configuration {int(empty[0])} has no (unmasked) points")
-        if not np.isfinite(points[valid]).all():
-            raise ValueError(f"{name}: contains NaN or inf")
-        first = points[np.arange(len(points)), valid.argmax(axis=1)]
-        points = np.where(valid[..., None], points, first[:, None, :])
-    if batch_size is not None and points.shape[0] != batch_size:
-        raise ValueError(
-            f"{name}: has {points.shape[0]} configurations but the mixture has "
-            f"batch_size {batch_size}"
-        )
-    return points, valid
+        if batch_size is not None and len(self) != batch_size:
+            raise ValueError(
+                f"{name}: has {len(self)} configurations but the mixture has "
+                f"batch_size {batch_size}"
+            )
+
+    def __len__(self) -> int:
+        return len(self.sizes)
+
+    def __getitem__(self, i: int) -> np.ndarray:  # type: ignore[override]
+        if not isinstance(i, int | np.integer):
+            raise TypeError(f"{self._name}: index with an integer, got {type(i).__name__}")
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"{self._name}: index {i} out of range for {len(self)} clouds")
+        i = int(i) % len(self)
+        if self._items is not None:
+            cloud = self._items[i]
+        elif self._mask is not None:
+            cloud = self._padded[i][self._mask[i]]
+        else:
+            cloud = self._padded[i]
+        return as_points(cloud, f"{self._name}[{i}]")
 
 
 def as_backbones(
@@ -141,6 +157,11 @@ def check_mixture(gmm: Any, name: str = "gmm") -> GaussianMixture:
             f"{name}: expected a tdcr_mdn.models.GaussianMixture, got {type(gmm).__name__}"
         )
     return gmm.detach().to(device="cpu", dtype=torch.float64)
+
+
+def cloud_log_prob(gmm: GaussianMixture, cloud: np.ndarray) -> np.ndarray:
+    """``log p(x)`` of one mixture (batch of one) at ``cloud [n, 3]`` m -> ``[n]`` float64."""
+    return mixture_log_prob(gmm, cloud[None])[0]
 
 
 def mixture_log_prob(gmm: GaussianMixture, points: np.ndarray) -> np.ndarray:
@@ -176,12 +197,5 @@ def check_positive_int(value: Any, name: str, minimum: int = 1) -> int:
 
 
 def as_cloud_list(x: Clouds, mask: Any = None, *, name: str = "x") -> list[np.ndarray]:
-    """Clouds as a list of ``[n_i, 3]`` float64 arrays (input forms as ``as_padded_clouds``)."""
-    if isinstance(x, list | tuple):
-        if mask is not None:
-            raise ValueError(f"{name}: mask must be None when the clouds are given as a list")
-        if not x:
-            raise ValueError(f"{name}: empty list of clouds")
-        return [as_points(c, f"{name}[{i}]") for i, c in enumerate(x)]
-    points, valid = as_padded_clouds(x, mask, name=name)
-    return [points[b, valid[b]] for b in range(len(points))]
+    """All clouds as a list of validated float64 ``[n_i, 3]`` arrays (see ``CloudSet``)."""
+    return list(CloudSet(x, mask, name=name))

@@ -29,8 +29,8 @@ from scipy.special import logsumexp
 
 from tdcr_mdn.evaluation._arrays import (
     Clouds,
+    CloudSet,
     as_backbones,
-    as_cloud_list,
     check_positive_int,
 )
 from tdcr_mdn.models import GaussianMixture
@@ -138,7 +138,7 @@ def fit_tube_sigma(
         seed: seeds the subsample.
     """
     poly = as_backbones(backbones)
-    clouds = as_cloud_list(x, mask)
+    clouds = CloudSet(x, mask)
     if len(clouds) != len(poly):
         raise ValueError(f"x: has {len(clouds)} configurations but backbones has {len(poly)}")
     cap = check_positive_int(max_points_per_configuration, "max_points_per_configuration")

@@ -21,10 +21,11 @@ import numpy as np
 
 from tdcr_mdn.evaluation._arrays import (
     Clouds,
+    CloudSet,
     as_float64,
-    as_padded_clouds,
     check_mixture,
     check_positive_int,
+    cloud_log_prob,
     make_generator,
     mixture_log_prob,
 )
@@ -85,13 +86,13 @@ def hdr_inside_counts(
     """
     levels = check_levels(levels)
     gmm = check_mixture(gmm)
-    points, valid = as_padded_clouds(x, mask, batch_size=gmm.batch_size)
+    clouds = CloudSet(x, mask, batch_size=gmm.batch_size)
     thresholds = hdr_thresholds(gmm, levels, n_samples=n_samples, seed=seed)  # [B, L]
-    log_p = mixture_log_prob(gmm, points)  # [B, N]
-    inside = np.empty((len(points), len(levels)), dtype=np.int64)
-    for j in range(len(levels)):
-        inside[:, j] = ((log_p >= thresholds[:, j : j + 1]) & valid).sum(axis=1)
-    return inside, valid.sum(axis=1).astype(np.int64)
+    inside = np.empty((len(clouds), len(levels)), dtype=np.int64)
+    for b, cloud in enumerate(clouds):
+        log_p = cloud_log_prob(gmm[b], cloud)
+        inside[b] = (log_p[:, None] >= thresholds[b]).sum(axis=0)
+    return inside, clouds.sizes.copy()
 
 
 def hdr_coverage(

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from tdcr_mdn.evaluation._arrays import (
     Clouds,
-    as_cloud_list,
+    CloudSet,
     as_float64,
     check_mixture,
     check_positive_int,
@@ -214,11 +214,7 @@ def mixture_samples_figure(
         seed: sampler seed.
     """
     gmm = check_mixture(gmm)
-    clouds = as_cloud_list(x, mask)
-    if len(clouds) != gmm.batch_size:
-        raise ValueError(
-            f"x: has {len(clouds)} configurations but the mixture has batch_size {gmm.batch_size}"
-        )
+    clouds = CloudSet(x, mask, batch_size=gmm.batch_size)
     idx = [int(i) for i in indices]
     if not idx or any(not 0 <= i < gmm.batch_size for i in idx):
         raise ValueError(f"indices: expected indices in [0, {gmm.batch_size}), got {list(indices)}")

@@ -15,10 +15,10 @@ import numpy as np
 
 from tdcr_mdn.evaluation._arrays import (
     Clouds,
-    as_padded_clouds,
+    CloudSet,
     check_mixture,
     check_positive_int,
-    mixture_log_prob,
+    cloud_log_prob,
 )
 from tdcr_mdn.models import GaussianMixture
 
@@ -35,9 +35,8 @@ def point_nll(gmm: GaussianMixture, x: Clouds, *, mask: Any = None) -> list[np.n
         list of ``B`` float64 arrays ``[n_i]``, nats.
     """
     gmm = check_mixture(gmm)
-    points, valid = as_padded_clouds(x, mask, batch_size=gmm.batch_size)
-    nll = -mixture_log_prob(gmm, points)
-    return [nll[b, valid[b]] for b in range(len(points))]
+    clouds = CloudSet(x, mask, batch_size=gmm.batch_size)
+    return [-cloud_log_prob(gmm[b], cloud) for b, cloud in enumerate(clouds)]
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from sklearn.mixture import GaussianMixture as _SklearnMixture
 
 from tdcr_mdn.evaluation._arrays import (
     Clouds,
-    as_cloud_list,
+    CloudSet,
     as_float64,
     as_points,
     check_positive_int,
@@ -160,7 +160,7 @@ def oracle_nll(
             ``[seed, b]``, so results do not depend on the batch order).
     """
     n_components = check_positive_int(n_components, "n_components")
-    clouds = as_cloud_list(x, mask)
+    clouds = CloudSet(x, mask)
     kwargs = {"n_init": n_init, "reg_covar_mm2": reg_covar_mm2, "max_iter": max_iter}
     in_sample = np.empty(len(clouds))
     crossed = np.empty(len(clouds))

@@ -31,8 +31,8 @@ from scipy.spatial.distance import cdist
 
 from tdcr_mdn.evaluation._arrays import (
     Clouds,
+    CloudSet,
     as_backbones,
-    as_cloud_list,
     as_points,
     check_mixture,
     check_positive_int,
@@ -279,11 +279,7 @@ def shape_accuracy(
     """
     gmm = check_mixture(gmm)
     n_samples = check_positive_int(n_samples, "n_samples")
-    clouds = as_cloud_list(x, mask)
-    if len(clouds) != gmm.batch_size:
-        raise ValueError(
-            f"x: has {len(clouds)} configurations but the mixture has batch_size {gmm.batch_size}"
-        )
+    clouds = CloudSet(x, mask, batch_size=gmm.batch_size)
     true = as_backbones(backbones, batch_size=gmm.batch_size)
     samples = gmm.sample(n_samples, generator=make_generator(seed)).numpy()
     rng = np.random.default_rng(seed)
