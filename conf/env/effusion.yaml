@@ -4,13 +4,13 @@
 # pieces), so free space is the "soup" rule: the robot must not cross a surface.
 #
 # The 0.2 m robot's straight home shape does not fit the mesh as it is (the longest
-# straight free segment from the hole is ~0.10 m). So: the base sits at the hole's
-# centre, the insertion direction is tilted 60 degrees from +z towards -x/-y (the
-# longest free segment through the hole that keeps its distance from the walls), and the
-# mesh is scaled x2.75 about the insertion point. Then the straight home shape (0..0.2 m
-# along the base's +z) lies in free space with >= 10 mm clearance beyond 2 cm from the
-# base, and the first surface ahead is 0.27 m away (checked in
-# tests/planning/test_environment.py).
+# straight free segment through the hole is ~0.06 m along +z). So: the base sits at the
+# hole's centre, the insertion direction is tilted 15 degrees from +z (towards -x: the
+# straight line through the hole that stays farthest from the walls), and the mesh is
+# scaled x2.75 about the insertion point. Then the straight home shape (0..0.2 m along the
+# base's +z) lies in free space with >= 22 mm clearance everywhere (the disks' radius is
+# 10 mm) and the first surface ahead of the base is 0.24 m away;
+# tests/planning/test_environment.py checks this numerically.
 _target_: tdcr_mdn.planning.load_environment
 name: effusion
 path: ${paths.root_dir}/../shared/data/effusion-region-6k-with-hole.stl
@@ -18,5 +18,5 @@ scale: 2.75
 free_space: soup
 base_pose:
   position: [0.0006, 0.0002, 0.0034]
-  direction: [-0.58, -0.64, 0.50]
+  direction: [-0.248, 0.040, 0.968]
   roll: 0.0

@@ -134,8 +134,8 @@ def test_real_meshes_load_and_home_shape_is_free(
     require_shared_mesh(file_name)
     env = env_from_config(config)
     assert env.free_space == "soup"
-    # The straight zero-displacement shape lies in free space and crosses no surface.
-    assert env.path_is_free(HOME)
-    assert env.clearance(HOME[HOME[:, 2] >= 0.02]).min() >= 0.008
-    ahead = env.segments_cross(np.zeros((1, 3)), np.array([[0.0, 0.0, 0.25]]))
+    # The straight zero-displacement shape lies in free space with more clearance than
+    # the disks' radius (10 mm) and crosses no surface; 2 cm of room beyond the tip.
+    assert env.path_is_free(HOME, clearance=0.011)
+    ahead = env.segments_cross(np.zeros((1, 3)), np.array([[0.0, 0.0, 0.22]]))
     assert not ahead[0]

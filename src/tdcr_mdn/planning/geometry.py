@@ -84,79 +84,96 @@ def closest_points_on_triangles(
     if not (np.isfinite(points).all() and np.isfinite(triangles).all()):
         raise ValueError("points and triangles must be finite (found NaN or inf)")
     # Translate so the query point is the origin; this also improves rounding.
-    a = triangles[..., 0, :] - points
-    b = triangles[..., 1, :] - points
-    c = triangles[..., 2, :] - points
-    closest, region = _closest_to_origin(a, b, c)
-    closest = closest + points
+    rel = triangles - points[..., None, :]
+    shape = rel.shape[:-2]
+    coords = np.moveaxis(rel.reshape(-1, 9), 0, 1)  # [9, M]
+    closest, region = closest_to_origin_soa(coords)
+    closest = closest.T.reshape(*shape, 3) + points
+    region = region.reshape(shape)
     return (closest, region) if return_region else closest
 
 
-def _closest_to_origin(
-    a: np.ndarray, b: np.ndarray, c: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Closest point to the origin on triangles (a, b, c), each [..., 3]; with region codes."""
-    a, b, c = np.broadcast_arrays(a, b, c)
-    ab = b - a
-    ac = c - a
+def closest_to_origin_soa(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest point to the origin on M triangles given as coordinate rows.
+
+    Args:
+        coords: ``[9, M]`` rows ``ax, ay, az, bx, by, bz, cx, cy, cz`` (contiguous rows
+            make every step a fast 1-D operation).
+
+    Returns:
+        ``closest [3, M]`` and ``region [M]`` int8 (``REGION_*``).
+    """
+    ax, ay, az, bx, by, bz, cx, cy, cz = coords
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
     # With p = 0: ap = -a, bp = -b, cp = -c.
-    d1 = -_dot(ab, a)
-    d2 = -_dot(ac, a)
-    d3 = -_dot(ab, b)
-    d4 = -_dot(ac, b)
-    d5 = -_dot(ab, c)
-    d6 = -_dot(ac, c)
+    d1 = -(abx * ax + aby * ay + abz * az)
+    d2 = -(acx * ax + acy * ay + acz * az)
+    d3 = -(abx * bx + aby * by + abz * bz)
+    d4 = -(acx * bx + acy * by + acz * bz)
+    d5 = -(abx * cx + aby * cy + abz * cz)
+    d6 = -(acx * cx + acy * cy + acz * cz)
     vc = d1 * d4 - d3 * d2
     vb = d5 * d2 - d1 * d6
     va = d3 * d6 - d5 * d4
 
-    in_a = (d1 <= 0) & (d2 <= 0)
-    in_b = (d3 >= 0) & (d4 <= d3)
-    in_c = (d6 >= 0) & (d5 <= d6)
-    in_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-    in_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-    in_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
-
-    t_ab = _safe_ratio(d1, d1 - d3)
-    t_ac = _safe_ratio(d2, d2 - d6)
-    t_bc = _safe_ratio(d4 - d3, (d4 - d3) + (d5 - d6))
+    # Face region by default, then Ericson's tests overwrite in reverse priority
+    # (vertex A, vertex B, edge AB, vertex C, edge AC, edge BC, face), so the first
+    # matching test of his order wins.
     denom = va + vb + vc
-    v = _safe_ratio(vb, denom)
-    w = _safe_ratio(vc, denom)
+    wb = _safe_ratio(vb, denom)
+    wc = _safe_ratio(vc, denom)
+    region = np.full(ax.shape, REGION_FACE, dtype=np.int8)
+    e43, e56 = d4 - d3, d5 - d6
+    t = _safe_ratio(e43, e43 + e56)
+    _assign(region, wb, wc, (va <= 0) & (e43 >= 0) & (e56 >= 0), REGION_EDGE_BC, 1.0 - t, t)
+    t = _safe_ratio(d2, d2 - d6)
+    _assign(region, wb, wc, (vb <= 0) & (d2 >= 0) & (d6 <= 0), REGION_EDGE_AC, 0.0, t)
+    _assign(region, wb, wc, (d6 >= 0) & (d5 <= d6), REGION_VERTEX_C, 0.0, 1.0)
+    t = _safe_ratio(d1, d1 - d3)
+    _assign(region, wb, wc, (vc <= 0) & (d1 >= 0) & (d3 <= 0), REGION_EDGE_AB, t, 0.0)
+    _assign(region, wb, wc, (d3 >= 0) & (d4 <= d3), REGION_VERTEX_B, 1.0, 0.0)
+    _assign(region, wb, wc, (d1 <= 0) & (d2 <= 0), REGION_VERTEX_A, 0.0, 0.0)
+    closest = np.stack(
+        [ax + wb * abx + wc * acx, ay + wb * aby + wc * acy, az + wb * abz + wc * acz]
+    )
 
-    # Ericson's order of tests: vertex A, vertex B, edge AB, vertex C, edge AC, edge BC, face.
-    conditions = [in_a, in_b, in_ab, in_c, in_ac, in_bc]
-    region = np.select(
-        conditions,
-        [
-            REGION_VERTEX_A,
-            REGION_VERTEX_B,
-            REGION_EDGE_AB,
-            REGION_VERTEX_C,
-            REGION_EDGE_AC,
-            REGION_EDGE_BC,
-        ],
-        default=REGION_FACE,
-    ).astype(np.int8)
-    # Barycentric weights (of b and of c) per region, then one combination.
-    wb = np.select(conditions, [0.0, 1.0, t_ab, 0.0, 0.0, 1.0 - t_bc], default=v)
-    wc = np.select(conditions, [0.0, 0.0, 0.0, 1.0, t_ac, t_bc], default=w)
-    closest = a + wb[..., None] * ab + wc[..., None] * ac
-
-    cross = np.cross(ab, ac)
-    longest = np.maximum(np.maximum(_dot(ab, ab), _dot(ac, ac)), _dot(c - b, c - b))
-    degenerate = np.sqrt(_dot(cross, cross)) <= _DEGENERATE_RELATIVE_AREA * longest
+    nx, ny, nz = aby * acz - abz * acy, abz * acx - abx * acz, abx * acy - aby * acx
+    bcx, bcy, bcz = cx - bx, cy - by, cz - bz
+    longest = np.maximum(
+        np.maximum(abx * abx + aby * aby + abz * abz, acx * acx + acy * acy + acz * acz),
+        bcx * bcx + bcy * bcy + bcz * bcz,
+    )
+    degenerate = np.sqrt(nx * nx + ny * ny + nz * nz) <= _DEGENERATE_RELATIVE_AREA * longest
     if degenerate.any():
+        a = coords[0:3, degenerate].T
+        b = coords[3:6, degenerate].T
+        c = coords[6:9, degenerate].T
         origin = np.zeros(3)
         cand = np.stack(
             [
-                closest_points_on_segments(origin, a[degenerate], b[degenerate]),
-                closest_points_on_segments(origin, a[degenerate], c[degenerate]),
-                closest_points_on_segments(origin, b[degenerate], c[degenerate]),
+                closest_points_on_segments(origin, a, b),
+                closest_points_on_segments(origin, a, c),
+                closest_points_on_segments(origin, b, c),
             ],
             axis=-2,
         )
         best = np.argmin(_dot(cand, cand), axis=-1)
-        closest[degenerate] = np.take_along_axis(cand, best[:, None, None], axis=-2)[:, 0]
+        closest[:, degenerate] = np.take_along_axis(cand, best[:, None, None], axis=-2)[:, 0].T
         region[degenerate] = REGION_DEGENERATE
     return closest, region
+
+
+def _assign(
+    region: np.ndarray,
+    wb: np.ndarray,
+    wc: np.ndarray,
+    mask: np.ndarray,
+    code: int,
+    value_b: float | np.ndarray,
+    value_c: float | np.ndarray,
+) -> None:
+    """Set region code and barycentric weights of b and c where ``mask`` holds (in place)."""
+    region[mask] = code
+    np.copyto(wb, value_b, where=mask)
+    np.copyto(wc, value_c, where=mask)

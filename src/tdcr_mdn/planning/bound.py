@@ -1,0 +1,364 @@
+"""Upper bound on the probability that a point of a Gaussian mixture is not in free space.
+
+Patil et al. (2012) bound the collision probability of one Gaussian against polygonal
+obstacles with a convex free region; DESIGN.md section 7 extends it to mixtures. For
+component ``i`` (weight ``w_i``, mean ``mu_i``, precision factor ``U_i``) map the mesh
+by ``y = U_i (x - mu_i)``: the component becomes a standard normal and triangles stay
+triangles. Then, greedily,
+
+1. take the closest point ``q`` of the remaining triangles to the origin (exact, see
+   :mod:`tdcr_mdn.planning.geometry`), ``b = |q|``, ``a = q / b``;
+2. add the half-space ``{y : a . y < b}`` (it contains the origin);
+3. drop every remaining triangle that lies entirely outside it (``a . v >= b`` for its
+   three vertices: the closest triangle always does), repeat until none remain.
+
+The intersection ``P`` of the half-spaces is convex, contains the origin and meets no
+triangle in its interior. If the segment from ``mu_i`` to a point crosses the mesh, the
+point is outside ``P`` (a point inside would see the whole segment inside ``P``), so
+
+    P(not free | i) <= sum_j P(a_j . y >= b_j) = sum_j (1 - Phi(b_j)),
+
+and the mixture bound is ``clip(sum_i w_i sum_j (1 - Phi(b_ij)), 0, 1)``. A component
+whose mean lies on the surface, or outside a closed cavity, contributes ``w_i * 1``.
+
+Prefilter (never changes the result beyond ``tolerance``): the closest points are
+taken in increasing order of distance, so every triangle at whitened distance above
+``c`` can only create half-spaces with ``b > c``, and at most one per triangle. With
+``c = -Phi^-1(tolerance / F)`` for ``F`` triangles their total is below ``tolerance``
+(default 1e-16, below the resolution of a float64 probability near 1), so they are
+skipped. Skipping them is safe to decide in world space first: a triangle with a
+point at whitened distance <= c meets the ellipsoid ``|U (x - mu)| <= c``, which lies
+in the box ``mu +- c sqrt(diag Sigma)``; an R-tree of the triangles' bounding boxes
+returns the triangles whose boxes meet it. Of those, a triangle within ``rho`` of its
+centroid ``g`` is at whitened distance at least ``|U (g - mu)| - |U|_2 rho``; only the
+triangles whose lower bound is <= c are whitened and get exact closest points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rtree
+from scipy.special import ndtr, ndtri
+
+from tdcr_mdn.planning.environment import Environment
+from tdcr_mdn.planning.geometry import closest_to_origin_soa
+
+DEFAULT_TOLERANCE = 1e-16
+# Whitened distance below which a mean counts as lying on the surface.
+_ON_SURFACE = 1e-12
+# Relative tolerance for "a triangle lies in the plane of a half-space".
+_PLANE_TOLERANCE = 1e-12
+
+
+def _to_numpy(name: str, value: Any) -> np.ndarray:
+    if hasattr(value, "detach"):
+        value = value.detach().cpu().numpy()
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"gmm.{name}: contains NaN or inf")
+    return arr
+
+
+def mixture_arrays(gmm: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float64 ``(weights [B, K], means [B, K, 3] m, precision_factors [B, K, 3, 3] 1/m)``.
+
+    Accepts a :class:`tdcr_mdn.models.GaussianMixture` (or anything with those three
+    attributes, torch or numpy).
+    """
+    try:
+        w, mu, u = gmm.weights, gmm.means, gmm.precision_factors
+    except AttributeError as err:
+        raise TypeError(
+            f"gmm: expected a GaussianMixture (weights, means, precision_factors), "
+            f"got {type(gmm).__name__}"
+        ) from err
+    w, mu, u = _to_numpy("weights", w), _to_numpy("means", mu), _to_numpy("precision_factors", u)
+    if w.ndim != 2 or mu.shape != (*w.shape, 3) or u.shape != (*w.shape, 3, 3):
+        raise ValueError(
+            f"gmm: expected weights [B, K], means [B, K, 3], precision_factors [B, K, 3, 3]; "
+            f"got {w.shape}, {mu.shape}, {u.shape}"
+        )
+    diag = np.diagonal(u, axis1=-2, axis2=-1)
+    if not (diag > 0).all():
+        raise ValueError("gmm.precision_factors: diagonal must be positive")
+    return w, mu, np.triu(u)
+
+
+@dataclass
+class _TriangleIndex:
+    """Per-environment geometry for the prefilter, built once and cached on the environment."""
+
+    coords: np.ndarray  # [9, F] triangle coordinates as rows (ax, ay, az, bx, ..., cz)
+    centroids: np.ndarray  # [3, F]
+    radii: np.ndarray  # [F] largest centroid-to-vertex distance
+    tree: rtree.index.Index  # axis-aligned boxes of the triangles
+
+
+def _triangle_index(env: Environment) -> _TriangleIndex:
+    cached = env.__dict__.get("_bound_index")
+    if cached is None:
+        tri = env.triangles
+        lo, hi = tri.min(axis=1), tri.max(axis=1)
+        prop = rtree.index.Property()
+        prop.dimension = 3
+        tree = rtree.index.Index(
+            ((i, (*lo[i], *hi[i]), None) for i in range(len(tri))), properties=prop
+        )
+        centroids = tri.mean(axis=1)
+        cached = _TriangleIndex(
+            coords=np.ascontiguousarray(tri.reshape(-1, 9).T),
+            centroids=np.ascontiguousarray(centroids.T),
+            radii=np.linalg.norm(tri - centroids[:, None], axis=-1).max(axis=1),
+            tree=tree,
+        )
+        env.__dict__["_bound_index"] = cached
+    return cached
+
+
+def prefilter_cutoff(n_triangles: int, tolerance: float = DEFAULT_TOLERANCE) -> float:
+    """Whitened distance beyond which triangles are skipped: ``-Phi^-1(tolerance / F)``."""
+    if not 0 < tolerance < 1:
+        raise ValueError(f"tolerance={tolerance}: must be in (0, 1)")
+    return float(-ndtri(tolerance / max(n_triangles, 1)))
+
+
+def component_bounds(
+    gmm: Any,
+    env: Environment,
+    *,
+    prefilter: bool = True,
+    tolerance: float = DEFAULT_TOLERANCE,
+    chunk_size: int = 32,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-component terms ``sum_j (1 - Phi(b_ij))`` and half-space counts.
+
+    Returns:
+        terms ``[B, K]`` (``inf`` where the mean is on the surface or outside a closed
+        cavity, i.e. where only the trivial bound 1 holds) and ``n_halfspaces [B, K]``.
+    """
+    w, mu, u = mixture_arrays(gmm)
+    b, k = w.shape
+    terms = np.empty((b, k))
+    counts = np.empty((b, k), dtype=np.int64)
+    index = _triangle_index(env)
+    cutoff = prefilter_cutoff(env.n_triangles, tolerance) if prefilter else np.inf
+    for start in range(0, b, max(int(chunk_size), 1)):
+        sl = slice(start, start + max(int(chunk_size), 1))
+        t, c = _rows_bound(mu[sl].reshape(-1, 3), u[sl].reshape(-1, 3, 3), env, index, cutoff)
+        terms[sl] = t.reshape(-1, k)
+        counts[sl] = c.reshape(-1, k)
+    return terms, counts
+
+
+def collision_bound(
+    gmm: Any,
+    env: Environment,
+    *,
+    prefilter: bool = True,
+    tolerance: float = DEFAULT_TOLERANCE,
+    chunk_size: int = 32,
+) -> np.ndarray:
+    """Upper bound on the probability that a point drawn from the mixture is not free.
+
+    A point drawn from component ``i`` is not free when the segment from ``mu_i`` to it
+    crosses the mesh (and, for a closed cavity, when it lies outside).
+
+    Args:
+        gmm: mixture of batch ``B`` (weights ``[B, K]``, means ``[B, K, 3]`` m,
+            precision factors ``[B, K, 3, 3]``), in the environment's (robot-base) frame.
+        env: the environment.
+        prefilter: skip triangles that cannot matter (see the module docstring);
+            ``False`` processes every triangle (reference for tests).
+        tolerance: the most the prefilter may change the bound by.
+        chunk_size: configurations processed together (memory versus speed).
+
+    Returns:
+        ``[B]`` float64 bounds in [0, 1].
+    """
+    w, _, _ = mixture_arrays(gmm)
+    terms, _ = component_bounds(
+        gmm, env, prefilter=prefilter, tolerance=tolerance, chunk_size=chunk_size
+    )
+    terms = np.where(np.isinf(terms), 1.0, terms)  # only the trivial bound: w_i * 1
+    return np.clip((w * terms).sum(axis=1), 0.0, 1.0)
+
+
+def trajectory_bound(waypoint_bounds: Any) -> np.ndarray:
+    """``1 - prod_t (1 - p_t)`` over the last axis. ``[..., T]`` -> ``[...]``."""
+    p = np.asarray(waypoint_bounds, dtype=np.float64)
+    if p.ndim == 0 or not np.isfinite(p).all() or (p < 0).any() or (p > 1).any():
+        raise ValueError("waypoint_bounds: expected finite probabilities in [0, 1], shape [..., T]")
+    with np.errstate(divide="ignore"):  # log1p(-1) = -inf gives exactly 1
+        return -np.expm1(np.log1p(-p).sum(axis=-1))
+
+
+def _rows_bound(
+    mu: np.ndarray, u: np.ndarray, env: Environment, index: _TriangleIndex, cutoff: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bound terms for R components (``mu [R, 3]``, ``u [R, 3, 3]``) -> ``[R]``, ``[R]``."""
+    r = len(mu)
+    n_tri = index.coords.shape[1]
+    trivial = np.zeros(r, dtype=bool)
+    if env.is_closed:
+        trivial |= ~env.inside(mu)
+
+    # --- world-space prefilter: triangles that can reach whitened distance <= cutoff.
+    if np.isfinite(cutoff):
+        # The ellipsoid |U (x - mu)| <= cutoff lies in the box mu +- cutoff sqrt(diag Sigma).
+        u_inv = solve_triangular_batch(u)
+        half = cutoff * np.sqrt(np.einsum("rij,rij->ri", u_inv, u_inv))
+        tri_id, per_row = index.tree.intersection_v(mu - half, mu + half)
+        row_id = np.repeat(np.arange(r), per_row.astype(np.int64))
+        tri_id = tri_id.astype(np.int64)
+        # Every point of a triangle is within radius_f of its centroid c_f, so its
+        # whitened distance is at least |U (c_f - mu)| - |U|_2 radius_f.
+        c0 = index.centroids[0, tri_id] - mu[row_id, 0]
+        c1 = index.centroids[1, tri_id] - mu[row_id, 1]
+        c2 = index.centroids[2, tri_id] - mu[row_id, 2]
+        y0 = u[row_id, 0, 0] * c0 + u[row_id, 0, 1] * c1 + u[row_id, 0, 2] * c2
+        y1 = u[row_id, 1, 1] * c1 + u[row_id, 1, 2] * c2
+        y2 = u[row_id, 2, 2] * c2
+        spectral = np.linalg.svd(u, compute_uv=False)[:, 0]
+        lower = np.sqrt(y0 * y0 + y1 * y1 + y2 * y2) - spectral[row_id] * index.radii[tri_id]
+        near = lower <= cutoff
+        row_id, tri_id = row_id[near], tri_id[near]
+    else:
+        row_id = np.repeat(np.arange(r), n_tri)
+        tri_id = np.tile(np.arange(n_tri), r)
+
+    # --- whitened triangles y = U (x - mu) (U upper triangular) and exact closest points.
+    coords = index.coords[:, tri_id]
+    m0, m1, m2 = mu[row_id].T
+    u00, u01, u02 = u[row_id, 0].T
+    u11, u12, u22 = u[row_id, 1, 1], u[row_id, 1, 2], u[row_id, 2, 2]
+    for v in range(3):
+        x0, x1, x2 = coords[3 * v] - m0, coords[3 * v + 1] - m1, coords[3 * v + 2] - m2
+        coords[3 * v] = u00 * x0 + u01 * x1 + u02 * x2
+        coords[3 * v + 1] = u11 * x1 + u12 * x2
+        coords[3 * v + 2] = u22 * x2
+    q, _ = closest_to_origin_soa(coords)
+    dist = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+    touching = np.zeros(r, dtype=bool)
+    touching[row_id[dist <= _ON_SURFACE]] = True
+    trivial |= touching
+    keep = (dist <= cutoff) & ~trivial[row_id]
+
+    terms = np.zeros(r)
+    counts = np.zeros(r, dtype=np.int64)
+    if keep.any():
+        terms_g, counts_g = _greedy_halfspaces(
+            row_id[keep], coords[:, keep], q[:, keep], dist[keep], r
+        )
+        terms += terms_g
+        counts += counts_g
+    terms[trivial] = np.inf
+    return terms, counts
+
+
+def solve_triangular_batch(u: np.ndarray) -> np.ndarray:
+    """Inverses of upper-triangular ``[R, 3, 3]`` matrices (``U^-1``, so ``Sigma = U^-1 U^-T``).
+
+    Closed form: back substitution written out for 3 x 3.
+    """
+    a, b, c = u[:, 0, 0], u[:, 0, 1], u[:, 0, 2]
+    d, e, f = u[:, 1, 1], u[:, 1, 2], u[:, 2, 2]
+    inv = np.zeros_like(u)
+    inv[:, 0, 0] = 1.0 / a
+    inv[:, 1, 1] = 1.0 / d
+    inv[:, 2, 2] = 1.0 / f
+    inv[:, 0, 1] = -b / (a * d)
+    inv[:, 1, 2] = -e / (d * f)
+    inv[:, 0, 2] = (b * e - c * d) / (a * d * f)
+    return inv
+
+
+def _greedy_halfspaces(
+    row_id: np.ndarray, coords: np.ndarray, q: np.ndarray, dist: np.ndarray, n_rows: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run the half-space construction for all rows at once on flat (ragged) arrays.
+
+    Args: ``row_id [M]``, whitened triangles ``coords [9, M]``, their closest points
+    ``q [3, M]`` and distances ``dist [M]``; ``n_rows`` rows (components).
+
+    Entries are sorted by (row, distance), so a row's first live entry is its closest
+    remaining triangle; each round keeps only the entries still live.
+    """
+    order = np.lexsort((dist, row_id))
+    rows = row_id[order]
+    coords = coords[:, order]
+    dist_sorted = dist[order]
+    tol = _PLANE_TOLERANCE * np.maximum(np.abs(coords).max(axis=0) * np.sqrt(3.0), dist_sorted)
+    entry = order  # index into q and dist of each live entry (those are never compacted)
+    terms = np.zeros(n_rows)
+    counts = np.zeros(n_rows, dtype=np.int64)
+    b_row = np.empty(n_rows)
+    normal_row = np.empty((3, n_rows))
+    while rows.size:
+        is_first = np.empty(rows.size, dtype=bool)
+        is_first[0] = True
+        np.not_equal(rows[1:], rows[:-1], out=is_first[1:])
+        picked = rows[is_first]
+        first = entry[is_first]
+        b_row[picked] = dist[first]
+        normal_row[:, picked] = q[:, first] / dist[first]
+        nx, ny, nz = normal_row[:, rows]
+        threshold = b_row[rows] - tol
+        # Removed = all three vertices beyond the plane; test vertex a on every entry and
+        # the other two only where a is beyond (few entries: the test is mostly "no").
+        proj = coords[0] * nx + coords[1] * ny + coords[2] * nz
+        cand = np.flatnonzero((proj >= threshold) | is_first)
+        cx, cy, cz = nx[cand], ny[cand], nz[cand]
+        proj_c = np.minimum(
+            proj[cand],
+            np.minimum(
+                coords[3, cand] * cx + coords[4, cand] * cy + coords[5, cand] * cz,
+                coords[6, cand] * cx + coords[7, cand] * cy + coords[8, cand] * cz,
+            ),
+        )
+        removed_c = proj_c >= threshold[cand]
+        removed_c[is_first[cand]] = True  # the closest triangle lies beyond its own plane
+        # Lower the offset to the lowest removed vertex so every removed triangle lies
+        # outside the half-space exactly (only differs from b by rounding).
+        b_eff = b_row.copy()
+        np.minimum.at(b_eff, rows[cand[removed_c]], proj_c[removed_c])
+        terms[picked] += ndtr(-b_eff[picked])
+        counts[picked] += 1
+        keep = np.ones(rows.size, dtype=bool)
+        keep[cand[removed_c]] = False
+        rows, entry, tol, coords = rows[keep], entry[keep], tol[keep], coords[:, keep]
+    return terms, counts
+
+
+def monte_carlo_collision_probability(
+    gmm: Any, env: Environment, n_samples: int = 10_000, *, seed: int | None = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Monte Carlo estimate of the probability that a mixture point is not in free space.
+
+    A point drawn from component ``i`` counts as not free when the segment from ``mu_i``
+    to it crosses the mesh, or (closed cavity) when it lies outside.
+
+    Returns:
+        ``(estimate [B], standard_error [B])``.
+    """
+    if n_samples < 1:
+        raise ValueError(f"n_samples={n_samples}: must be >= 1")
+    w, mu, u = mixture_arrays(gmm)
+    rng = np.random.default_rng(seed)
+    u_inv = solve_triangular_batch(u.reshape(-1, 3, 3)).reshape(u.shape)
+    estimate = np.empty(len(w))
+    for i in range(len(w)):
+        counts = rng.multinomial(n_samples, w[i] / w[i].sum())
+        comp = np.repeat(np.arange(len(counts)), counts)
+        z = rng.standard_normal((n_samples, 3))
+        offsets = np.einsum("nij,nj->ni", u_inv[i, comp], z)  # U^-1 z ~ N(0, Sigma)
+        starts = mu[i, comp]
+        points = starts + offsets
+        not_free = env.segments_cross(starts, points)
+        if env.is_closed:
+            not_free |= ~env.inside(points)
+        estimate[i] = not_free.mean()
+    stderr = np.sqrt(estimate * (1 - estimate) / n_samples)
+    return estimate, stderr
