@@ -1,0 +1,479 @@
+"""The data-collection protocol of the simulated lab, sharded, cached and resumable.
+
+Following the seed paper (DESIGN.md section 4):
+
+1. *Feasibility.* Target configurations lie on a grid over the displacement box. Each grid
+   point is solved once with the nominal (commanded) displacements; points where the rod
+   solver does not converge, or a tendon would need more than the tension limit, are
+   infeasible and dropped (counted).
+2. *Trials.* The feasible targets are visited in a seeded random order. For each target,
+   ``n_starts`` start configurations are drawn from the other feasible grid points; the
+   commanded path is the straight line from start to target (sampled every ``path_step``),
+   which drives the tendon hysteresis; the rod is solved at the effective displacements on
+   arrival (warm-started from the nominal shape) and captured by the depth cameras. A target
+   whose trials do not all converge within the tension limit is dropped (counted). Visiting
+   stops once ``n_configs`` targets have succeeded.
+3. *Assembly.* The first ``n_configs`` successful targets are split (seeded) into ``n_test``
+   test and the rest training configurations, each split in grid order, and written with
+   ``tdcr_mdn.data.write_split``.
+
+Both phases run in shards of configurations written atomically to a cache folder keyed by
+the full configuration. Every random draw of a target comes from
+``SeedSequence(seed, spawn_key=(stream, grid index))``, and shard boundaries are fixed, so a
+run killed at any point and started again redoes only the missing shards and writes
+byte-identical files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tdcr_mdn.data import FORMAT_VERSION, DataFormatError, DataSplit, load_split, write_split
+from tdcr_mdn.io import atomic_open
+from tdcr_mdn.sim.hysteresis import HysteresisConfig, effective_displacements
+from tdcr_mdn.sim.sensor import DepthSensor, SensorConfig
+
+_STREAM_ORDER, _STREAM_TRIALS, _STREAM_SPLIT = 1, 2, 3
+CACHE_VERSION = 1  # bump when shard contents change meaning
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Sizes and seeds of one data-set preset (``conf/data/*.yaml``).
+
+    Attributes:
+        name: preset name; the data set is written to ``<data_dir>/<name>/{train,test}``.
+        grid_points: grid points per tendon over the displacement box (one value for all).
+        n_configs: successful target configurations to keep (train + test).
+        n_test: of which test configurations.
+        n_starts: random start configurations (trials) per target, M.
+        seed: seed of every random draw.
+        shard_size: target configurations per trial shard (n_starts trials each).
+        feasibility_batch: grid points per feasibility shard.
+        path_step: sampling of the commanded path, m (a straight move is exact at any step).
+    """
+
+    name: str
+    grid_points: int = 5
+    n_configs: int = 100
+    n_test: int = 10
+    n_starts: int = 8
+    seed: int = 0
+    shard_size: int = 16
+    feasibility_batch: int = 128
+    path_step: float = 1e-4
+
+    def __post_init__(self) -> None:
+        for key in ("grid_points", "n_configs", "n_starts", "shard_size", "feasibility_batch"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"data.{key}={value!r}: must be an integer >= 1")
+        if self.grid_points < 2:
+            raise ValueError(f"data.grid_points={self.grid_points}: need >= 2 per tendon")
+        if not isinstance(self.n_test, int) or not 0 <= self.n_test < self.n_configs:
+            raise ValueError(
+                f"data.n_test={self.n_test!r}: must be an integer in "
+                f"[0, n_configs={self.n_configs})"
+            )
+        if not math.isfinite(self.path_step) or self.path_step <= 0:
+            raise ValueError(f"data.path_step={self.path_step}: must be a positive length (m)")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"data.seed={self.seed!r}: must be an integer >= 0")
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any]) -> ProtocolConfig:
+        """Build from a DictConfig/dict; unknown keys raise."""
+        items = dict(cfg.items())
+        unknown = set(items) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(
+                f"data: unknown keys {sorted(unknown)}; allowed {sorted(cls.__dataclass_fields__)}"
+            )
+        if "path_step" in items:
+            items["path_step"] = float(items["path_step"])
+        return cls(**items)
+
+
+@dataclass
+class GenerationResult:
+    """What ``generate_dataset`` did: the splits, counts and timings."""
+
+    train: DataSplit
+    test: DataSplit
+    counts: dict[str, int]
+    timings: dict[str, float]
+    cache_key: str
+    reused: bool
+
+
+def _seed(protocol: ProtocolConfig, stream: int, index: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(protocol.seed, spawn_key=(stream, index)))
+
+
+def displacement_grid(lo: np.ndarray, hi: np.ndarray, points: int) -> np.ndarray:
+    """All grid points ``[points**T, T]`` m over the box [lo, hi] (last tendon fastest)."""
+    axes = [np.linspace(a, b, points) for a, b in zip(lo, hi, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
+
+
+def cache_key(*parts: Mapping[str, Any]) -> str:
+    """sha256 (hex) of the JSON of the configs that determine the data set."""
+    blob = json.dumps([CACHE_VERSION, FORMAT_VERSION, *parts], sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _save_shard(path: Path, **arrays: np.ndarray) -> None:
+    with atomic_open(path, "wb") as f:
+        np.savez(f, allow_pickle=False, **arrays)
+
+
+def _load_shard(path: Path) -> dict[str, np.ndarray] | None:
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (ValueError, OSError, EOFError):
+        return None  # not ours to trust: recompute (shards are written atomically anyway)
+
+
+def _numpy(x: Any) -> np.ndarray:
+    return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
+
+
+class Lab:
+    """Robot + hysteresis + sensor: solves and captures batches of trials."""
+
+    def __init__(self, robot: Any, hysteresis: HysteresisConfig, sensor: SensorConfig) -> None:
+        self.robot = robot
+        self.hysteresis = hysteresis
+        self.sensor = DepthSensor(sensor)
+        self.faces = np.asarray(robot.body_faces())
+        self.tension_limit = float(robot.tension_limit)
+
+    def feasible(self, d: np.ndarray, init: Any = None) -> tuple[np.ndarray, np.ndarray, Any]:
+        """Solve [B, T] m; return (converged [B], within tension limit [B], solution).
+
+        The displacement box bounds the *commanded* displacements; the effective ones may
+        leave it by the play, so the robot's box check is off here.
+        """
+        sol = self.robot.solve_displacements(d, init=init, check_limits=False)
+        converged = _numpy(sol.converged).astype(bool)
+        tensions = _numpy(sol.tensions)
+        within = np.all(np.isfinite(tensions) & (tensions <= self.tension_limit), axis=1)
+        return converged, within, sol
+
+
+def run_feasibility(
+    lab: Lab,
+    grid: np.ndarray,
+    batch: int,
+    cache: Path,
+    progress: Any = None,
+    after_shard: Callable[[str, int], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Solve every grid point ``[G, T]`` m once: (converged [G], within tension limit [G])."""
+    converged = np.zeros(len(grid), dtype=bool)
+    within = np.zeros(len(grid), dtype=bool)
+    for shard, start in enumerate(range(0, len(grid), batch)):
+        path = cache / f"feasible-{shard:05d}.npz"
+        stored = _load_shard(path)
+        if stored is None:
+            ok, lim, _ = lab.feasible(grid[start : start + batch])
+            _save_shard(path, converged=ok, within=lim)
+            stored = {"converged": ok, "within": lim}
+            if after_shard is not None:
+                after_shard("feasibility", shard)
+        converged[start : start + batch] = stored["converged"]
+        within[start : start + batch] = stored["within"]
+        if progress is not None:
+            progress.update(min(batch, len(grid) - start))
+    return converged, within
+
+
+def simulate_trials(
+    lab: Lab,
+    targets: np.ndarray,
+    starts: np.ndarray,
+    rngs: list[np.random.Generator],
+    path_step: float,
+) -> dict[str, Any]:
+    """Move from each start to its target, solve and capture.
+
+    Args:
+        lab: robot, hysteresis and sensor.
+        targets: ``[n, T]`` m commanded target displacements.
+        starts: ``[n, M, T]`` m commanded start displacements.
+        rngs: one generator per target (draws its hysteresis state, noise and sensor noise).
+        path_step: path sampling, m.
+
+    Returns:
+        ``ok`` [n] bool (all trials converged within the tension limit), ``effective``
+        [n, M, T] m, ``backbones`` [n, M, S, 3] m, ``clouds`` (list of n lists of M arrays
+        [k, 3] m), ``tip`` [n, M, 3] m.
+    """
+    n, m, t = starts.shape
+    effective = np.empty((n, m, t))
+    for i in range(n):
+        effective[i] = effective_displacements(
+            lab.hysteresis, starts[i], np.repeat(targets[i][None], m, axis=0), rngs[i], path_step
+        )
+    nominal_ok, nominal_lim, nominal = lab.feasible(targets)
+    init = _repeat_solution(nominal, m)
+    converged, within, sol = lab.feasible(effective.reshape(n * m, t), init=init)
+    ok = (converged & within).reshape(n, m).all(axis=1) & nominal_ok & nominal_lim
+    positions = _numpy(sol.positions).reshape(n, m, -1, 3)
+    vertices = np.asarray(lab.robot.body_vertices(sol)).reshape(n, m, -1, 3)
+    clouds = []
+    for i in range(n):
+        clouds.append(
+            [
+                lab.sensor.capture(vertices[i, j], lab.faces, rngs[i])
+                if ok[i]
+                else np.zeros((0, 3))
+                for j in range(m)
+            ]
+        )
+    return {
+        "ok": ok,
+        "effective": effective,
+        "backbones": positions,
+        "tip": positions[:, :, -1],
+        "clouds": clouds,
+    }
+
+
+def _repeat_solution(sol: Any, repeats: int) -> Any:
+    """Warm start for ``repeats`` trials per configuration: each solution repeated in order."""
+    index = np.repeat(np.arange(len(_numpy(sol.converged))), repeats)
+    return sol[index]
+
+
+def _draw_starts(
+    rng: np.random.Generator, feasible: np.ndarray, target_index: int, grid: np.ndarray, m: int
+) -> np.ndarray:
+    """``m`` start configurations [m, T] m: random feasible grid points other than the target."""
+    others = feasible[feasible != target_index]
+    if len(others) == 0:
+        raise ValueError("only one feasible configuration: no start can differ from the target")
+    return grid[rng.choice(others, size=m, replace=len(others) < m)]
+
+
+def generate_dataset(
+    robot: Any,
+    *,
+    hysteresis: HysteresisConfig,
+    sensor: SensorConfig,
+    protocol: ProtocolConfig,
+    out_dir: str | Path,
+    cache_dir: str | Path,
+    meta: Mapping[str, Any],
+    progress: bool = True,
+    after_shard: Callable[[str, int], None] | None = None,
+) -> GenerationResult:
+    """Run the protocol (module docstring) and write ``out_dir/{train,test}``.
+
+    Args:
+        robot: a ``tdcr_mdn.robot.TendonRobot``.
+        hysteresis, sensor, protocol: the typed configs.
+        out_dir: the data set folder (``<data_dir>/<name>``).
+        cache_dir: shards go to ``cache_dir/<name>-<key>/``.
+        meta: JSON-able ``robot``/``sensor``/``uncertainty``/``data`` config dicts recorded in
+            ``meta.json`` and hashed into the cache key.
+        progress: show tqdm progress bars.
+        after_shard: called as ``after_shard(phase, shard_index)`` after each shard is stored
+            (tests use it to interrupt a run).
+
+    Returns:
+        The loaded splits, counts, timings (s), cache key and whether the splits were reused.
+    """
+    from tqdm.auto import tqdm
+
+    out_dir = Path(out_dir)
+    key = cache_key(dict(meta), asdict(protocol), asdict(hysteresis), asdict(sensor))
+    reused = _existing(out_dir, key)
+    if reused is not None:
+        train, test = reused
+        return GenerationResult(
+            train, test, dict(train.meta["generation"]["counts"]), {}, key, True
+        )
+    cache = Path(cache_dir) / f"{protocol.name}-{key[:16]}"
+    cache.mkdir(parents=True, exist_ok=True)
+    lab = Lab(robot, hysteresis, sensor)
+    lo, hi = (np.asarray(_numpy(v), dtype=np.float64) for v in robot.displacement_limits)
+    grid = displacement_grid(lo, hi, protocol.grid_points)
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    with tqdm(total=len(grid), desc=f"{protocol.name}: feasibility", disable=not progress) as bar:
+        converged, within = run_feasibility(
+            lab, grid, protocol.feasibility_batch, cache, bar, after_shard
+        )
+    timings["feasibility_s"] = time.perf_counter() - t0
+    feasible = np.flatnonzero(converged & within)
+    if len(feasible) < protocol.n_configs:
+        raise ValueError(
+            f"data.n_configs={protocol.n_configs} but only {len(feasible)} of {len(grid)} grid "
+            f"points are feasible: raise data.grid_points (now {protocol.grid_points})"
+        )
+    order = feasible[_seed(protocol, _STREAM_ORDER, 0).permutation(len(feasible))]
+
+    t0 = time.perf_counter()
+    kept: list[tuple[int, dict[str, Any]]] = []
+    dropped_trials = 0
+    n_done = 0
+    with tqdm(
+        total=protocol.n_configs, desc=f"{protocol.name}: trials", disable=not progress
+    ) as bar:
+        for shard, start in enumerate(range(0, len(order), protocol.shard_size)):
+            if len(kept) >= protocol.n_configs:
+                break
+            indices = order[start : start + protocol.shard_size]
+            path = cache / f"trials-{shard:05d}.npz"
+            stored = _load_shard(path)
+            if stored is None:
+                stored = _trial_shard(lab, grid, feasible, indices, protocol)
+                _save_shard(path, **stored)
+                if after_shard is not None:
+                    after_shard("trials", shard)
+            n_done += len(indices)
+            before = len(kept)
+            kept.extend(_unpack_shard(stored, indices))
+            dropped_trials += len(indices) - (len(kept) - before)
+            bar.update(min(len(kept), protocol.n_configs) - min(before, protocol.n_configs))
+    timings["trials_s"] = time.perf_counter() - t0
+    if len(kept) < protocol.n_configs:
+        raise ValueError(
+            f"data.n_configs={protocol.n_configs}: only {len(kept)} feasible targets had all "
+            f"{protocol.n_starts} trials converge; raise data.grid_points"
+        )
+    kept = kept[: protocol.n_configs]
+    counts = {
+        "grid_points": len(grid),
+        "feasible": len(feasible),
+        "dropped_unconverged": int((~converged).sum()),
+        "dropped_tension_limit": int((converged & ~within).sum()),
+        "dropped_trials": dropped_trials,
+        "visited": n_done,
+        "configs": protocol.n_configs,
+        "trials": protocol.n_configs * protocol.n_starts,
+    }
+
+    t0 = time.perf_counter()
+    test_pick = _seed(protocol, _STREAM_SPLIT, 0).permutation(protocol.n_configs)[: protocol.n_test]
+    is_test = np.zeros(protocol.n_configs, dtype=bool)
+    is_test[test_pick] = True
+    splits = {}
+    for name, mask in (("train", ~is_test), ("test", is_test)):
+        chosen = sorted((kept[i] for i in np.flatnonzero(mask)), key=lambda item: item[0])
+        splits[name] = _write(out_dir / name, name, chosen, grid, meta, protocol, counts, key)
+    timings["assembly_s"] = time.perf_counter() - t0
+    return GenerationResult(splits["train"], splits["test"], counts, timings, key, False)
+
+
+def _trial_shard(
+    lab: Lab, grid: np.ndarray, feasible: np.ndarray, indices: np.ndarray, protocol: ProtocolConfig
+) -> dict[str, np.ndarray]:
+    rngs = [_seed(protocol, _STREAM_TRIALS, int(i)) for i in indices]
+    starts = np.stack(
+        [
+            _draw_starts(rng, feasible, int(i), grid, protocol.n_starts)
+            for rng, i in zip(rngs, indices, strict=True)
+        ]
+    )
+    result = simulate_trials(lab, grid[indices], starts, rngs, protocol.path_step)
+    counts = np.array([[len(c) for c in row] for row in result["clouds"]], dtype=np.int64)
+    points = [c for row in result["clouds"] for c in row]
+    return {
+        "indices": indices.astype(np.int64),
+        "ok": result["ok"],
+        "starts": starts,
+        "effective": result["effective"],
+        "backbones": result["backbones"].astype(np.float32),
+        "counts": counts,
+        "points": (np.concatenate(points) if points else np.zeros((0, 3))).astype(np.float32),
+    }
+
+
+def _unpack_shard(stored: dict[str, np.ndarray], indices: np.ndarray) -> list[tuple[int, dict]]:
+    if not np.array_equal(stored["indices"], indices):
+        raise DataFormatError("trial shard does not match its configurations: clear the cache")
+    ends = np.cumsum(stored["counts"].reshape(-1))
+    starts = ends - stored["counts"].reshape(-1)
+    m = stored["counts"].shape[1]
+    out = []
+    for k, index in enumerate(indices):
+        if not stored["ok"][k]:
+            continue
+        rows = range(k * m, (k + 1) * m)
+        clouds = [stored["points"][starts[r] : ends[r]] for r in rows]
+        out.append((int(index), {"clouds": clouds, "backbones": stored["backbones"][k]}))
+    return out
+
+
+def _write(
+    path: Path,
+    split: str,
+    chosen: list[tuple[int, dict]],
+    grid: np.ndarray,
+    meta: Mapping[str, Any],
+    protocol: ProtocolConfig,
+    counts: Mapping[str, int],
+    key: str,
+) -> DataSplit:
+    m = protocol.n_starts
+    indices = np.array([i for i, _ in chosen], dtype=np.int64)
+    sizes = [len(c) for _, item in chosen for c in item["clouds"]]
+    points = [c for _, item in chosen for c in item["clouds"]]
+    per_config = np.array(sizes, dtype=np.int64).reshape(-1, m).sum(axis=1)
+    trial = np.concatenate(
+        [
+            np.full(len(c), j, dtype=np.int32)
+            for _, item in chosen
+            for j, c in enumerate(item["clouds"])
+        ]
+        or [np.zeros(0, dtype=np.int32)]
+    )
+    write_split(
+        path,
+        configs=grid[indices] if len(indices) else np.zeros((0, grid.shape[1])),
+        offsets=np.concatenate([[0], np.cumsum(per_config)]).astype(np.int64),
+        points=np.concatenate(points) if points else np.zeros((0, 3), np.float32),
+        trial=trial,
+        backbones=(
+            np.stack([item["backbones"] for _, item in chosen])
+            if chosen
+            else np.zeros((0, m, 1, 3), np.float32)
+        ),
+        meta={
+            **dict(meta),
+            "source": "simulated",
+            "split": split,
+            "seed": protocol.seed,
+            "grid_indices": indices.tolist(),
+            "counts": {"n_trials": m},
+            "generation": {"cache_key": key, "counts": dict(counts)},
+        },
+    )
+    return load_split(path)
+
+
+def _existing(out_dir: Path, key: str) -> tuple[DataSplit, DataSplit] | None:
+    """Both splits, if they exist, are valid and were generated with ``key``."""
+    try:
+        train, test = (load_split(out_dir / s) for s in ("train", "test"))
+    except DataFormatError:
+        return None
+    for split in (train, test):
+        if split.meta.get("generation", {}).get("cache_key") != key:
+            return None
+    return train, test
