@@ -1,0 +1,266 @@
+"""Nominal trajectories in tendon-displacement space with OMPL's PRM.
+
+Validity is pluggable: anything with ``states_valid(d [B, T]) -> bool [B]`` and
+``motion_valid(a [T], b [T]) -> bool``. :class:`MixtureValidity` is the planning rule
+of DESIGN.md section 7: a configuration is valid when every component mean of its
+predicted mixture is in free space with a clearance, and a motion is valid when the
+configurations along it (at a resolution in displacement space) are valid and no
+component mean crosses a surface between consecutive ones.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from tdcr_mdn.planning.bound import mixture_arrays
+from tdcr_mdn.planning.environment import Environment
+
+log = logging.getLogger(__name__)
+
+PLANNERS = ("PRM", "PRMstar")
+
+
+class ConfigurationValidity(Protocol):
+    """What the planner needs to know about configurations and motions."""
+
+    def states_valid(self, configurations: np.ndarray) -> np.ndarray: ...
+
+    def motion_valid(self, start: np.ndarray, end: np.ndarray) -> bool: ...
+
+
+def interpolate_motion(start: np.ndarray, end: np.ndarray, resolution: float) -> np.ndarray:
+    """Configurations from ``start`` to ``end`` (both included), at most ``resolution`` apart.
+
+    ``[T]``, ``[T]`` m -> ``[S, T]`` m with ``S = ceil(|end - start| / resolution) + 1``.
+    """
+    if not resolution > 0:
+        raise ValueError(f"resolution={resolution}: must be > 0 (metres of displacement)")
+    start = np.asarray(start, dtype=np.float64)
+    end = np.asarray(end, dtype=np.float64)
+    n = int(np.ceil(np.linalg.norm(end - start) / resolution)) + 1
+    t = np.linspace(0.0, 1.0, max(n, 2))[:, None]
+    return start + t * (end - start)
+
+
+@dataclass
+class StateValidity:
+    """Validity from a vectorised state test; motions are checked at ``resolution`` (m)."""
+
+    states_fn: Callable[[np.ndarray], Any]
+    resolution: float = 0.001
+
+    def states_valid(self, configurations: np.ndarray) -> np.ndarray:
+        d = np.atleast_2d(np.asarray(configurations, dtype=np.float64))
+        return np.asarray(self.states_fn(d), dtype=bool).reshape(len(d))
+
+    def motion_valid(self, start: np.ndarray, end: np.ndarray) -> bool:
+        return bool(self.states_valid(interpolate_motion(start, end, self.resolution)).all())
+
+
+@dataclass
+class MixtureValidity:
+    """The planning rule on a predicted mixture (DESIGN.md section 7).
+
+    Attributes:
+        predict: ``d [B, T] m -> GaussianMixture`` in the environment's frame, e.g.
+            ``MixtureDensityNetwork.predict``.
+        env: the environment.
+        clearance: distance every component mean keeps from the surface, m (default:
+            the reference robot's disk radius).
+        resolution: spacing of the configurations checked along a motion, m.
+    """
+
+    predict: Callable[[np.ndarray], Any]
+    env: Environment
+    clearance: float = 0.010
+    resolution: float = 0.001
+
+    def component_means(self, configurations: np.ndarray) -> np.ndarray:
+        """``[B, T]`` m -> component means ``[B, K, 3]`` m."""
+        d = np.atleast_2d(np.asarray(configurations, dtype=np.float64))
+        _, means, _ = mixture_arrays(self.predict(d))
+        return means
+
+    def states_valid(self, configurations: np.ndarray) -> np.ndarray:
+        means = self.component_means(configurations)
+        b, k, _ = means.shape
+        return self.env.is_free(means.reshape(-1, 3), self.clearance).reshape(b, k).all(axis=1)
+
+    def motion_valid(self, start: np.ndarray, end: np.ndarray) -> bool:
+        means = self.component_means(interpolate_motion(start, end, self.resolution))
+        if not self.env.is_free(means.reshape(-1, 3), self.clearance).all():
+            return False
+        crossed = self.env.segments_cross(
+            means[:-1].reshape(-1, 3), means[1:].reshape(-1, 3)
+        )  # component k's mean moves continuously between consecutive configurations
+        return not bool(crossed.any())
+
+
+@dataclass
+class PlannedPath:
+    """A PRM result.
+
+    Attributes:
+        waypoints: ``[N, T]`` m configurations from start to goal (empty when unsolved).
+        solved: an exact solution was found.
+        status: OMPL's planner status.
+        planning_time: seconds spent in OMPL's solve.
+        roadmap_vertices, roadmap_edges: size of the roadmap.
+        simplified: the path was shortened by OMPL's path simplifier.
+    """
+
+    waypoints: np.ndarray
+    solved: bool
+    status: str
+    planning_time: float
+    roadmap_vertices: int
+    roadmap_edges: int
+    simplified: bool
+
+
+def _check_configuration(name: str, value: Any, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    d = np.asarray(value, dtype=np.float64)
+    if d.shape != lower.shape or not np.isfinite(d).all():
+        raise ValueError(
+            f"{name}={np.asarray(value).tolist()}: expected {lower.size} finite numbers"
+        )
+    if (d < lower).any() or (d > upper).any():
+        raise ValueError(
+            f"{name}={d.tolist()} is outside the displacement limits "
+            f"[{lower.tolist()}, {upper.tolist()}] m"
+        )
+    return d
+
+
+class _PythonMotionValidator(ob.MotionValidator):
+    """OMPL motion validator that hands whole motions to :class:`ConfigurationValidity`."""
+
+    def __init__(self, si: ob.SpaceInformation, validity: ConfigurationValidity, dim: int):
+        super().__init__(si)
+        self._validity = validity
+        self._dim = dim
+
+    def checkMotion(self, s1: ob.State, s2: ob.State, *args: Any) -> bool:
+        a = np.array([s1[i] for i in range(self._dim)])
+        b = np.array([s2[i] for i in range(self._dim)])
+        return bool(self._validity.motion_valid(a, b))
+
+
+def plan_prm(
+    start: Any,
+    goal: Any,
+    *,
+    lower: Any,
+    upper: Any,
+    validity: ConfigurationValidity,
+    planner: str = "PRM",
+    time_limit: float = 5.0,
+    seed: int = 1,
+    simplify: bool = False,
+    n_waypoints: int | None = None,
+) -> PlannedPath:
+    """Plan from ``start`` to ``goal`` in the box ``[lower, upper]`` with OMPL's PRM.
+
+    Args:
+        start, goal: ``[T]`` tendon displacements, m.
+        lower, upper: ``[T]`` displacement limits, m.
+        validity: state and motion validity (e.g. :class:`MixtureValidity`).
+        planner: ``"PRM"`` or ``"PRMstar"``.
+        time_limit: seconds for OMPL's solve; the PRM stops at its first solution.
+        seed: OMPL's random seed (> 0; OMPL's RNG is process-global).
+        simplify: shorten the path with OMPL's simplifier (logged).
+        n_waypoints: interpolate the path to at least this many waypoints.
+
+    Returns:
+        :class:`PlannedPath`.
+
+    Raises:
+        ValueError: bad limits, start or goal outside them or not valid, unknown planner.
+    """
+    lower = np.asarray(lower, dtype=np.float64).reshape(-1)
+    upper = np.asarray(upper, dtype=np.float64).reshape(-1)
+    if lower.shape != upper.shape or not (lower < upper).all():
+        raise ValueError(
+            f"displacement limits lower={lower.tolist()} upper={upper.tolist()}: need lower < upper"
+        )
+    start = _check_configuration("start", start, lower, upper)
+    goal = _check_configuration("goal", goal, lower, upper)
+    if planner not in PLANNERS:
+        raise ValueError(f"planner={planner!r}: allowed are {PLANNERS}")
+    if not time_limit > 0:
+        raise ValueError(f"time_limit={time_limit}: must be > 0 seconds")
+    ends_valid = validity.states_valid(np.stack([start, goal]))
+    for name, ok in zip(("start", "goal"), ends_valid, strict=True):
+        if not ok:
+            raise ValueError(f"task {name} configuration is not valid (not in free space)")
+    if int(seed) <= 0:
+        raise ValueError(f"seed={seed}: OMPL needs a positive seed")
+
+    dim = lower.size
+    level = ou.getLogLevel()
+    ou.setLogLevel(
+        ou.LogLevel.LOG_NONE
+    )  # reseeding a started RNG logs an error; we reseed on purpose
+    ou.RNG.setSeed(int(seed))
+    ou.setLogLevel(level)
+    space = ob.RealVectorStateSpace(dim)
+    bounds = ob.RealVectorBounds(dim)
+    for i in range(dim):
+        bounds.setLow(i, float(lower[i]))
+        bounds.setHigh(i, float(upper[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+
+    def state_valid(state: ob.State) -> bool:
+        d = np.array([state[i] for i in range(dim)])
+        return bool(validity.states_valid(d[None])[0])
+
+    si.setStateValidityChecker(state_valid)
+    motion_validator = _PythonMotionValidator(si, validity, dim)
+    si.setMotionValidator(motion_validator)
+    si.setup()
+    setup = og.SimpleSetup(si)
+    s, g = space.allocState(), space.allocState()
+    for i in range(dim):
+        s[i], g[i] = float(start[i]), float(goal[i])
+    setup.setStartAndGoalStates(s, g)
+    setup.setPlanner(og.PRM(si, planner == "PRMstar"))
+    t0 = time.perf_counter()
+    status = setup.solve(float(time_limit))
+    planning_time = time.perf_counter() - t0
+    data = ob.PlannerData(si)
+    setup.getPlannerData(data)
+    solved = bool(setup.haveExactSolutionPath())
+    simplified = False
+    waypoints = np.zeros((0, dim))
+    if solved:
+        if simplify:
+            before = setup.getSolutionPath().length()
+            setup.simplifySolution()
+            after = setup.getSolutionPath().length()
+            simplified = True
+            log.info("PRM path simplified: length %.4g -> %.4g m", before, after)
+        path = setup.getSolutionPath()
+        if n_waypoints is not None and path.getStateCount() < n_waypoints:
+            path.interpolate(int(n_waypoints))
+        waypoints = np.array(
+            [[path.getState(j)[i] for i in range(dim)] for j in range(path.getStateCount())]
+        )
+    return PlannedPath(
+        waypoints=waypoints,
+        solved=solved,
+        status=status.asString(),
+        planning_time=planning_time,
+        roadmap_vertices=int(data.numVertices()),
+        roadmap_edges=int(data.numEdges()),
+        simplified=simplified,
+    )
