@@ -1,0 +1,47 @@
+# Reference robot: single-segment tendon-driven continuum robot with four tendons
+# (the seed paper's / Utah lab's design, see DESIGN.md section 3). SI units unless a key
+# says otherwise. Schema and validation: tdcr_mdn.robot.config.RobotConfig.
+name: tdcr_4tendon
+
+length: 0.2              # m, backbone length (DESIGN.md: 0.2 m)
+backbone_radius: 0.003   # m, solid circular backbone, radius 3 mm (DESIGN.md)
+youngs_modulus: 91.0e6   # Pa, fitted effective modulus of the reference robot (DESIGN.md:
+                         # "about 91 MPa (fitted; keep it a parameter)")
+poisson_ratio: 0.3       # DESIGN.md; G = E / (2 (1 + nu)) = 35 MPa
+density: 1100.0          # kg/m^3, ASSUMPTION: polymer / elastomer backbone (the soft fitted
+                         # modulus points to one): rho A = 31 g/m, 6.2 g over the length,
+                         # about as heavy as the nine disks together (6.3 g)
+
+disks:                   # separator disks, rigidly fixed to the backbone
+  count: 9               # DESIGN.md: nine disks, evenly spaced s_k = k L / 9 (last at the tip)
+  radius: 0.010          # m, DESIGN.md: about 10 mm
+  thickness: 0.002       # m, ASSUMPTION: 2 mm thick printed disks
+  mass: 7.0e-4           # kg, ASSUMPTION: PLA (1240 kg/m^3) annulus 10 mm / 3 mm radius,
+                         # 2 mm thick = 0.71 g; applied as a point load at the disk centre
+
+# Tendon i runs at offset (cos theta, sin theta, 0) in the backbone frame with
+# theta(s) = angle + 2 pi turns s / L. DESIGN.md: offset 8 mm, three straight tendons
+# 120 degrees apart and one helical tendon of about 1.5 turns over the length.
+tendons:
+  - {offset: 0.008, angle_deg: 0.0, turns: 0.0}
+  - {offset: 0.008, angle_deg: 120.0, turns: 0.0}
+  - {offset: 0.008, angle_deg: 240.0, turns: 0.0}
+  # ASSUMPTION: the helix starts at 90 deg, so at every disk (60 deg per disk interval) it
+  # sits between the straight tendons' holes; counter-clockwise about +z going distally.
+  - {offset: 0.008, angle_deg: 90.0, turns: 1.5}
+
+displacement_limits: [-0.010, 0.040]  # m per tendon, positive = pulled (DESIGN.md)
+tension_limit: 100.0     # N, ASSUMPTION: working load of a braided polymer tendon / actuator;
+                         # configurations needing more are solved but flagged (within_limits)
+
+base:                    # base frame in the world: backbone leaves the base along its +z
+  position: [0.0, 0.0, 0.0]        # m
+  rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # ASSUMPTION: pointing up
+gravity: [0.0, 0.0, -9.81]         # m/s^2, world frame
+
+n_nodes: 37              # arc-length nodes (36 segments, 4 per disk interval): the 4th-order
+                         # scheme is then accurate to about a micrometre at the tip
+solver:
+  tolerance: 1.0e-9      # dimensionless residual below which a configuration is converged
+  max_iterations: 200    # Newton iterations / relaxation sweeps
+  chunk_size: 0          # configurations per solver chunk (0 = automatic)
