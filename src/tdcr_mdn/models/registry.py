@@ -31,8 +31,10 @@ class MDNPyfunc(PythonModel):
 
         self.network = MixtureDensityNetwork.load(context.artifacts[NETWORK_ARTIFACT])
 
-    # no type hints here: MLflow would try to derive a signature from them
-    def predict(self, context, model_input, params=None):
+    # np.ndarray: a hint MLflow accepts without deriving a schema (the signature is explicit)
+    def predict(
+        self, context: Any, model_input: np.ndarray, params: dict[str, Any] | None = None
+    ) -> dict[str, np.ndarray]:
         """``[B, T]`` displacements (m) -> ``{weights, means, precision_factors}`` arrays."""
         d = np.asarray(model_input, dtype=np.float32)
         out = self.network.predict(torch.from_numpy(d)).to_numpy()
@@ -78,10 +80,8 @@ def log_network(
             "pip_requirements": [f"torch=={torch.__version__.split('+')[0]}", "numpy"],
             "registered_model_name": registered_model_name,
         }
-        if run_id is None:
-            return mlflow.pyfunc.log_model(**kwargs)
         active = mlflow.active_run()
-        if active is not None and active.info.run_id == run_id:
+        if run_id is None or (active is not None and active.info.run_id == run_id):
             return mlflow.pyfunc.log_model(**kwargs)
         with mlflow.start_run(run_id=run_id, nested=active is not None):
             return mlflow.pyfunc.log_model(**kwargs)

@@ -442,7 +442,7 @@ def _log_parent(
             client.set_model_version_tag(
                 cfg.registry.name, version, "val_nll", f"{selected['val_nll']:.6f}"
             )
-            registered = {"name": cfg.registry.name, "version": mv.version}
+            registered = {"name": cfg.registry.name, "version": str(mv.version)}
     client.set_terminated(run_id, "FINISHED")
     if mlflow.active_run() is not None and mlflow.active_run().info.run_id == run_id:
         mlflow.end_run()

@@ -1,0 +1,19 @@
+# MDN: fully connected trunk, heads for means (K x 3), precision factors (K x 6), logits (K).
+_target_: tdcr_mdn.models.module.MDNModule
+n_components: 5
+width: 128
+depth: 3
+activation: silu
+# a component whose mean weight over a split is below this counts as collapsed
+dead_weight: 0.01
+optimizer:
+  _target_: torch.optim.AdamW
+  _partial_: true
+  lr: 0.003
+  weight_decay: 0.0
+scheduler:
+  _target_: torch.optim.lr_scheduler.ReduceLROnPlateau
+  _partial_: true
+  mode: min
+  factor: 0.5
+  patience: 4

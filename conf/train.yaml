@@ -1,0 +1,41 @@
+# tdcr-train: fit the MDN on <paths.data_dir>/<data.name>/ (train split; test held out).
+# `tdcr-train -m sweep=n_components` runs K = 1..10: one MLflow parent run, one child per K.
+defaults:
+  - _self_
+  - paths: default
+  - tracking: default
+  - hydra: default
+  - data: default
+  - datamodule: clouds
+  - model: mdn
+  - callbacks: default
+  - trainer: cpu
+  - logger: mlflow
+  - sweep: null
+  - experiment: null
+
+# models go to ${paths.models_dir}/${sweep_name}/<job>/ (job = kXX, e.g. k03)
+sweep_name: single
+seed: 0
+# torch intra-op threads per job (null: torch's default); use 1 with the joblib launcher
+threads: null
+# retrain even when a finished job with the same parameters exists
+force: false
+# test configurations shown in the samples-vs-captured figure of each job
+n_figure_configs: 4
+
+selection:
+  # val NLLs within this many nats per point of the best count as a tie (fewer K wins)
+  tie_tolerance: 0.01
+registry:
+  enabled: true
+  name: tdcr-mdn
+outputs:
+  sweep_json: ${paths.reports_dir}/sweep.json
+  nll_plot: ${paths.reports_dir}/plots/nll_vs_k.csv
+  figures_dir: ${paths.reports_dir}/figures
+
+hydra:
+  callbacks:
+    sweep:
+      _target_: tdcr_mdn.models.sweep.SweepCallback
