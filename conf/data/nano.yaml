@@ -1,6 +1,6 @@
 # Tiny data set for tests and smoke runs: seconds on one core.
 name: nano
-grid_points: 3          # per tendon over the displacement box -> 81 candidate targets
+grid_points: 3          # per tendon over the displacement box -> 81 candidates
 n_configs: 8            # targets kept (train + test)
 n_test: 2
 n_starts: 4             # random start configurations (trials) per target
