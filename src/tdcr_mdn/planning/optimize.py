@@ -195,7 +195,9 @@ def optimize_trajectory(
         cands = path[t] + rng.uniform(-radius, radius, (int(n_candidates), lower.size))
         cands = np.clip(cands, lower, upper)
         cands = cands[validity.states_valid(cands)]
-        if method == "bo" and len(cands):
+        # A flat data set (e.g. every bound at the floor) gives the GP nothing to rank
+        # by; the iteration then falls back to a random order, like the baseline.
+        if method == "bo" and len(cands) and np.ptp(train_y) > 1e-9:
             pi = surrogate.probability_of_improvement(
                 np.asarray(train_x),
                 np.asarray(train_y),

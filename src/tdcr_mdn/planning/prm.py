@@ -207,11 +207,11 @@ def plan_prm(
 
     dim = lower.size
     level = ou.getLogLevel()
-    ou.setLogLevel(
-        ou.LogLevel.LOG_NONE
-    )  # reseeding a started RNG logs an error; we reseed on purpose
+    # Reseeding OMPL's (process-global, already started) RNG logs an error; reseeding
+    # before every plan is intended. No per-solve info lines either; restored below.
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
     ou.RNG.setSeed(int(seed))
-    ou.setLogLevel(level)
+    ou.setLogLevel(ou.LogLevel.LOG_WARN)
     space = ob.RealVectorStateSpace(dim)
     bounds = ob.RealVectorBounds(dim)
     for i in range(dim):
@@ -237,6 +237,7 @@ def plan_prm(
     t0 = time.perf_counter()
     status = setup.solve(float(time_limit))
     planning_time = time.perf_counter() - t0
+    ou.setLogLevel(level)
     data = ob.PlannerData(si)
     setup.getPlannerData(data)
     solved = bool(setup.haveExactSolutionPath())
