@@ -1,6 +1,7 @@
 """Environments: the procedural cavity, user meshes, validation and repair, real meshes."""
 
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -139,3 +140,30 @@ def test_real_meshes_load_and_home_shape_is_free(
     assert env.path_is_free(HOME, clearance=0.011)
     ahead = env.segments_cross(np.zeros((1, 3)), np.array([[0.0, 0.0, 0.22]]))
     assert not ahead[0]
+
+
+@pytest.mark.parametrize(
+    ("config", "file_name"),
+    [
+        ("cavity", None),
+        ("collapse", "collapse-segmentation-reoriented-with-hole-3k.stl"),
+        ("effusion", "effusion-region-6k-with-hole.stl"),
+    ],
+)
+def test_robot_home_shape_and_body_are_free(
+    config, file_name, env_from_config, require_shared_mesh
+):
+    """The simulated robot at zero displacements lies in free space, body included."""
+    from omegaconf import OmegaConf
+
+    from tdcr_mdn.robot import TendonRobot
+
+    if file_name is not None:
+        require_shared_mesh(file_name)
+    env = env_from_config(config)
+    robot_cfg = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf/robot/tdcr_4tendon.yaml")
+    robot = TendonRobot.from_config(robot_cfg)
+    sol = robot.solve_displacements(np.zeros((1, robot.n_tendons)))
+    backbone = sol.positions[0].numpy()
+    # Every body point (tube and disks) is within the disk radius of the backbone.
+    assert env.path_is_free(backbone, clearance=robot.disk_radius)
