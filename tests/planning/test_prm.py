@@ -108,3 +108,18 @@ def test_mixture_validity_checks_clearance_and_crossing():
         validity.motion_valid(a, b)
         for a, b in zip(result.waypoints[:-1], result.waypoints[1:], strict=True)
     )
+
+
+def test_errors_inside_validity_checks_surface_after_planning():
+    calls = {"n": 0}
+
+    def states(d):
+        calls["n"] += 1
+        if calls["n"] > 3:  # start and goal pass, then the model breaks
+            raise RuntimeError("model exploded")
+        return np.ones(len(d), dtype=bool)
+
+    with pytest.raises(RuntimeError, match="model exploded"):
+        plan_prm(
+            START, GOAL, lower=LOWER, upper=UPPER, validity=StateValidity(states), time_limit=2.0
+        )

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -141,6 +142,34 @@ def _check_configuration(name: str, value: Any, lower: np.ndarray, upper: np.nda
     return d
 
 
+class _GuardedValidity:
+    """Validity whose exceptions are kept instead of crossing OMPL's C++ (planner thread).
+
+    After the first exception every check answers "invalid" so the planner winds down;
+    :func:`plan_prm` re-raises the exception once OMPL returns.
+    """
+
+    def __init__(self, validity: ConfigurationValidity) -> None:
+        self.validity = validity
+        self.error: BaseException | None = None
+
+    def states_valid(self, configurations: np.ndarray) -> np.ndarray:
+        if self.error is None:
+            try:
+                return np.asarray(self.validity.states_valid(configurations), dtype=bool)
+            except Exception as err:  # re-raised by plan_prm
+                self.error = err
+        return np.zeros(len(configurations), dtype=bool)
+
+    def motion_valid(self, start: np.ndarray, end: np.ndarray) -> bool:
+        if self.error is None:
+            try:
+                return bool(self.validity.motion_valid(start, end))
+            except Exception as err:  # re-raised by plan_prm
+                self.error = err
+        return False
+
+
 class _PythonMotionValidator(ob.MotionValidator):
     """OMPL motion validator that hands whole motions to :class:`ConfigurationValidity`."""
 
@@ -205,12 +234,40 @@ def plan_prm(
     if int(seed) <= 0:
         raise ValueError(f"seed={seed}: OMPL needs a positive seed")
 
+    guarded = _GuardedValidity(validity)
+    result = _solve_with_ompl(
+        start, goal, lower, upper, guarded, planner, time_limit, int(seed), simplify, n_waypoints
+    )
+    if guarded.error is not None:
+        # Raised here with the callback's traceback as text, so no frame holding OMPL
+        # objects stays alive through the exception.
+        err = guarded.error
+        err.add_note(
+            "raised in a validity check during planning:\n"
+            + "".join(traceback.format_tb(err.__traceback__))
+        )
+        raise err.with_traceback(None)
+    return result
+
+
+def _solve_with_ompl(
+    start: np.ndarray,
+    goal: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    guarded: _GuardedValidity,
+    planner: str,
+    time_limit: float,
+    seed: int,
+    simplify: bool,
+    n_waypoints: int | None,
+) -> PlannedPath:
     dim = lower.size
     level = ou.getLogLevel()
     # Reseeding OMPL's (process-global, already started) RNG logs an error; reseeding
     # before every plan is intended. No per-solve info lines either; restored below.
     ou.setLogLevel(ou.LogLevel.LOG_NONE)
-    ou.RNG.setSeed(int(seed))
+    ou.RNG.setSeed(seed)
     ou.setLogLevel(ou.LogLevel.LOG_WARN)
     space = ob.RealVectorStateSpace(dim)
     bounds = ob.RealVectorBounds(dim)
@@ -222,10 +279,10 @@ def plan_prm(
 
     def state_valid(state: ob.State) -> bool:
         d = np.array([state[i] for i in range(dim)])
-        return bool(validity.states_valid(d[None])[0])
+        return bool(guarded.states_valid(d[None])[0])
 
     si.setStateValidityChecker(state_valid)
-    motion_validator = _PythonMotionValidator(si, validity, dim)
+    motion_validator = _PythonMotionValidator(si, guarded, dim)
     si.setMotionValidator(motion_validator)
     si.setup()
     setup = og.SimpleSetup(si)
@@ -235,12 +292,14 @@ def plan_prm(
     setup.setStartAndGoalStates(s, g)
     setup.setPlanner(og.PRM(si, planner == "PRMstar"))
     t0 = time.perf_counter()
-    status = setup.solve(float(time_limit))
+    try:
+        status = setup.solve(float(time_limit))
+    finally:
+        ou.setLogLevel(level)
     planning_time = time.perf_counter() - t0
-    ou.setLogLevel(level)
     data = ob.PlannerData(si)
     setup.getPlannerData(data)
-    solved = bool(setup.haveExactSolutionPath())
+    solved = bool(setup.haveExactSolutionPath()) and guarded.error is None
     simplified = False
     waypoints = np.zeros((0, dim))
     if solved:
