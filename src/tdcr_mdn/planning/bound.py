@@ -20,6 +20,10 @@ point is outside ``P`` (a point inside would see the whole segment inside ``P``)
 
 and the mixture bound is ``clip(sum_i w_i sum_j (1 - Phi(b_ij)), 0, 1)``. A component
 whose mean lies on the surface, or outside a closed cavity, contributes ``w_i * 1``.
+Triangles in the plane of a half-space (within 1e-12 relative, e.g. the rest of a flat
+wall) are dropped with it, and the offset ``b`` is lowered to their lowest vertex, so
+every dropped triangle is outside its half-space exactly and the bound stays an upper
+bound despite rounding.
 
 Prefilter (never changes the result beyond ``tolerance``): the closest points are
 taken in increasing order of distance, so every triangle at whitened distance above
