@@ -270,7 +270,12 @@ def run(
     return {**result, "skipped": False, "figure": str(figure) if figure else None}
 
 
-@hydra.main(config_path="../../conf", config_name="train", version_base="1.3")
+# absolute: Hydra resolves a relative config_path against the package when the console
+# script imports this module, and the configs live beside src/, not inside the package
+CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+
+
+@hydra.main(config_path=CONF_DIR, config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode

@@ -1,0 +1,73 @@
+"""Fused forward passes equal the torch network; the benchmark produces its records."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from tdcr_mdn.models import MixtureDensityNetwork
+from tdcr_mdn.models.benchmark import run_benchmark
+from tdcr_mdn.models.fast import FusedMDN, FusedTorchMDN, max_relative_error
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+@pytest.mark.parametrize("activation", ["tanh", "silu", "relu", "gelu", "elu", "leaky_relu"])
+def test_fused_paths_match_predict(activation: str) -> None:
+    torch.manual_seed(1)
+    net = MixtureDensityNetwork(
+        4,
+        3,
+        width=24,
+        depth=3,
+        activation=activation,
+        input_mean=[0.01] * 4,
+        input_scale=[0.012] * 4,
+        output_mean=[0.01, -0.02, 0.1],
+        output_scale=[0.004, 0.006, 0.05],
+    )
+    d = np.random.default_rng(0).uniform(-0.01, 0.04, size=(70, 4)).astype(np.float32)
+    assert max_relative_error(net, FusedMDN(net), d) < 1e-5
+    assert max_relative_error(net, FusedTorchMDN(net, chunk=32), d) < 1e-5  # several chunks
+    fused = FusedMDN(net)
+    weights, means, factors = fused(d[:1])
+    ref = net.predict(torch.from_numpy(d[:1]))
+    np.testing.assert_allclose(weights, ref.weights.numpy(), rtol=1e-5)
+    np.testing.assert_allclose(means, ref.means.numpy(), rtol=1e-5, atol=1e-7)
+    assert np.all(np.tril(factors, -1) == 0)
+    gmm = fused.mixture(d[:5])
+    x = torch.from_numpy(d[:5, None, :3]).repeat(1, 4, 1)
+    torch.testing.assert_close(
+        gmm.log_prob(x), net.predict(torch.from_numpy(d[:5])).log_prob(x), rtol=1e-4, atol=1e-3
+    )
+
+
+def test_benchmark_records(tmp_path: Path) -> None:
+    overrides = [
+        "bench=mdn",
+        f"paths.root_dir={tmp_path}",
+        "bench.batches=[1,16]",
+        "bench.cosserat_batches=[1]",
+        "bench.cosserat_repeats=1",
+        "bench.min_seconds=0.005",
+        "bench.repeats=1",
+        "bench.gemm_size=128",
+        "bench.architecture.width=16",
+    ]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("bench", overrides=overrides)
+    records = run_benchmark(cfg)
+    cases = [r["case"] for r in records]
+    assert cases.count("mdn") == 2 * 4 and "cosserat" in cases and "matmul_peak" in cases
+    model = records[0]
+    assert model["source"].startswith("random-init")
+    assert model["numpy_fused_max_rel_error"] < 1e-5
+    speed = records[-1]
+    assert speed["case"] == "speedup" and speed["cosserat_us"] > 0
+    for r in records:
+        if r["case"] == "mdn":
+            assert r["us_per_config"] > 0 and 0 < r["pct_of_peak"]
