@@ -12,12 +12,7 @@ import torch
 
 from tdcr_mdn.robot.config import Disks, RobotConfig, SolverSettings
 from tdcr_mdn.robot.routing import Tendon
-from tdcr_mdn.robot.statics import (
-    CosseratRod,
-    StrainState,
-    solve_displacement_chunk,
-    solve_tension_chunk,
-)
+from tdcr_mdn.robot.statics import CosseratRod, StrainState, solve_chunk
 
 _DTYPE = torch.float64
 # Gauss points per chunk when SolverSettings.chunk_size is 0: small enough for the
@@ -326,7 +321,7 @@ class TendonRobot:
         for sl in self._chunks(B):
             xi0 = None if init is None else init.strains[sl].to(_DTYPE)
             ff = None if f is None else f[sl]
-            parts.append(solve_tension_chunk(self.rod, tau[sl], ff, xi0, tol, iters))
+            parts.append(solve_chunk(self.rod, "tension", tau[sl], ff, xi0, None, tol, iters))
         return self._assemble(parts)
 
     def solve_displacements(
@@ -363,7 +358,7 @@ class TendonRobot:
             if init is not None:
                 xi0, tau0 = init.strains[sl].to(_DTYPE), init.tensions[sl].to(_DTYPE)
             ff = None if f is None else f[sl]
-            parts.append(solve_displacement_chunk(self.rod, free[sl], ff, xi0, tau0, tol, iters))
+            parts.append(solve_chunk(self.rod, "displacement", free[sl], ff, xi0, tau0, tol, iters))
         return self._assemble(parts)
 
     def _assemble(self, parts: list[tuple[StrainState, torch.Tensor, torch.Tensor]]) -> RodSolution:

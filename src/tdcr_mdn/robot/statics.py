@@ -391,122 +391,165 @@ def _strain_field(X: torch.Tensor) -> torch.Tensor:
     return X.permute(1, 2, 0)
 
 
-def solve_tension_chunk(
-    rod: CosseratRod,
-    tau: torch.Tensor,
-    tip_force: torch.Tensor | None,
-    xi0: torch.Tensor | None,
-    tol: float,
-    max_iter: int,
-) -> tuple[StrainState, torch.Tensor, torch.Tensor]:
-    """Strains for given tensions ``tau [C, T]``; returns the state and node poses ``R, p``.
+class _Anderson:
+    """Batched Anderson acceleration (type II) of a fixed-point map ``x -> g(x)``.
 
-    Without load: Newton on the independent local systems. With gravity or a tip force:
-    relaxation sweeps (kinematics -> loads -> one Newton step of the local systems).
+    Each configuration keeps its last ``memory`` differences; the next iterate is
+    ``g_k - dG gamma`` with ``gamma = argmin |f_k - dF gamma|`` (``f = g - x``), solved by
+    regularised normal equations. Vectors are ``[C, n]`` in comparable (scaled) units.
     """
-    C = tau.shape[0]
-    loaded = rod.has_gravity or tip_force is not None
-    if xi0 is None:
-        X = rod.xi_ref_col.expand(6, C, rod.n_gauss).clone()
-    else:
-        X = xi0.permute(2, 0, 1).contiguous()
-    tau3 = tau[:, None, :]
-    target = None
-    R = p = None
-    L = None
-    prev = math.inf
-    for _ in range(max_iter):
-        if loaded:
-            R, p, Rg, pg = rod.kinematics(_strain_field(X), with_gauss=True)
-            target = rod.load_targets(R, p, Rg, pg, tip_force)
-        F, w, inv = rod.local_residual(X, tau3, target)
-        res = rod.scaled_residual(F)
-        worst = float(res.max())
-        if worst < tol:
-            break
-        if L is None or worst > _REFRESH_ABOVE or worst > _REFRESH_RATIO * prev:
-            L = rod.factor_jacobian(tau3, w, inv)
-        prev = worst
-        X = X - _limit_step(rod, _cholesky_solve6(L, F))
-    else:
-        if loaded:
-            R, p, Rg, pg = rod.kinematics(_strain_field(X), with_gauss=True)
-            target = rod.load_targets(R, p, Rg, pg, tip_force)
-        F, w, inv = rod.local_residual(X, tau3, target)
-        res = rod.scaled_residual(F)
-    xi = _strain_field(X).contiguous()
-    if not loaded:
-        R, p, _, _ = rod.kinematics(xi)
-    return StrainState(xi, tau, res, rod.tendon_lengths(inv)), R, p
+
+    def __init__(self, memory: int = 5, regularisation: float = 1e-10) -> None:
+        self.memory = memory
+        self.reg = regularisation
+        self.dF: list[torch.Tensor] = []
+        self.dG: list[torch.Tensor] = []
+        self.f_prev: torch.Tensor | None = None
+        self.g_prev: torch.Tensor | None = None
+
+    def reset(self) -> None:
+        self.dF, self.dG, self.f_prev, self.g_prev = [], [], None, None
+
+    def __call__(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        f = g - x
+        fn = (f * f).sum(-1)
+        if self.f_prev is not None:
+            # a configuration whose fixed-point residual grew restarts its history
+            keep = (fn <= 4.0 * (self.f_prev * self.f_prev).sum(-1))[:, None].to(f.dtype)
+            self.dF = [d * keep for d in self.dF]
+            self.dG = [d * keep for d in self.dG]
+            self.dF.append((f - self.f_prev) * keep)
+            self.dG.append((g - self.g_prev) * keep)
+            if len(self.dF) > self.memory:
+                self.dF.pop(0)
+                self.dG.pop(0)
+        self.f_prev, self.g_prev = f, g
+        if not self.dF:
+            return g
+        dF = torch.stack(self.dF, 1)  # [C, m, n]
+        dG = torch.stack(self.dG, 1)
+        A = dF @ dF.transpose(1, 2)
+        scale = torch.maximum(torch.diagonal(A, dim1=1, dim2=2).amax(-1), fn).clamp_min(1e-200)
+        A = A + (self.reg * scale)[:, None, None] * torch.eye(A.shape[1], dtype=A.dtype)
+        gamma = torch.linalg.solve_ex(A, (dF @ f[..., None]))[0]  # [C, m, 1]
+        out = g - (dG.transpose(1, 2) @ gamma)[..., 0]
+        return torch.where(torch.isfinite(out).all(-1, keepdim=True), out, g)
 
 
-def solve_displacement_chunk(
+def solve_chunk(
     rod: CosseratRod,
-    free_lengths: torch.Tensor,
+    mode: str,
+    data: torch.Tensor,
     tip_force: torch.Tensor | None,
     xi0: torch.Tensor | None,
     tau0: torch.Tensor | None,
     tol: float,
     max_iter: int,
 ) -> tuple[StrainState, torch.Tensor, torch.Tensor]:
-    """Strains and tensions with tendon ``i`` no longer than ``free_lengths [C, T]`` (m).
+    """Solve a chunk of ``C`` configurations; returns the state and node poses ``R, p``.
 
-    Complementarity per tendon: ``tau_i >= 0``, gap ``g_i = free_i - length_i >= 0``,
-    ``tau_i g_i = 0``, written as ``min(tau_i, c_i g_i) = 0`` and solved by a semismooth
-    Newton (primal-dual active set) method jointly with the local systems: per Gauss point
-    ``J [dxi_F, dxi_C] = [F, w]``; the tendon-length rows reduce to a ``T x T`` system.
+    ``mode`` 'tension': ``data`` are the tensions ``[C, T]`` N. 'displacement': ``data``
+    are the free tendon lengths ``[C, T]`` m and each tendon satisfies the complementarity
+    ``tau_i >= 0``, gap ``g_i = free_i - length_i >= 0``, ``tau_i g_i = 0``, written as
+    ``min(tau_i, c_i g_i) = 0`` and solved by a semismooth Newton (primal-dual active set)
+    step jointly with the local systems: per Gauss point ``J [dxi_F, dxi_C] = [F, w]``, and
+    the tendon-length rows reduce to a ``T x T`` system.
+
+    Without load this Newton iteration is the whole solve. With gravity or a tip force it
+    is the inner loop of a relaxation: each outer sweep computes the shape and the loads,
+    solves the local systems with those loads frozen (warm-started Newton, to a tolerance
+    tied to the sweep's residual), and the sweeps are Anderson-accelerated.
+    ``max_iter`` bounds the Newton steps and the sweeps.
     """
-    C, T = free_lengths.shape
+    displacement = mode == "displacement"
+    C, T = data.shape
     loaded = rod.has_gravity or tip_force is not None
     if xi0 is None:
         X = rod.xi_ref_col.expand(6, C, rod.n_gauss).clone()
     else:
         X = xi0.permute(2, 0, 1).contiguous()
-    tau = torch.zeros(C, T, dtype=_DTYPE) if tau0 is None else tau0.clone()
-    target = None
-    R = p = None
+    if displacement:
+        free = data
+        tau = torch.zeros(C, T, dtype=_DTYPE) if tau0 is None else tau0.clone()
+    else:
+        tau = data
     eye = torch.eye(T, dtype=_DTYPE)
     wq = rod.quad_weights
     c_ref = rod.tendon_stiffness_scale
-    L = None
-    prev = math.inf
+    factor: list[list[torch.Tensor]] | None = None
 
-    def residual(X: torch.Tensor, tau: torch.Tensor, target: torch.Tensor | None):
+    def local(X: torch.Tensor, tau: torch.Tensor, target: torch.Tensor | None):
         F, w, inv = rod.local_residual(X, tau[:, None, :], target)
+        res = rod.scaled_residual(F)
         ell = rod.tendon_lengths(inv)
-        gap = free_lengths - ell
-        comp = torch.minimum(tau / c_ref, gap).abs().amax(-1) / rod.length
-        return F, w, inv, ell, gap, torch.maximum(rod.scaled_residual(F), comp)
+        gap = None
+        if displacement:
+            gap = free - ell
+            comp = torch.minimum(tau / c_ref, gap).abs().amax(-1) / rod.length
+            res = torch.maximum(res, comp)
+        return F, w, inv, ell, gap, res
 
-    for _ in range(max_iter):
-        if loaded:
-            R, p, Rg, pg = rod.kinematics(_strain_field(X), with_gauss=True)
-            target = rod.load_targets(R, p, Rg, pg, tip_force)
-        F, w, inv, ell, gap, res = residual(X, tau, target)
-        worst = float(res.max())
-        if worst < tol:
-            break
-        if L is None or worst > _REFRESH_ABOVE or worst > _REFRESH_RATIO * prev:
-            L = rod.factor_jacobian(tau[:, None, :], w, inv)
-        prev = worst
-        # [F, w_1 .. w_T] -> J^-1 [F, w]: [6, C, G, 1 + T]
-        X_all = _cholesky_solve6(L, torch.cat((F[..., None], w), -1))
-        XF, XC = X_all[..., 0], X_all[..., 1:]
-        b = ell - torch.einsum("g,acgt,acg->ct", wq, w, XF)
-        S = torch.einsum("g,acgt,acgj->ctj", wq, w, XC)  # [C, T, T]: -d length / d tau
-        c = 1.0 / torch.diagonal(S, dim1=-2, dim2=-1)
-        active = tau > c * gap
-        M = torch.where(active[..., None], S, eye)
-        rhs = torch.where(active, b - free_lengths, -tau)
-        dtau = torch.linalg.solve_ex(M, rhs[..., None])[0][..., 0]
-        tau = torch.where(active, tau + dtau, torch.zeros_like(tau))
-        X = X - XF - torch.einsum("acgt,ct->acg", XC, dtau)
-    else:
-        if loaded:
-            R, p, Rg, pg = rod.kinematics(_strain_field(X), with_gauss=True)
-            target = rod.load_targets(R, p, Rg, pg, tip_force)
-        F, w, inv, ell, gap, res = residual(X, tau, target)
-    xi = _strain_field(X).contiguous()
+    def newton(X, tau, target, inner_tol, max_steps, ev):
+        """Newton on the local systems (and tendon lengths) with the loads frozen."""
+        nonlocal factor
+        prev = math.inf
+        for _ in range(max_steps):
+            F, w, inv, ell, gap, res = ev
+            worst = float(res.max())
+            if worst < inner_tol:
+                break
+            if factor is None or worst > _REFRESH_ABOVE or worst > _REFRESH_RATIO * prev:
+                factor = rod.factor_jacobian(tau[:, None, :], w, inv)
+            prev = worst
+            if displacement:
+                Xa = _cholesky_solve6(factor, torch.cat((F[..., None], w), -1))  # [6,C,G,1+T]
+                XF, XC = Xa[..., 0], Xa[..., 1:]
+                b = ell - torch.einsum("g,acgt,acg->ct", wq, w, XF)
+                S = torch.einsum("g,acgt,acgj->ctj", wq, w, XC)  # [C, T, T]: -d length/d tau
+                c = 1.0 / torch.diagonal(S, dim1=-2, dim2=-1)
+                active = tau > c * gap
+                M = torch.where(active[..., None], S, eye)
+                rhs = torch.where(active, b - free, -tau)
+                dtau = torch.linalg.solve_ex(M, rhs[..., None])[0][..., 0]
+                X = X - _limit_step(rod, XF + torch.einsum("acgt,ct->acg", XC, dtau))
+                tau = torch.where(active, tau + dtau, torch.zeros_like(tau))
+            else:
+                X = X - _limit_step(rod, _cholesky_solve6(factor, F))
+            ev = local(X, tau, target)
+        return X, tau, ev
+
     if not loaded:
+        X, tau, ev = newton(X, tau, None, tol, max_iter, local(X, tau, None))
+        xi = _strain_field(X).contiguous()
         R, p, _, _ = rod.kinematics(xi)
-    return StrainState(xi, tau, res, ell), R, p
+        return StrainState(xi, tau, ev[-1], ev[3]), R, p
+
+    accel = _Anderson()
+    x_scale = torch.cat((torch.ones(3, dtype=_DTYPE), torch.full((3,), rod.length, dtype=_DTYPE)))[
+        None, :, None
+    ]  # strains in comparable units: v and u L
+    tau_scale = 1.0 / (c_ref * rod.length)
+    n_x = 6 * rod.n_gauss
+
+    def state(X: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+        flat = (X.permute(1, 0, 2) * x_scale).reshape(C, -1)
+        return torch.cat((flat, tau * tau_scale), -1) if displacement else flat
+
+    def unstate(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        Xn = (x[:, :n_x].reshape(C, 6, -1) / x_scale).permute(1, 0, 2).contiguous()
+        return Xn, (x[:, n_x:] / tau_scale if displacement else tau)
+
+    for sweep in range(max_iter + 1):
+        R, p, Rg, pg = rod.kinematics(_strain_field(X), with_gauss=True)
+        target = rod.load_targets(R, p, Rg, pg, tip_force)
+        ev = local(X, tau, target)
+        worst = float(ev[-1].max())
+        if worst < tol or sweep == max_iter:
+            break
+        inner_tol = max(0.01 * worst, 0.1 * tol)
+        X_new, tau_new, _ = newton(X, tau, target, inner_tol, max_iter, ev)
+        X, tau = unstate(accel(state(X, tau), state(X_new, tau_new)))
+        if displacement:
+            tau = tau.clamp_min(0.0)
+    xi = _strain_field(X).contiguous()
+    return StrainState(xi, tau, ev[-1], ev[3]), R, p
