@@ -39,11 +39,11 @@ def test_queries_shapes_and_clearance(cavity_env):
     pts = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]])
     d = cavity_env.clearance(pts)
     assert d.shape == (2,)
-    np.testing.assert_allclose(d[0], 0.012, atol=1e-4)  # the port radius
+    np.testing.assert_allclose(d[0], 0.025, atol=1e-4)  # the port radius
     q = cavity_env.closest_points(pts)
     np.testing.assert_allclose(np.linalg.norm(q - pts, axis=1), d, atol=1e-6)
-    assert cavity_env.is_free(pts, clearance=0.011)[0]
-    assert not cavity_env.is_free(pts, clearance=0.013)[0]
+    assert cavity_env.is_free(pts, clearance=0.024)[0]
+    assert not cavity_env.is_free(pts, clearance=0.026)[0]
     with pytest.raises(ValueError, match=r"\[N, 3\]"):
         cavity_env.is_free(np.zeros(3))
 

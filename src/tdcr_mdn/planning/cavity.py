@@ -3,7 +3,12 @@
 Geometry, in the robot-base frame (base at the origin, pointing along +z):
 
 * an insertion port: a cylinder of radius ``port_radius`` from ``z = -port_depth``
-  up to the chamber floor at ``z = floor_height`` (the base sits inside it);
+  up to the chamber floor at ``z = floor_height`` (the base sits inside it). It is
+  25 mm wide in radius, 15 mm more than the disks: the mixture component of the body
+  near the base spreads a few millimetres across the axis, and in a tight port its
+  Gaussian tails meet the port's edge on every side; the bound then adds one half-space
+  per facet of that edge at every waypoint, a floor (about 0.17 per waypoint with a
+  12 mm port) that no motion can lower;
 * the chamber: a flat floor and a spherical dome of radius ``chamber_radius``
   centred on the axis at floor height. The straight robot (0.2 m) and the bent
   robot's tip (within about 0.2 m of the base) fit inside it;
@@ -107,7 +112,7 @@ def make_cavity(
     seed: int = 0,
     *,
     chamber_radius: float = 0.26,
-    port_radius: float = 0.012,
+    port_radius: float = 0.025,
     port_depth: float = 0.03,
     floor_height: float = 0.01,
     n_obstacles: int = 4,
