@@ -17,8 +17,9 @@ defaults:
 # models go to ${paths.models_dir}/${sweep_name}/<job>/ (job = kXX, e.g. k03)
 sweep_name: single
 seed: 0
-# torch intra-op threads per job (null: torch's default); use 1 with the joblib launcher
-threads: null
+# torch intra-op threads per job (null: all cores). 1 is fastest for this small network and
+# never oversubscribes the CPU when the joblib launcher runs jobs side by side
+threads: 1
 # retrain even when a finished job with the same parameters exists
 force: false
 # test configurations shown in the samples-vs-captured figure of each job
@@ -33,7 +34,7 @@ registry:
 outputs:
   sweep_json: ${paths.reports_dir}/sweep.json
   nll_plot: ${paths.reports_dir}/plots/nll_vs_k.csv
-  figures_dir: ${paths.reports_dir}/figures
+  figures_dir: ${paths.reports_dir}/figures/train
 
 hydra:
   callbacks:

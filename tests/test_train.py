@@ -115,8 +115,10 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
     assert report["selection"]["val_nll"] <= best_val + cfg.selection.tie_tolerance
     lines = (root / "reports" / "plots" / "nll_vs_k.csv").read_text().splitlines()
     assert lines[0].startswith("n_components,job,val_nll,test_nll") and len(lines) == 4
-    assert (root / "reports" / "figures" / "sweep_test_nll_vs_k.png").stat().st_size > 0
-    assert (root / "reports" / "figures" / "sweep_test_k01_samples.png").stat().st_size > 0
+    assert (root / "reports" / "figures" / "train" / "sweep_test_nll_vs_k.png").stat().st_size > 0
+    assert (
+        root / "reports" / "figures" / "train" / "sweep_test_k01_samples.png"
+    ).stat().st_size > 0
 
     version = summary["registered"]["version"]
     net = MixtureDensityNetwork.load(f"models:/tdcr-mdn-test/{version}", n_components=selected_k)
@@ -167,7 +169,9 @@ def test_interrupted_sweep_resumes(
     assert parent2.run_id == parent.run_id
     first = train.run(cfg_for(root, *sweep, "model.n_components=1"), parent=parent2)
     assert first["skipped"]
-    resumed = train.run(cfg_for(root, *sweep, "model.n_components=2"), parent=parent2)
+    # settings outside the job's parameters may change between attempts
+    moved = f"outputs.figures_dir={root / 'reports' / 'figures' / 'moved'}"
+    resumed = train.run(cfg_for(root, *sweep, "model.n_components=2", moved), parent=parent2)
     assert not resumed["skipped"]
     assert resumed["resumed_from_epoch"] is not None and resumed["resumed_from_epoch"] >= 0
     assert resumed["run_id"] == crashed.info.run_id

@@ -28,7 +28,17 @@ log = logging.getLogger(__name__)
 
 
 def _rank_zero() -> bool:
-    return int(os.environ.get("LOCAL_RANK", 0)) == 0 and int(os.environ.get("NODE_RANK", 0)) == 0
+    """True in the process that owns bookkeeping (DDP ranks > 0 only train).
+
+    Lightning's launcher sets LOCAL_RANK/NODE_RANK for the processes it starts; under SLURM
+    with several tasks (submitit + DDP) every task is started by SLURM with SLURM_PROCID.
+    """
+    for var in ("RANK", "LOCAL_RANK", "NODE_RANK", "GROUP_RANK"):
+        if int(os.environ.get(var, 0)) != 0:
+            return False
+    if int(os.environ.get("SLURM_NTASKS", 1)) > 1 and int(os.environ.get("SLURM_PROCID", 0)):
+        return False
+    return True
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -47,13 +57,22 @@ def _data_hashes(dm: Any) -> dict[str, Any]:
     return out
 
 
-def _callbacks(cfg: DictConfig, job_dir: Path) -> list[Any]:
+def _sha_short(obj: Any) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _callbacks(cfg: DictConfig, job_dir: Path, has_logger: bool) -> list[Any]:
     from hydra.utils import instantiate
 
     callbacks = []
     for name, cb_cfg in (cfg.get("callbacks") or {}).items():
         if cb_cfg is None:
             continue
+        if not has_logger and str(cb_cfg.get("_target_", "")).endswith("LearningRateMonitor"):
+            continue  # it needs a logger to write to
         extra = {"dirpath": str(job_dir / "checkpoints")} if name == "model_checkpoint" else {}
         callbacks.append(instantiate(cb_cfg, **extra))
     return callbacks
@@ -118,6 +137,7 @@ def run(
         TAG_STATUS,
         find_or_create_child,
         flatten,
+        job_config,
         job_key,
         job_name,
         log_params_once,
@@ -161,7 +181,9 @@ def run(
         resolved = OmegaConf.to_container(cfg, resolve=True)
         assert isinstance(resolved, dict)
         resolved.pop("hydra", None)
-        log_params_once(client, run_id, flatten(resolved))
+        params = flatten(job_config(cfg))
+        params["data.sha256"] = _sha_short(_data_hashes(dm))
+        log_params_once(client, run_id, params)
         client.set_tag(run_id, "tdcr.overrides", " ".join(overrides)[:5000] or "(none)")
         client.set_tag(run_id, TAG_STATUS, "running")
         client.log_dict(run_id, resolved, "config.yaml")
@@ -186,9 +208,9 @@ def run(
     if fit_done:
         epochs = int(state["epochs"])  # type: ignore[index]
     else:
-        trainer = instantiate(
-            cfg.trainer, callbacks=_callbacks(cfg, job_dir), logger=_logger(cfg, job_dir, run_id)
-        )
+        logger = _logger(cfg, job_dir, run_id)
+        callbacks = _callbacks(cfg, job_dir, has_logger=logger is not False)
+        trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
         how = "from scratch" if resumed_from is None else f"resuming after epoch {resumed_from}"
         log.info("job %s: training %s", name, how)
         with warnings.catch_warnings():

@@ -171,15 +171,23 @@ def start_parent(
 
 
 # ---------------------------------------------------------------------- job identity
-def job_key(cfg: DictConfig, data_hashes: Mapping[str, Any]) -> str:
-    """Hash of everything that changes what a job computes (config + data content)."""
+def job_config(cfg: DictConfig) -> dict[str, Any]:
+    """The part of the config that changes what a job computes (no paths, tracking, ...).
+
+    These values are the job's MLflow params; everything else goes to ``config.yaml``.
+    """
     container = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(container, dict)
     relevant = {k: v for k, v in container.items() if k not in NON_JOB_KEYS}
     datamodule = dict(relevant.get("datamodule") or {})
     datamodule.pop("data_dir", None)  # the data content is keyed by its hashes instead
     relevant["datamodule"] = datamodule
-    return _sha({"config": relevant, "data": data_hashes})[:16]
+    return relevant
+
+
+def job_key(cfg: DictConfig, data_hashes: Mapping[str, Any]) -> str:
+    """Hash of everything that changes what a job computes (config + data content)."""
+    return _sha({"config": job_config(cfg), "data": data_hashes})[:16]
 
 
 def job_name(cfg: DictConfig, parent: ParentRun | None) -> str:
