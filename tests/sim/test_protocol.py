@@ -1,0 +1,176 @@
+"""Collection protocol: determinism, resume, and where the spread of the captures comes from."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import pytest
+from omegaconf import OmegaConf
+
+from tdcr_mdn.io import sha256_file
+from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.sim.hysteresis import HysteresisConfig
+from tdcr_mdn.sim.protocol import Lab, ProtocolConfig, generate_dataset, simulate_trials
+from tdcr_mdn.sim.sensor import SensorConfig
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+SMALL = ProtocolConfig(
+    name="small", grid_points=3, n_configs=4, n_test=1, n_starts=3, shard_size=2,
+    feasibility_batch=27,
+)  # fmt: skip
+
+
+def _plain(group: str, name: str) -> dict:
+    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / group / f"{name}.yaml"), resolve=True)
+
+
+@pytest.fixture(scope="module")
+def robot() -> TendonRobot:
+    return TendonRobot.from_config(_plain("robot", "tdcr_4tendon"))
+
+
+@pytest.fixture(scope="module")
+def sensor() -> SensorConfig:
+    return SensorConfig.from_config(_plain("sensor", "d405_pair"))
+
+
+def _generate(robot, sensor, tmp: Path, protocol=SMALL, uncertainty="hysteresis", **kwargs):
+    plain = {
+        "uncertainty": _plain("uncertainty", uncertainty),
+        "data": dataclasses.asdict(protocol),
+    }
+    return generate_dataset(
+        robot,
+        hysteresis=HysteresisConfig.from_config(plain["uncertainty"]),
+        sensor=sensor,
+        protocol=protocol,
+        out_dir=tmp / "data",
+        cache_dir=tmp / "cache",
+        meta=plain,
+        progress=False,
+        **kwargs,
+    )
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): sha256_file(p) for p in sorted(folder.rglob("*.*"))}
+
+
+@pytest.fixture(scope="module")
+def reference(robot, sensor, tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("reference")
+    result = _generate(robot, sensor, tmp)
+    assert result.train.n_configs == 3 and result.test.n_configs == 1
+    assert result.counts["grid_points"] == 81 and not result.reused
+    return tmp / "data"
+
+
+def test_layout_and_contents(reference: Path) -> None:
+    from tdcr_mdn.data import load_split
+
+    train = load_split(reference / "train")
+    assert train.backbones.shape[:2] == (3, 3) and train.backbones.shape[3] == 3
+    assert train.meta["source"] == "simulated" and train.meta["split"] == "train"
+    assert set(train.trial.tolist()) == {0, 1, 2}
+    for i in range(train.n_configs):
+        cloud, tips = train.cloud(i), train.backbones[i, :, -1]
+        assert len(cloud) > 300  # hundreds of points per capture
+        # Every point is on the body: within a disk radius (+ noise) of its true backbone.
+        backbone = train.backbones[i].reshape(-1, 3)
+        nearest = np.min(np.linalg.norm(cloud[:, None] - backbone[None], axis=-1), axis=1)
+        assert np.quantile(nearest, 0.99) < 0.016
+        assert np.all(np.isfinite(tips))
+
+
+def test_same_seed_same_bytes_other_seed_other_points(robot, sensor, reference, tmp_path) -> None:
+    again = _generate(robot, sensor, tmp_path / "again")
+    assert _hashes(tmp_path / "again" / "data") == _hashes(reference)
+    assert not again.reused
+    reuse = _generate(robot, sensor, tmp_path / "again")  # finished: nothing is redone
+    assert reuse.reused
+    other = _generate(
+        robot, sensor, tmp_path / "other", protocol=dataclasses.replace(SMALL, seed=1)
+    )
+    assert sha256_file(other.train.path / "points.npy") != sha256_file(
+        reference / "train" / "points.npy"
+    )
+
+
+@pytest.mark.parametrize(("phase", "after"), [("feasibility", 0), ("trials", 0)])
+def test_interrupted_run_resumes_to_identical_files(
+    robot, sensor, reference, tmp_path, phase, after
+):
+    class Interrupt(Exception):
+        pass
+
+    def hook(p: str, shard: int) -> None:
+        if p == phase and shard == after:
+            raise Interrupt
+
+    protocol = dataclasses.replace(SMALL, feasibility_batch=40) if phase == "feasibility" else SMALL
+    with pytest.raises(Interrupt):
+        _generate(robot, sensor, tmp_path, protocol=protocol, after_shard=hook)
+    assert not (tmp_path / "data" / "train").exists()
+    calls: list[tuple[str, int]] = []
+    _generate(
+        robot, sensor, tmp_path, protocol=protocol, after_shard=lambda p, s: calls.append((p, s))
+    )
+    assert (phase, after) not in calls  # the finished shard came from the cache
+    if phase == "trials":
+        assert _hashes(tmp_path / "data") == _hashes(reference)
+
+
+def _surface_distance(robot, sol, index: int, points: np.ndarray) -> np.ndarray:
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(robot.body_vertices(sol[[index]]))[0].astype(np.float32)),
+        o3d.core.Tensor(np.asarray(robot.body_faces()).astype(np.uint32)),
+    )
+    return scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+
+
+def test_spread_is_sensor_noise_without_hysteresis_and_clusters_with_it(robot, sensor) -> None:
+    target = np.array([0.02, 0.0, 0.0, 0.01])
+    pattern = 0.008 * np.array([-1.0, 1.0, 1.0, -1.0])  # pulled tendons from below, rest above
+    starts = np.stack([target + pattern] * 3 + [target - pattern] * 3)[None]
+    tips, spreads = {}, {}
+    for name in ("none", "hysteresis"):
+        lab = Lab(robot, HysteresisConfig.from_config(_plain("uncertainty", name)), sensor)
+        out = simulate_trials(lab, target[None], starts, [np.random.default_rng(0)], 1e-4)
+        assert out["ok"].all()
+        tips[name] = out["tip"][0]
+        union = np.concatenate(out["clouds"][0])
+        sol = robot.solve_displacements(target[None])
+        distal = np.linalg.norm(union - sol.positions[0, -1].numpy(), axis=1) < 0.03
+        spreads[name] = np.sqrt(np.mean(_surface_distance(robot, sol, 0, union[distal]) ** 2))
+    # Deterministic robot: one shape, so the union only scatters by the sensor noise (~1 mm)
+    # about the true surface (here: of the distal 3 cm, where the shapes differ most).
+    np.testing.assert_allclose(tips["none"], tips["none"][:1].repeat(6, 0), atol=1e-6)
+    assert spreads["none"] < 1.5e-3
+    # Hysteresis: approaching from below and from above gives two distinct clusters.
+    lo, hi = tips["hysteresis"][:3], tips["hysteresis"][3:]
+    gap = np.linalg.norm(lo.mean(0) - hi.mean(0))
+    within = max(
+        np.linalg.norm(lo - lo.mean(0), axis=1).max(), np.linalg.norm(hi - hi.mean(0), axis=1).max()
+    )
+    assert gap > 1.5e-3 and gap > 4 * within
+    assert spreads["hysteresis"] > 1.5 * spreads["none"]
+
+
+def test_protocol_config_validation() -> None:
+    nano = ProtocolConfig.from_config(_plain("data", "nano"))
+    assert nano.name == "nano"
+    for name in ("default", "paper"):
+        preset = ProtocolConfig.from_config(_plain("data", name))
+        assert preset.name == name and preset.grid_points**4 > preset.n_configs
+    paper = ProtocolConfig.from_config(_plain("data", "paper"))
+    assert (paper.n_configs - paper.n_test, paper.n_test, paper.n_starts) == (2277, 253, 10)
+    with pytest.raises(
+        ValueError, match=r"data.n_test=5: must be an integer in \[0, n_configs=5\)"
+    ):
+        dataclasses.replace(SMALL, n_configs=5, n_test=5)
+    with pytest.raises(ValueError, match=r"unknown keys \['starts'\]"):
+        ProtocolConfig.from_config({"name": "x", "starts": 3})
