@@ -39,9 +39,13 @@ base:                    # base frame in the world: backbone leaves the base alo
   rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # ASSUMPTION: pointing up
 gravity: [0.0, 0.0, -9.81]         # m/s^2, world frame
 
-n_nodes: 37              # arc-length nodes (36 segments, 4 per disk interval): the 4th-order
-                         # scheme is then accurate to about a micrometre at the tip
+n_nodes: 19              # arc-length nodes (18 segments, 2 per disk interval): the 4th-order
+                         # scheme is then accurate to 0.1 um (median) and 15 um (worst) at the
+                         # tip over the displacement range; 37 nodes: 0.01 um and 1 um
 solver:
   tolerance: 1.0e-9      # dimensionless residual below which a configuration is converged
   max_iterations: 200    # Newton iterations / relaxation sweeps
   chunk_size: 0          # configurations per solver chunk (0 = automatic)
+mesh:                    # body mesh (backbone tube + disks) handed to the cameras / planner
+  circle_vertices: 16    # vertices per cross-section circle
+  rings_per_segment: 2   # tube rings per solver segment (shape-exact sub-rings)

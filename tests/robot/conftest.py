@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import torch
 from robot_helpers import robot_cfg
 
 from tdcr_mdn.robot import TendonRobot
@@ -18,3 +19,12 @@ def reference_robot() -> TendonRobot:
 def weightless_robot() -> TendonRobot:
     """The reference robot without gravity."""
     return TendonRobot.from_config(robot_cfg(gravity=None))
+
+
+@pytest.fixture(autouse=True)
+def _single_thread():
+    """Small batches run faster on one thread, above all on a shared machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

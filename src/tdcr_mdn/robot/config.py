@@ -132,6 +132,8 @@ class RobotConfig:
         tension_limit: largest admissible tendon tension, N.
         n_nodes: arc-length nodes S of the discretisation (>= 2, including base and tip).
         solver: numerical settings.
+        mesh_circle_vertices: vertices per circle of the body mesh (>= 3).
+        mesh_rings_per_segment: tube rings per solver segment of the body mesh (>= 1).
     """
 
     length: float
@@ -150,8 +152,10 @@ class RobotConfig:
     )
     displacement_limits: tuple[tuple[float, float], ...] | tuple[float, float] = (-0.010, 0.040)
     tension_limit: float = 50.0
-    n_nodes: int = 37
+    n_nodes: int = 19
     solver: SolverSettings = field(default_factory=SolverSettings)
+    mesh_circle_vertices: int = 16
+    mesh_rings_per_segment: int = 2
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -217,6 +221,13 @@ class RobotConfig:
         if n < 2:
             raise ValueError(f"n_nodes={n!r}: must be >= 2")
         set_(self, "n_nodes", int(n))
+        for name, low in (("mesh_circle_vertices", 3), ("mesh_rings_per_segment", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise TypeError(f"{name}={value!r}: expected an integer >= {low}")
+            if value < low:
+                raise ValueError(f"{name}={value!r}: must be >= {low}")
+            set_(self, name, int(value))
         if not isinstance(self.solver, SolverSettings):
             raise TypeError(f"solver={self.solver!r}: expected SolverSettings")
 
@@ -273,6 +284,7 @@ class RobotConfig:
             "tension_limit",
             "n_nodes",
             "solver",
+            "mesh",
         }
         unknown = sorted(set(cfg) - known)
         if unknown:
@@ -306,6 +318,13 @@ class RobotConfig:
             cfg["gravity"] = tuple(cfg["gravity"])
         if "displacement_limits" in cfg:
             cfg["displacement_limits"] = _nested_tuple(cfg["displacement_limits"])
+        mesh = dict(cfg.pop("mesh", None) or {})
+        bad = sorted(set(mesh) - {"circle_vertices", "rings_per_segment"})
+        if bad:
+            raise ValueError(f"mesh: unknown keys {bad}")
+        for key in ("circle_vertices", "rings_per_segment"):
+            if key in mesh:
+                cfg[f"mesh_{key}"] = mesh[key]
         solver = cfg.pop("solver", None) or {}
         bad = sorted(set(solver) - {"tolerance", "max_iterations", "chunk_size"})
         if bad:
@@ -318,6 +337,10 @@ class RobotConfig:
         d = asdict(self)
         d["tendons"] = [asdict(t) for t in self.tendons]
         d["base"] = {"position": list(d.pop("base_position")), "rotation": d.pop("base_rotation")}
+        d["mesh"] = {
+            "circle_vertices": d.pop("mesh_circle_vertices"),
+            "rings_per_segment": d.pop("mesh_rings_per_segment"),
+        }
         return _lists(d)
 
 

@@ -11,6 +11,8 @@ import numpy as np
 import torch
 
 from tdcr_mdn.robot.config import Disks, RobotConfig, SolverSettings
+from tdcr_mdn.robot.constant_curvature import ConstantCurvatureSolution, solve_constant_curvature
+from tdcr_mdn.robot.geometry import BodyMesh
 from tdcr_mdn.robot.routing import Tendon
 from tdcr_mdn.robot.statics import CosseratRod, StrainState, solve_chunk
 
@@ -183,6 +185,15 @@ class TendonRobot:
             gravity=self.gravity_base,
         )
         self.rest_lengths = self.rod.rest_lengths.clone()
+        self.mesh = BodyMesh(
+            self.rod.n_nodes,
+            cfg.backbone_radius,
+            self.disk_node_indices.numpy(),
+            self.disks.radius,
+            self.disks.thickness,
+            circle_vertices=cfg.mesh_circle_vertices,
+            rings_per_segment=cfg.mesh_rings_per_segment,
+        )
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> TendonRobot:
@@ -392,3 +403,84 @@ class TendonRobot:
     def tendon_displacements(self, solution: RodSolution) -> torch.Tensor:
         """``[B, T]`` m: displacements that make every tendon just taut in ``solution``."""
         return solution.displacements
+
+    # --------------------------------------------------------- derivatives
+    def tip_jacobian(self, tensions: Any, tip_force: Any = None) -> torch.Tensor:
+        """``[B, 3, T]`` m/N: derivative of the tip position with respect to the tensions.
+
+        Implicit differentiation of the discrete equilibrium (loads as configured): with
+        ``Phi(xi, tau) = 0`` the local equations at every Gauss point, loads computed from
+        the shape, ``d xi / d tau = -(dPhi/dxi)^-1 dPhi/dtau``; the partial derivatives and
+        the tip's dependence on the strains come from autograd. Meant for small batches.
+        """
+        tau = self._check_tensions(tensions, check_limits=False)
+        f = self._check_tip_force(tip_force, tau.shape[0])
+        sol = self.solve_tensions(tau, tip_force=f, check_limits=False)
+        if not bool(sol.converged.all()):
+            bad = int((~sol.converged).nonzero()[0])
+            raise RuntimeError(f"tip_jacobian: configuration {bad} did not converge")
+        rod = self.rod
+        G = rod.n_gauss
+        out = torch.empty(tau.shape[0], 3, self.n_tendons, dtype=_DTYPE)
+        loaded = rod.has_gravity or f is not None
+        for b in range(tau.shape[0]):
+            fb = None if f is None else f[b : b + 1]
+
+            def residual(x: torch.Tensor, t: torch.Tensor, fb=fb) -> torch.Tensor:
+                X = x.reshape(1, G, 6).permute(2, 0, 1)
+                target = None
+                if loaded:
+                    R, p, Rg, pg = rod.kinematics(x.reshape(1, G, 6), with_gauss=True)
+                    target = rod.load_targets(R, p, Rg, pg, fb)
+                F, _, _ = rod.local_residual(X, t.reshape(1, 1, -1), target)
+                return F.permute(1, 2, 0).reshape(-1)
+
+            def tip(x: torch.Tensor) -> torch.Tensor:
+                return rod.kinematics(x.reshape(1, G, 6))[1][0, -1]
+
+            x0 = sol.strains[b].reshape(-1).clone()
+            d_x, d_t = torch.autograd.functional.jacobian(residual, (x0, tau[b].clone()))
+            d_xi = -torch.linalg.solve(d_x, d_t)  # [6G, T]
+            d_tip = torch.autograd.functional.jacobian(tip, x0)  # [3, 6G]
+            out[b] = d_tip @ d_xi
+        return out
+
+    # ---------------------------------------------------- constant curvature
+    def constant_curvature_solution(self, displacements: Any) -> ConstantCurvatureSolution:
+        """The classical constant-curvature arcs (see :mod:`.constant_curvature`)."""
+        d = self._check_displacements(displacements, check_limits=True)
+        E = self.youngs_modulus
+        area = math.pi * self.backbone_radius**2
+        inertia = math.pi * self.backbone_radius**4 / 4.0
+        return solve_constant_curvature(
+            d, self.tendons, self.length, E * area, E * inertia, self.arc_length
+        )
+
+    def constant_curvature(self, displacements: Any) -> torch.Tensor:
+        """``[B, S, 3]`` m: constant-curvature baseline shapes for displacements ``[B, T]``."""
+        return self.constant_curvature_solution(displacements).positions
+
+    # --------------------------------------------------------------- geometry
+    def disk_poses(self, solution: RodSolution) -> tuple[torch.Tensor, torch.Tensor]:
+        """Disk centres ``[B, n_disks, 3]`` m and frames ``[B, n_disks, 3, 3]``, base frame."""
+        idx = self.disk_node_indices
+        return solution.positions[:, idx], solution.rotations[:, idx]
+
+    def body_faces(self) -> np.ndarray:
+        """``[F, 3]`` int64 triangles of the body mesh (same for every shape)."""
+        return self.mesh.faces
+
+    def body_vertices(self, solution: RodSolution) -> np.ndarray:
+        """``[B, V, 3]`` m float64 body-mesh vertices, base frame (NaN where unconverged)."""
+        return self.mesh.vertices(
+            solution.positions, solution.rotations, solution.strains, solution.arc_length
+        )
+
+    def body_mesh(self, solution: RodSolution, index: int = 0):
+        """``trimesh.Trimesh`` of configuration ``index`` (tube and disks, base frame)."""
+        import trimesh
+
+        if not -solution.batch_size <= index < solution.batch_size:
+            raise IndexError(f"index={index!r}: solution holds {solution.batch_size} shapes")
+        vertices = self.body_vertices(solution[index])[0]
+        return trimesh.Trimesh(vertices=vertices, faces=self.mesh.faces, process=False)

@@ -54,51 +54,61 @@ class Shooter:
             self.rho_a = 0.0
         self.scale = torch.cat((1.0 / self.stiff[:3], robot.length / self.stiff[3:]))
         self.xi_ref = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=_DTYPE)
+        self._cache: dict[float, tuple[torch.Tensor, ...]] = {}
 
     # ------------------------------------------------------------ rod pieces
-    def _tendon(self, v, u, s: float, tau):
-        r, rp, rpp = (x[0] for x in tendon_geometry(self.tendons, torch.tensor([s], dtype=_DTYPE)))
-        q = (
-            v[:, None]
-            + torch.linalg.cross(u[:, None].expand(-1, self.T, -1), r.expand(v.shape[0], -1, -1))
-            + rp
-        )
+    def _geometry(self, s: float):
+        """Routing at ``s`` (cached): ``r, r', r'' [T, 3]`` and ``[r]x [T, 3, 3]``."""
+        key = round(s, 15)
+        geo = self._cache.get(key)
+        if geo is None:
+            s_t = torch.tensor([s], dtype=_DTYPE)
+            r, rp, rpp = (x[0] for x in tendon_geometry(self.tendons, s_t))
+            geo = (r, rp, rpp, hat(r))
+            self._cache[key] = geo
+        return geo
+
+    def _tendon(self, v, u, geo):
+        _r, rp, _, rx = geo
+        q = v[:, None] + torch.einsum("tij,bj->bti", -rx, u) + rp  # v + u x r + r'
         nq = q.norm(dim=-1)
-        qh = q / nq[..., None]
-        return r, rp, rpp, q, nq, qh
+        return q, nq, q / nq[..., None]
 
     def _wrench(self, v, u, s, tau):
         """Total body-frame wrench ``(n_b + sum tau q^, m_b + sum tau r x q^)`` [B, 6]."""
-        r, _, _, _, _, qh = self._tendon(v, u, s, tau)
+        geo = self._geometry(s)
+        _, _, qh = self._tendon(v, u, geo)
         n = self.stiff[:3] * (v - self.xi_ref[:3]) + (tau[..., None] * qh).sum(1)
-        rq = torch.linalg.cross(r.expand_as(qh), qh)
+        rq = torch.einsum("tij,btj->bti", geo[3], qh)
         m = self.stiff[3:] * u + (tau[..., None] * rq).sum(1)
         return torch.cat((n, m), -1)
 
-    def _jacobian(self, v, u, s, tau):
-        r, _, _, _, nq, qh = self._tendon(v, u, s, tau)
+    def _jacobian(self, nq, qh, rx, tau):
         eye = torch.eye(3, dtype=_DTYPE)
         P = (eye - qh[..., :, None] * qh[..., None, :]) / nq[..., None, None]  # [B, T, 3, 3]
-        rx = hat(r).expand(v.shape[0], -1, -1, -1)
         tP = tau[..., None, None] * P
+        tPr = tP @ rx
         A = torch.diag(self.stiff[:3]) + tP.sum(1)
-        Bm = -(tP @ rx).sum(1)
-        Cm = (rx @ tP).sum(1)
-        D = torch.diag(self.stiff[3:]) - (rx @ tP @ rx).sum(1)
-        return torch.cat((torch.cat((A, Bm), -1), torch.cat((Cm, D), -1)), -2)
+        Bm = -tPr.sum(1)
+        D = torch.diag(self.stiff[3:]) - (rx @ tPr).sum(1)
+        return torch.cat((torch.cat((A, Bm), -1), torch.cat((Bm.transpose(1, 2), D), -1)), -2)
 
     def _local_solve(self, xi, s, tau, target, iters: int = 30):
         """Strains with total body wrench ``target [B, 6]`` (Newton from ``xi``)."""
+        geo = self._geometry(s)
         for _ in range(iters):
             F = self._wrench(xi[:, :3], xi[:, 3:], s, tau) - target
             if float((F * self.scale).abs().max()) < 1e-14:
                 break
-            J = self._jacobian(xi[:, :3], xi[:, 3:], s, tau)
+            _, nq, qh = self._tendon(xi[:, :3], xi[:, 3:], geo)
+            J = self._jacobian(nq, qh, geo[3], tau)
             xi = xi - torch.linalg.solve(J, F[..., None])[..., 0]
         return xi
 
     def _deriv(self, s, R, v, u, tau, f_body):
-        r, rp, rpp, _, nq, qh = self._tendon(v, u, s, tau)
+        geo = self._geometry(s)
+        _r, rp, rpp, rx = geo
+        _, nq, qh = self._tendon(v, u, geo)
         eye = torch.eye(3, dtype=_DTYPE)
         P = (eye - qh[..., :, None] * qh[..., None, :]) / nq[..., None, None]
         uT = u[:, None].expand_as(qh)
@@ -110,9 +120,9 @@ class Shooter:
         rhs_u = (
             -torch.linalg.cross(u, m_b)
             - torch.linalg.cross(v, n_b)
-            - (tau[..., None] * torch.linalg.cross(r.expand_as(qh), a_i)).sum(1)
+            - (tau[..., None] * torch.einsum("tij,btj->bti", rx, a_i)).sum(1)
         )
-        J = self._jacobian(v, u, s, tau)
+        J = self._jacobian(nq, qh, rx, tau)
         dxi = torch.linalg.solve(J, torch.cat((rhs_v, rhs_u), -1)[..., None])[..., 0]
         dR = R @ hat(u)
         dp = (R @ v[..., None])[..., 0]
@@ -187,7 +197,7 @@ class Shooter:
         tip_force: torch.Tensor | None = None,
         xi0: torch.Tensor | None = None,
         tau0: torch.Tensor | None = None,
-        tol: float = 1e-10,
+        tol: float = 1e-9,
         max_iter: int = 40,
         continuation: int = 1,
     ):
@@ -214,12 +224,11 @@ class Shooter:
         steps[3:6] = 1e-5  # angular strain, 1/m
         if n > 6:
             steps[6:] = 1e-5  # tension, N
-        out = None
-        res_norm = torch.full((B,), math.inf, dtype=_DTYPE)
+        res = out = None
         for stage in range(1, continuation + 1):
             lam = stage / continuation
+            res, out = self._residual(x, mode, data, tip_force, lam)
             for _ in range(max_iter):
-                res, out = self._residual(x, mode, data, tip_force, lam)
                 res_norm = res.abs().amax(-1)
                 if float(res_norm.max()) < tol:
                     break
@@ -239,16 +248,22 @@ class Shooter:
                     trial = x + alpha[:, None] * dx
                     if mode == "displacement":
                         trial[:, 6:] = trial[:, 6:].clamp_min(0.0)
-                    r_t, _ = self._residual(trial, mode, data, tip_force, lam)
+                    r_t, o_t = self._residual(trial, mode, data, tip_force, lam)
                     ok = (r_t.abs().amax(-1) < res_norm) & ~accepted
                     x = torch.where(ok[:, None], trial, x)
+                    res = torch.where(ok[:, None], r_t, res)
+                    out = tuple(
+                        torch.where(ok.reshape(-1, *([1] * (a.dim() - 1))), a, b)
+                        for a, b in zip(o_t, out, strict=True)
+                    )
                     accepted = accepted | ok
                     if bool(accepted.all()):
                         break
                     alpha = torch.where(accepted, alpha, alpha / 2)
                 if not bool(accepted.any()):
                     break
-        res, out = self._residual(x, mode, data, tip_force, 1.0)
+        if continuation > 1 or res is None:
+            res, out = self._residual(x, mode, data, tip_force, 1.0)
         res_norm = res.abs().amax(-1)
         p, R, xis, ell = out
         tau = data if mode == "tension" else x[:, 6:]

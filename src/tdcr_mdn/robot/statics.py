@@ -262,14 +262,14 @@ class CosseratRod:
         x = xi.view(C, K, 2, 6)
         omega = magnus_step(x[:, :, 0], x[:, :, 1], self.h)
         dR, dp = se3_exp(omega)  # [C, K, 3, 3], [C, K, 3]
-        R = torch.empty(C, K + 1, 3, 3, dtype=xi.dtype)
-        p = torch.empty(C, K + 1, 3, dtype=xi.dtype)
-        R[:, 0] = torch.eye(3, dtype=xi.dtype)
-        p[:, 0] = 0.0
+        Rs = [torch.eye(3, dtype=xi.dtype).expand(C, 3, 3)]
+        ps = [torch.zeros(C, 3, dtype=xi.dtype)]
         for k in range(K):
-            Rk = R[:, k]
-            p[:, k + 1] = p[:, k] + (Rk @ dp[:, k, :, None])[..., 0]
-            R[:, k + 1] = Rk @ dR[:, k]
+            Rk = Rs[-1]
+            ps.append(ps[-1] + (Rk @ dp[:, k, :, None])[..., 0])
+            Rs.append(Rk @ dR[:, k])
+        R = torch.stack(Rs, 1)
+        p = torch.stack(ps, 1)
         if not with_gauss:
             return R, p, None, None
         t = torch.stack((self.h * (0.5 - _GAUSS), self.h * (0.5 + _GAUSS)), -1)  # [K, 2]
