@@ -1,8 +1,8 @@
 import json
 
+from conftest import CONF_DIR
 from hydra import compose, initialize_config_dir
 
-from conftest import CONF_DIR
 from tdcr_mdn import demo
 
 
