@@ -19,6 +19,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.confdir import CONF_DIR
 from tdcr_mdn.io import atomic_write_json
 
 BenchFn = Callable[[DictConfig], list[dict[str, Any]]]
@@ -118,7 +119,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     return report
 
 
-@hydra.main(config_path="../../conf", config_name="bench", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="bench", version_base="1.3")
 def _hydra_main(cfg: DictConfig) -> None:
     run(cfg)
 

@@ -13,6 +13,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
+from tdcr_mdn.confdir import CONF_DIR
 from tdcr_mdn.io import atomic_savefig, atomic_write_json
 
 
@@ -89,7 +90,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     return summary
 
 
-@hydra.main(config_path="../../conf", config_name="demo", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="demo", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run(cfg)
 
