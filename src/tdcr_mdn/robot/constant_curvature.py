@@ -1,18 +1,23 @@
 """Classical constant-curvature model with tendon-displacement input (the baseline).
 
-Assumptions: the backbone is one circular arc with curvature ``u = (kx, ky, 0)`` per unit
-reference length and axial strain ``eps`` (no shear, no torsion, no gravity, no external
-load); its energy is ``L/2 (EA eps^2 + EI |u|^2)``. A straight tendon at angle ``phi`` has the
-exact arc length ``L (1 + eps + delta (kx sin phi - ky cos phi))``. A helical tendon's
-length is taken to first order in ``(eps, kx, ky)`` about the straight rod, its lever arm
-averaged along the helix; the torsion it causes is ignored. Each tendon is an
+Assumptions: the backbone is one circular arc with curvature ``(kx, ky)`` per unit reference
+length and axial strain ``eps`` (no shear, no torsion, no gravity, no external load); its
+energy is ``L/2 (EA eps^2 + EI (kx^2 + ky^2))``. A straight tendon at angle ``phi`` then has
+the exact length ``L (1 + eps + delta (kx sin phi - ky cos phi))``. Each tendon is an
 inextensible string of length ``rest_length - d``: a slack tendon (path shorter than that)
 carries no tension. The arc is the minimum-energy one satisfying all tendon constraints
 (a strictly convex quadratic programme in three unknowns whose multipliers are the
-tensions), solved exactly by enumerating the active sets. With only straight tendons and
-no load this coincides with the Cosserat solution (the tendon tangents stay on the body z
-axis, so shear and torsion vanish); with an inextensible backbone (``EA -> inf``) it is the
-textbook constant-curvature kinematics.
+tensions), solved exactly by enumerating the active sets; with ``EA -> inf`` this is the
+textbook inextensible constant-curvature kinematics.
+
+Helical tendons are not part of the classical model and are left out (reported slack,
+tension 0; their displacement has no effect): pulling one mostly twists the backbone and
+bends it along the helix, which no single arc represents (a first-order arc model of the
+helix made the tip error over the displacement range ten times larger than leaving it out).
+
+With only straight tendons and no load the model coincides with the Cosserat solution:
+the tendon tangents stay on the body z axis, so shear and torsion vanish and the strains
+are constant.
 """
 
 from __future__ import annotations
@@ -49,17 +54,11 @@ class ConstantCurvatureSolution:
 
 
 def tendon_length_gradients(tendons: list[Tendon], length: float) -> torch.Tensor:
-    """``[T, 3]``: d(tendon length)/d(eps, kx, ky) at the straight rod (exact if straight)."""
-    rows = []
-    for t in tendons:
-        norm = math.hypot(1.0, t.offset * t.twist)
-        if t.twist == 0.0:
-            int_sin, int_cos = length * math.sin(t.angle), length * math.cos(t.angle)
-        else:
-            a, b = t.angle, t.angle + t.twist * length
-            int_sin = (math.cos(a) - math.cos(b)) / t.twist
-            int_cos = (math.sin(b) - math.sin(a)) / t.twist
-        rows.append([length / norm, t.offset * int_sin / norm, -t.offset * int_cos / norm])
+    """``[T, 3]``: d(tendon length)/d(eps, kx, ky) of straight tendons (exact)."""
+    rows = [
+        [length, t.offset * length * math.sin(t.angle), -t.offset * length * math.cos(t.angle)]
+        for t in tendons
+    ]
     return torch.tensor(rows, dtype=_DTYPE)
 
 
@@ -72,12 +71,14 @@ def solve_constant_curvature(
     arc_length: torch.Tensor,
 ) -> ConstantCurvatureSolution:
     """Minimum-energy arcs for displacements ``[B, T]`` m (see the module docstring)."""
-    B, T = displacements.shape
-    A = tendon_length_gradients(tendons, length)  # [T, 3]
-    h_inv = 1.0 / (length * torch.tensor([axial_stiffness, bending_stiffness, bending_stiffness]))
-    h_inv = h_inv.to(_DTYPE)
+    B, n_all = displacements.shape
+    straight = [i for i, t in enumerate(tendons) if t.is_straight]
+    T = len(straight)
+    A = tendon_length_gradients([tendons[i] for i in straight], length)  # [T, 3]
+    stiffness = torch.tensor([axial_stiffness, bending_stiffness, bending_stiffness], dtype=_DTYPE)
+    h_inv = 1.0 / (length * stiffness)
     M = (A * h_inv) @ A.T  # [T, T]: tendon length change per unit tension is -M
-    d = displacements
+    d = displacements[:, straight]
     best_x = None
     best_tau = None
     found = torch.zeros(B, dtype=torch.bool)
@@ -108,11 +109,13 @@ def solve_constant_curvature(
     eps, kx, ky = best_x.unbind(-1)
     zero = torch.zeros_like(eps)
     twist = torch.stack((zero, zero, 1.0 + eps, kx, ky, zero), -1)  # [B, 6]
+    tensions = torch.zeros(B, n_all, dtype=_DTYPE)
+    tensions[:, straight] = best_tau.clamp_min(0.0)
     R, p = se3_exp(arc_length[None, :, None] * twist[:, None, :])
     return ConstantCurvatureSolution(
         positions=p,
         rotations=R,
         curvature=torch.stack((kx, ky), -1),
         axial_strain=eps,
-        tensions=best_tau.clamp_min(0.0),
+        tensions=tensions,
     )

@@ -453,7 +453,12 @@ class TendonRobot:
         area = math.pi * self.backbone_radius**2
         inertia = math.pi * self.backbone_radius**4 / 4.0
         return solve_constant_curvature(
-            d, self.tendons, self.length, E * area, E * inertia, self.arc_length
+            d,
+            self.tendons,
+            self.length,
+            E * area,
+            E * inertia,
+            self.arc_length,
         )
 
     def constant_curvature(self, displacements: Any) -> torch.Tensor:
