@@ -47,7 +47,7 @@ EVAL_FAST = [
     "metrics.hdr_samples=1024",
     "metrics.oracle_points=200",
     "metrics.tube_fit_configurations=16",
-    "++metrics.shape_samples=500",
+    "metrics.shape_samples=500",
     "++metrics.figure_samples=300",
     "++metrics.latency_repeats=3",
 ]

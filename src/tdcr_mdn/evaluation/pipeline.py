@@ -86,19 +86,19 @@ class EvaluationSettings:
     """
 
     levels: tuple[float, ...] = tuple(float(a) for a in DEFAULT_LEVELS)
-    hdr_samples: int = 4096
+    hdr_samples: int = 2048
     n_worst: int = 5
     oracle_points: int = 1500
     oracle_n_init: int = 3
     oracle_max_iter: int = 500
     oracle_reg_covar_mm2: float = 1e-3
-    shape_samples: int = 2048
+    shape_samples: int = 1024
     shape_bins: int = 20
     shape_min_count: int = 10
     baselines: tuple[str, ...] = PHYSICS_BASELINES
     tube_node_spacing: float = 1e-3
-    tube_fit_configurations: int = 64
-    tube_fit_points: int = 1000
+    tube_fit_configurations: int = 48
+    tube_fit_points: int = 500
     figure_samples: int = 2000
     slice_axes: tuple[int, int] = (0, 1)
     latency_batch_sizes: tuple[int, ...] = (1, 64)
@@ -265,7 +265,10 @@ def density_metrics(
     backbones: np.ndarray | None = None,
 ) -> DensityMetrics:
     """NLL, HDR calibration and (with ``backbones [B, M, S, 3]`` or ``[B, S, 3]`` m)
-    shape accuracy of a batch of ``B`` mixtures on ``B`` clouds ``[n_i, 3]`` m."""
+    shape accuracy of a batch of ``B`` mixtures on ``B`` clouds ``[n_i, 3]`` m.
+
+    NLL and coverage use every point; shape accuracy uses a seeded subsample of at most
+    ``settings.shape_samples`` points per cloud."""
     levels = settings.level_array
     clouds = list(clouds)
     summary = summarize_nll(point_nll(gmm, clouds), n_worst=settings.n_worst)
@@ -276,9 +279,12 @@ def density_metrics(
     per_config = inside / n_points[:, None]
     shape = None
     if backbones is not None:
+        # The Chamfer and energy distances compare shape_samples samples with as many
+        # captured points anyway; the subsample also bounds the captured cloud's own
+        # centreline estimate (cloud_* floor), which otherwise dominates the cost.
         shape = shape_accuracy(
             gmm,
-            clouds,
+            subsample_clouds(clouds, settings.shape_samples, settings.seed + 1),
             backbones,
             n_samples=settings.shape_samples,
             n_bins=settings.shape_bins,
@@ -457,7 +463,10 @@ def tube_baseline(
     test_bb, ok = physics_backbones(robot, displacements, name)
     if not ok.any():
         raise ValueError(f"baseline {name}: no evaluated configuration could be predicted")
-    gmm = tube_mixture(test_bb[ok], fit.sigma, node_spacing=settings.tube_node_spacing)
+    # Scored with nodes one sigma apart (never closer than the fit's): the tube's ripple is
+    # then ~2 exp(-2 pi^2) ~ 1e-8, the same density with far fewer components to sum.
+    spacing = max(settings.tube_node_spacing, fit.sigma)
+    gmm = tube_mixture(test_bb[ok], fit.sigma, node_spacing=spacing)
     metrics = density_metrics(
         gmm,
         [c for c, good in zip(clouds, ok, strict=True) if good],
@@ -907,16 +916,19 @@ def evaluate_model(
             if name == "constant_curvature" and not hasattr(robot, "constant_curvature"):
                 skipped[f"baseline/{name}"] = "the robot has no constant_curvature model"
                 continue
-            baselines[name] = tube_baseline(
-                name,
-                robot,
-                train_displacements=train_d,
-                train_clouds=train_clouds,
-                displacements=displacements,
-                clouds=clouds,
-                settings=settings,
-                backbones=backbones,
-            )
+            try:
+                baselines[name] = tube_baseline(
+                    name,
+                    robot,
+                    train_displacements=train_d,
+                    train_clouds=train_clouds,
+                    displacements=displacements,
+                    clouds=clouds,
+                    settings=settings,
+                    backbones=backbones,
+                )
+            except ValueError as err:  # e.g. displacements outside the robot's limits
+                skipped[f"baseline/{name}"] = f"failed: {err}"
 
     k1 = None
     ones = [m for m in sweep_models if m.network.n_components == 1]
