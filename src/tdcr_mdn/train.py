@@ -220,6 +220,9 @@ def run(
         if trainer.interrupted:
             raise RuntimeError(f"job {name}: training was interrupted; run again to resume")
         epochs = int(trainer.current_epoch)
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            # DDP is over: evaluation runs on rank 0 alone and must not wait for the others
+            torch.distributed.destroy_process_group()
     if not rank_zero:
         return {"job": name, "key": key, "rank": int(os.environ.get("LOCAL_RANK", 0))}
     train_seconds = time.perf_counter() - started

@@ -101,7 +101,7 @@ class MDNModule(pl.LightningModule):
             on_step=False,
             on_epoch=True,
             batch_size=d.shape[0],
-            sync_dist=split != "train",
+            sync_dist=True,
             prog_bar=split == "val",
         )
         self._accumulate(split, gmm.log_weights.detach())
@@ -127,7 +127,8 @@ class MDNModule(pl.LightningModule):
         count = reduce(self._counts.pop(split), reduce_op="sum")
         metrics = collapse_metrics(sums / count, self.dead_weight)
         metrics["effective_k_per_config"] = float(eff / count)
-        self.log_dict({f"{split}/mode/{k}": v for k, v in metrics.items()}, sync_dist=False)
+        # already reduced over ranks: the sync only averages equal values
+        self.log_dict({f"{split}/mode/{k}": v for k, v in metrics.items()}, sync_dist=True)
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
         return self._common_step(batch, "train")
