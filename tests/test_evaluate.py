@@ -195,7 +195,11 @@ def test_physics_baselines_need_the_models_robot(tmp_path: Path) -> None:
         "metrics.tube_fit_configurations=6",
         "metrics.hdr_samples=512",
     ]
+    bench = {"records": [{"case": "mdn", "path": "torch", "batch": 64, "us_per_config": 3.0}]}
+    (tmp_path / "reports" / "bench").mkdir(parents=True)
+    (tmp_path / "reports" / "bench" / "mdn.json").write_text(json.dumps(bench))
     result = evaluate.run(compose_config("evaluate", *base))
+    assert result["timing"] == {"mdn/torch/b64/us_per_config": 3.0}  # tdcr-bench's figures
     assert result["baselines"]["cosserat"]["sigma_mm"] > 0
     assert "nll" in result["baselines"]["cosserat"]
     if "baseline/constant_curvature" not in result.get("skipped", {}):

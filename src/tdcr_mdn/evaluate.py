@@ -337,11 +337,6 @@ def _log_mlflow(
         for key in ("nll", "calibration_error", "mode/min_weight", "mode/effective_k"):
             metrics.append(Metric(f"eval/sweep/{key}", float(r[key]), now, k))
         metrics.append(Metric("eval/sweep/mode/dead_fraction", r["mode/dead_fraction"], now, k))
-    for r in report.timing:
-        if "batch_size" in r and isinstance(r.get("median_ms"), int | float):
-            metrics.append(
-                Metric("eval/timing/median_ms", float(r["median_ms"]), now, int(r["batch_size"]))
-            )
     for i in range(0, len(metrics), 500):
         client.log_batch(run_id, metrics=metrics[i : i + 500])
     for label, path in files.items():
@@ -385,7 +380,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     bench = _read_json(Path(cfg.bench_report))
     timing = None
     if bench is not None:
-        timing = [{"source": "tdcr-bench mdn", **r} for r in bench.get("records", [])]
+        timing = list(bench.get("records", []))
     else:
         skipped["bench"] = f"no {cfg.bench_report}: timing is an inline latency measurement"
 

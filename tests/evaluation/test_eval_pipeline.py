@@ -19,6 +19,7 @@ from tdcr_mdn.evaluation.pipeline import (
     evaluate_model,
     measure_latency,
     subsample_clouds,
+    timing_metrics,
 )
 from tdcr_mdn.models import MixtureDensityNetwork
 from tdcr_mdn.models.toy import arc_points
@@ -284,7 +285,8 @@ def test_imported_style_split_skips_shape_and_baselines(arc_data: dict, tmp_path
     report = evaluate_model(arc_data["nets"][1], split, settings=SETTINGS)
     assert report.model.shape is None and not report.baselines and report.k1 is None
     assert {"shape", "baseline/cosserat", "baseline/constant_curvature"} <= set(report.skipped)
-    assert report.timing and report.timing[0]["source"].startswith("inline latency")
+    assert report.timing and report.timing[0]["case"] == "inline_latency"
+    assert "timing/inline_latency/predict/b1/us_per_config" in report.metrics()
     assert "shape/tip_error" not in report.metrics()
 
 
@@ -300,5 +302,7 @@ def test_subsample_is_seeded_and_bounded() -> None:
 def test_inline_latency_records(arc_data: dict) -> None:
     net = arc_data["nets"][1]
     records = measure_latency(net, np.zeros((3, 4)), batch_sizes=(1, 8), repeats=2)
-    assert [r["batch_size"] for r in records] == [1, 8]
-    assert all(r["median_ms"] > 0 and r["configs_per_s"] > 0 for r in records)
+    assert [r["batch"] for r in records] == [1, 8]
+    assert all(r["us_per_config"] > 0 and r["configs_per_s"] > 0 for r in records)
+    bench = [{"case": "mdn", "path": "torch", "batch": 64, "us_per_config": 2.0, "ok": True}]
+    assert timing_metrics(bench) == {"timing/mdn/torch/b64/us_per_config": 2.0}

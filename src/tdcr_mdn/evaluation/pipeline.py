@@ -532,8 +532,9 @@ def measure_latency(
 ) -> list[dict[str, Any]]:
     """Median wall time of ``network.predict`` per batch size (CPU, this process).
 
-    Returns one record per batch size: ``batch_size``, ``median_ms``, ``configs_per_s``,
-    ``source`` (``inline latency (tdcr-evaluate)``).
+    Returns one record per batch size, with the field names of ``tdcr-bench mdn``:
+    ``case`` (``inline_latency``: measured here, not by the benchmark), ``path``
+    (``predict``), ``batch``, ``us_per_config``, ``configs_per_s``, ``threads``.
     """
     d = np.asarray(displacements, dtype=np.float32)
     records = []
@@ -546,17 +547,35 @@ def measure_latency(
             t0 = time.perf_counter()
             network.predict(batch)
             times.append(time.perf_counter() - t0)
-        median = float(np.median(times))
+        per = float(np.median(times)) / int(size)
         records.append(
             {
-                "source": "inline latency (tdcr-evaluate)",
-                "batch_size": int(size),
-                "median_ms": median * 1e3,
-                "configs_per_s": int(size) / median,
+                "case": "inline_latency",
+                "path": "predict",
+                "batch": int(size),
+                "us_per_config": per * 1e6,
+                "configs_per_s": 1.0 / per,
                 "threads": torch.get_num_threads(),
             }
         )
     return records
+
+
+def timing_metrics(records: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """Numeric fields of timing records as ``timing/<string fields>/b<batch>/<field>``
+    (the naming of ``tdcr-bench``); booleans and non-finite values are left out."""
+    out: dict[str, float] = {}
+    for record in records:
+        ids = [str(v) for v in record.values() if isinstance(v, str)]
+        if "batch" in record:
+            ids.append(f"b{record['batch']}")
+        prefix = "/".join(["timing", *ids])
+        for key, value in record.items():
+            if key == "batch" or isinstance(value, bool) or not isinstance(value, int | float):
+                continue
+            if math.isfinite(value):
+                out[f"{prefix}/{key}"] = float(value)
+    return out
 
 
 # ---------------------------------------------------------------------- the report
@@ -598,7 +617,7 @@ class EvaluationReport:
     # ------------------------------------------------------------------ flat metrics
     def metrics(self) -> dict[str, float]:
         """Every scalar, keys relative to the ``eval/`` prefix (``nll``, ``oracle_gap/...``,
-        ``baseline/cosserat/nll``, ``k1/nll``, ``shape/tip_error`` ...)."""
+        ``baseline/cosserat/nll``, ``baseline/k1/nll``, ``shape/tip_error``, ``timing/...``)."""
         out = dict(self.model.to_metrics())
         out["n_components"] = float(self.n_components)
         out["n_configurations"] = float(len(self.index))
@@ -611,6 +630,7 @@ class EvaluationReport:
             out[f"baseline/{name}/n_configurations"] = float(base.evaluated.sum())
         if self.k1 is not None:
             out.update({f"baseline/k1/{k}": v for k, v in self.k1.to_metrics().items()})
+        out.update(timing_metrics(self.timing))
         return out
 
     def coverage_curves(self) -> dict[str, np.ndarray]:
@@ -827,11 +847,7 @@ class EvaluationReport:
             }
         if self.timing:
             out["timing"] = {
-                f"{r.get('source', 'bench')}/batch_{r['batch_size']}": {
-                    k: v for k, v in r.items() if isinstance(v, int | float) and k != "batch_size"
-                }
-                for r in self.timing
-                if "batch_size" in r
+                k.removeprefix("timing/"): v for k, v in timing_metrics(self.timing).items()
             }
         if self.skipped:
             out["skipped"] = dict(self.skipped)
