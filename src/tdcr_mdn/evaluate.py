@@ -29,6 +29,8 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.confdir import CONF_DIR
+
 log = logging.getLogger(__name__)
 
 TAG_STAGE = "tdcr.stage"
@@ -449,7 +451,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     return {**headline, "files": {k: str(v) for k, v in files.items()}, "run_id": run_id}
 
 
-@hydra.main(config_path="../../conf", config_name="evaluate", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     """Console script ``tdcr-evaluate``."""
     result = run(cfg)
