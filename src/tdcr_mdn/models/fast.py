@@ -14,6 +14,8 @@ softmax, on preallocated buffers. ``check_against`` compares it with the torch n
 
 from __future__ import annotations
 
+from math import exp
+
 import numpy as np
 import torch
 from scipy.special import expit
@@ -127,6 +129,52 @@ class FusedMDN:
         self.n_components = folded["n_components"]
         self.n_tendons = folded["n_tendons"]
         self._plans: dict[int, tuple] = {}
+        self._single = self._single_plan(folded)
+
+    def _single_plan(self, folded: dict) -> tuple:
+        """One configuration: biases as an extra weight row against a constant 1 entry at
+        the end of every (input and hidden) row buffer, so a layer is one ``dot`` and one
+        in-place activation; the softmax of K numbers runs in plain Python."""
+        k = self.n_components
+        mats = [np.vstack([w, b[None]]).astype(np.float32) for w, b in folded["layers"]]
+        head_w, head_b = folded["head"]
+        head = np.vstack([head_w, head_b[None]]).astype(np.float32)
+        rows = [np.ones((1, m.shape[0]), dtype=np.float32) for m in [*mats, head]]
+        views = [r[:, :-1] for r in rows]  # what a layer writes; the trailing 1 stays
+        out = np.empty((1, head.shape[1]), dtype=np.float32)
+        steps = list(zip(mats, views[1:], strict=True))
+        diag = np.lib.stride_tricks.as_strided(
+            out[:, k:], shape=(1, k, 3), strides=(out.strides[0], 36, 16)
+        )
+        return (
+            rows[0],
+            views[0],
+            steps,
+            head,
+            out,
+            diag,
+            out[0, :k],
+            out[:, :k],
+            out[:, k : 10 * k].reshape(1, k, 3, 3),
+            out[:, 10 * k :].reshape(1, k, 3),
+        )
+
+    def single(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``d [1, T]`` float32 -> views ``(weights [1, K], means [1, K, 3], U [1, K, 3, 3])``."""
+        x, x_in, steps, head, out, diag, logits, weights, factors, means = self._single
+        act = self.activation
+        x_in[...] = d
+        for w, h in steps:
+            np.dot(x, w, out=h)
+            x = act(h).base
+        np.dot(x, head, out=out)
+        np.exp(diag, out=diag)
+        values = logits.tolist()
+        top = max(values)
+        e = [exp(v - top) for v in values]
+        total = sum(e)
+        logits[:] = [v / total for v in e]
+        return weights, means, factors
 
     def _plan(self, b: int) -> tuple:
         """Buffers, bias rows and output views for batch size ``b`` (made once)."""
@@ -167,6 +215,8 @@ class FusedMDN:
         return plan
 
     def __call__(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if d.shape[0] == 1:
+            return self.single(d)
         layers, out, head_b, logits, factors, diag, means, norm = self._plan(d.shape[0])
         act = self.activation
         x = d
