@@ -199,6 +199,7 @@ def run(
 
     module = instantiate(
         cfg.model,
+        _convert_="all",
         n_tendons=dm.n_tendons,
         normalisation=dm.normalisation,
         robot_config=dm.robot_config,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,6 @@ import pytest
 import torch
 
 from tdcr_mdn.models import GaussianMixture, MixtureDensityNetwork
-from tdcr_mdn.models.module import MDNModule
 
 NORM = {
     "input_mean": [0.002] * 4,
@@ -18,7 +16,13 @@ NORM = {
     "output_mean": [0.0, 0.0, 0.1],
     "output_scale": [0.005, 0.005, 0.05],
 }
-ROBOT = {"name": "toy_arc", "n_tendons": 4, "length": 0.2}
+ROBOT = {
+    "name": "toy_arc",
+    "n_tendons": 4,
+    "length": 0.2,
+    "disks": {"count": 9, "radius": 0.01},
+    "tendons": [{"offset": 0.008, "angle_deg": 0.0}, {"offset": 0.008, "angle_deg": 90.0}],
+}
 
 
 def make_network(k: int = 3, **kwargs) -> MixtureDensityNetwork:
@@ -55,15 +59,20 @@ def test_save_load_round_trip_and_config(tmp_path: Path) -> None:
 
 def test_load_lightning_checkpoint(tmp_path: Path) -> None:
     import lightning.pytorch as pl
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
 
-    module = MDNModule(
-        n_components=2,
-        width=8,
-        depth=1,
-        optimizer=functools.partial(torch.optim.Adam, lr=1e-3),
-        normalisation=NORM,
-        robot_config=ROBOT,
+    # built like tdcr_mdn.train does: Hydra turns dict arguments into DictConfigs
+    cfg = OmegaConf.create(
+        {
+            "_target_": "tdcr_mdn.models.module.MDNModule",
+            "n_components": 2,
+            "width": 8,
+            "depth": 1,
+            "optimizer": {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3},
+        }
     )
+    module = instantiate(cfg, normalisation=NORM, robot_config=OmegaConf.create(ROBOT))
     trainer = pl.Trainer(
         logger=False,
         enable_checkpointing=False,
@@ -74,6 +83,7 @@ def test_load_lightning_checkpoint(tmp_path: Path) -> None:
     trainer.strategy.connect(module)
     path = tmp_path / "m.ckpt"
     trainer.save_checkpoint(path)
+    torch.load(path, weights_only=True)  # plain data only
     net = MixtureDensityNetwork.load(path)
     assert net.n_components == 2 and net.robot_config == ROBOT
     d = torch.rand(2, 4) * 0.005

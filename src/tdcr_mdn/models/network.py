@@ -98,8 +98,9 @@ class MixtureDensityNetwork(nn.Module):
         self.width = int(width)
         self.depth = int(depth)
         self.activation = activation
-        self.robot_config = dict(robot_config) if robot_config is not None else None
-        self.data_format_version = data_format_version
+        # plain JSON types: checkpoints load with torch.load(weights_only=True)
+        self.robot_config = _plain(robot_config) if robot_config is not None else None
+        self.data_format_version = None if data_format_version is None else int(data_format_version)
 
         layers: list[nn.Module] = []
         size = self.n_tendons
@@ -338,14 +339,22 @@ class MixtureDensityNetwork(nn.Module):
 
 
 def _plain(obj: Any) -> Any:
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
+    """Nested OmegaConf/numpy/tuple values -> plain dict, list, str, int, float, bool, None."""
+    from omegaconf import DictConfig, ListConfig, OmegaConf
 
-        if isinstance(obj, DictConfig | ListConfig):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf is a dependency
-        pass
-    return json.loads(json.dumps(obj, default=str))
+    if isinstance(obj, DictConfig | ListConfig):
+        obj = OmegaConf.to_container(obj, resolve=True)
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    raise TypeError(f"robot_config: value of type {type(obj).__name__} is not plain data")
 
 
 def _diff_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
