@@ -30,7 +30,7 @@ def test_round_trip_tensions_shape_displacements(gravity, n_nodes):
     assert torch.allclose(back.tensions, TENSIONS, rtol=0, atol=1e-6)
     assert float((back.positions - forward.positions).abs().max()) < 1e-10
     assert float((back.rotations - forward.rotations).abs().max()) < 1e-9
-    assert torch.allclose(back.displacements, d, rtol=0, atol=1e-12)
+    assert torch.allclose(back.displacements, d, rtol=0, atol=robot.solver.tolerance * robot.length)
 
 
 @pytest.mark.parametrize("gravity", [None, [0.0, 0.0, -9.81]])

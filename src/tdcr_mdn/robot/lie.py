@@ -7,24 +7,19 @@ for a constant twist over a step ``h`` the exact update is ``g(s + h) = g(s) exp
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-# Below this rotation angle (rad) the closed forms are replaced by their Taylor series.
-_SMALL_ANGLE = 1e-4
+# Below this rotation angle (rad) (t - sin t)/t^3 is replaced by its Taylor series.
+_SMALL_ANGLE = 1e-3
 
 
 def hat(w: torch.Tensor) -> torch.Tensor:
     """Skew matrix ``[w]x`` with ``[w]x a = w x a``: ``[..., 3] -> [..., 3, 3]``."""
-    zero = torch.zeros_like(w[..., 0])
     wx, wy, wz = w.unbind(-1)
-    return torch.stack(
-        (
-            torch.stack((zero, -wz, wy), -1),
-            torch.stack((wz, zero, -wx), -1),
-            torch.stack((-wy, wx, zero), -1),
-        ),
-        -2,
-    )
+    zero = torch.zeros_like(wx)
+    return torch.stack((zero, -wz, wy, wz, zero, -wx, -wy, wx, zero), -1).reshape((*w.shape, 3))
 
 
 def twist_bracket(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -39,27 +34,25 @@ def twist_bracket(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def se3_exp(xi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Exponential of a twist ``(rho, omega)``: ``[..., 6] -> (R [..., 3, 3], p [..., 3])``.
 
-    ``R = I + a W + b W^2`` and ``p = (I + b W + c W^2) rho`` with ``W = [omega]x``,
-    ``a = sin t / t``, ``b = (1 - cos t) / t^2``, ``c = (t - sin t) / t^3``, ``t = |omega|``.
+    ``R = I + a W + b W^2 = (1 - b t^2) I + a W + b omega omega^T`` and
+    ``p = (I + b W + c W^2) rho`` with ``W = [omega]x``, ``t = |omega|``,
+    ``a = sin t / t``, ``b = (1 - cos t) / t^2 = (sin(t/2) / (t/2))^2 / 2``,
+    ``c = (t - sin t) / t^3`` (Taylor series below ``_SMALL_ANGLE``).
     """
     rho, omega = xi[..., :3], xi[..., 3:]
     t2 = (omega * omega).sum(-1)
     t = t2.sqrt()
+    a = torch.sinc(t / math.pi)
+    half = torch.sinc(t / (2.0 * math.pi))
+    b = 0.5 * half * half
     small = t < _SMALL_ANGLE
     t_safe = torch.where(small, torch.ones_like(t), t)
-    t2_safe = t_safe * t_safe
-    a = torch.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, torch.sin(t_safe) / t_safe)
-    b = torch.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - torch.cos(t_safe)) / t2_safe)
     c = torch.where(
-        small,
-        1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
-        (t_safe - torch.sin(t_safe)) / (t2_safe * t_safe),
+        small, 1.0 / 6.0 - t2 / 120.0, (t_safe - torch.sin(t_safe)) / (t_safe * t_safe * t_safe)
     )
-    W = hat(omega)
-    W2 = W @ W
-    eye = torch.eye(3, dtype=xi.dtype, device=xi.device)
-    R = eye + a[..., None, None] * W + b[..., None, None] * W2
-    # (b W + c W^2) rho = b (omega x rho) + c (omega x (omega x rho))
+    b_omega = b[..., None] * omega
+    R = hat(a[..., None] * omega) + b_omega[..., :, None] * omega[..., None, :]
+    R = R + ((1.0 - b * t2)[..., None, None] * torch.eye(3, dtype=xi.dtype, device=xi.device))
     w_rho = torch.linalg.cross(omega, rho)
     p = rho + b[..., None] * w_rho + c[..., None] * torch.linalg.cross(omega, w_rho)
     return R, p

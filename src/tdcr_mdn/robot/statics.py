@@ -104,6 +104,8 @@ class CosseratRod:
         ).reshape(-1)  # [G]
         self.n_gauss = int(self.gauss.numel())
         self.quad_weights = (h / 2.0).repeat_interleave(2)  # [G]
+        # arc length from each segment's start to its Gauss points and to its end, [K, 3]
+        self.t_gauss = torch.stack((h * (0.5 - _GAUSS), h * (0.5 + _GAUSS), h), -1)
         self.stiffness = torch.tensor(stiffness, dtype=_DTYPE)
         self.xi_ref = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=_DTYPE)
         r, r_p, r_pp = tendon_geometry(self.tendons, self.gauss)
@@ -259,9 +261,16 @@ class CosseratRod:
         With ``with_gauss`` also the poses at the Gauss points ``R_g [C, G, 3, 3]``, ``p_g``.
         """
         C, K = xi.shape[0], self.n_segments
-        x = xi.view(C, K, 2, 6)
-        omega = magnus_step(x[:, :, 0], x[:, :, 1], self.h)
-        dR, dp = se3_exp(omega)  # [C, K, 3, 3], [C, K, 3]
+        x = xi.reshape(C, K, 2, 6)
+        if with_gauss:
+            # the step and the two partial steps to the Gauss points in one exponential
+            omega = magnus_partial(
+                x[:, :, None, 0], x[:, :, None, 1], self.h[:, None], self.t_gauss
+            )
+            dR_all, dp_all = se3_exp(omega)  # [C, K, 3, ...]: Gauss point 1, 2, end of step
+            dR, dp = dR_all[:, :, 2], dp_all[:, :, 2]
+        else:
+            dR, dp = se3_exp(magnus_step(x[:, :, 0], x[:, :, 1], self.h))  # [C, K, 3, 3], [C, K, 3]
         Rs = [torch.eye(3, dtype=xi.dtype).expand(C, 3, 3)]
         ps = [torch.zeros(C, 3, dtype=xi.dtype)]
         for k in range(K):
@@ -272,12 +281,9 @@ class CosseratRod:
         p = torch.stack(ps, 1)
         if not with_gauss:
             return R, p, None, None
-        t = torch.stack((self.h * (0.5 - _GAUSS), self.h * (0.5 + _GAUSS)), -1)  # [K, 2]
-        om = magnus_partial(x[:, :, 0, None], x[:, :, 1, None], self.h[:, None], t)  # [C, K, 2, 6]
-        dRg, dpg = se3_exp(om)
         Rk = R[:, :-1, None]
-        Rg = (Rk @ dRg).reshape(C, -1, 3, 3)
-        pg = (p[:, :-1, None] + (Rk @ dpg[..., None])[..., 0]).reshape(C, -1, 3)
+        Rg = (Rk @ dR_all[:, :, :2]).reshape(C, -1, 3, 3)
+        pg = (p[:, :-1, None] + (Rk @ dp_all[:, :, :2, :, None])[..., 0]).reshape(C, -1, 3)
         return R, p, Rg, pg
 
     def load_targets(
@@ -374,6 +380,8 @@ def _poly_integral(roots: list[float], a: float, b: float) -> float:
 # _REFRESH_RATIO per iteration; otherwise reuse its factor (lagged Newton).
 _REFRESH_ABOVE = 1e-3
 _REFRESH_RATIO = 0.05
+# Residual to which the unloaded problem is solved before the first load sweep.
+_START_TOL = 1e-3
 # Newton steps are shortened so that no tendon tangent turns by more than about this
 # (rad) per step: the local energy is convex, and bounded steps keep Newton from
 # overshooting at large tensions.
@@ -489,9 +497,15 @@ def solve_chunk(
             res = torch.maximum(res, comp)
         return F, w, inv, ell, gap, res
 
+    schur: tuple[torch.Tensor, torch.Tensor] | None = None  # J^-1 w and S at the factor
+
     def newton(X, tau, target, inner_tol, max_steps, ev):
-        """Newton on the local systems (and tendon lengths) with the loads frozen."""
-        nonlocal factor
+        """Newton on the local systems (and tendon lengths) with the loads frozen.
+
+        The Jacobian factor (and, under displacement control, ``J^-1 w`` and the ``T x T``
+        Schur complement) is kept while convergence is fast (lagged Newton).
+        """
+        nonlocal factor, schur
         prev = math.inf
         for _ in range(max_steps):
             F, w, inv, ell, gap, res = ev
@@ -500,12 +514,16 @@ def solve_chunk(
                 break
             if factor is None or worst > _REFRESH_ABOVE or worst > _REFRESH_RATIO * prev:
                 factor = rod.factor_jacobian(tau[:, None, :], w, inv)
+                schur = None
             prev = worst
             if displacement:
-                Xa = _cholesky_solve6(factor, torch.cat((F[..., None], w), -1))  # [6,C,G,1+T]
-                XF, XC = Xa[..., 0], Xa[..., 1:]
+                if schur is None:
+                    XC = _cholesky_solve6(factor, w)  # [6, C, G, T]
+                    S = torch.einsum("g,acgt,acgj->ctj", wq, w, XC)  # -d length / d tau
+                    schur = (XC, S)
+                XC, S = schur
+                XF = _cholesky_solve6(factor, F)
                 b = ell - torch.einsum("g,acgt,acg->ct", wq, w, XF)
-                S = torch.einsum("g,acgt,acgj->ctj", wq, w, XC)  # [C, T, T]: -d length/d tau
                 c = 1.0 / torch.diagonal(S, dim1=-2, dim2=-1)
                 active = tau > c * gap
                 M = torch.where(active[..., None], S, eye)
@@ -539,6 +557,8 @@ def solve_chunk(
         Xn = (x[:, :n_x].reshape(C, 6, -1) / x_scale).permute(1, 0, 2).contiguous()
         return Xn, (x[:, n_x:] / tau_scale if displacement else tau)
 
+    if xi0 is None:  # start the sweeps from the unloaded shape: the loads are then a correction
+        X, tau, _ = newton(X, tau, None, _START_TOL, max_iter, local(X, tau, None))
     for sweep in range(max_iter + 1):
         R, p, Rg, pg = rod.kinematics(_strain_field(X), with_gauss=True)
         target = rod.load_targets(R, p, Rg, pg, tip_force)
