@@ -1,4 +1,5 @@
-"""Planning under shape uncertainty: environments, the mixture collision bound, PRM, BO."""
+"""Planning under shape uncertainty: environments, tasks, the mixture collision bound, PRM, BO,
+validation (Monte Carlo and the simulated robot)."""
 
 from tdcr_mdn.planning.bound import (
     collision_bound,
@@ -10,20 +11,29 @@ from tdcr_mdn.planning.cavity import make_cavity
 from tdcr_mdn.planning.environment import Environment, base_pose_matrix, load_environment
 from tdcr_mdn.planning.optimize import OptimizationResult, optimize_trajectory
 from tdcr_mdn.planning.prm import MixtureValidity, PlannedPath, StateValidity, plan_prm
+from tdcr_mdn.planning.tasks import Task, check_tasks, generate_tasks, load_tasks
+from tdcr_mdn.planning.validation import RolloutResult, monte_carlo_check, simulate_rollouts
 
 __all__ = [
     "Environment",
     "MixtureValidity",
     "OptimizationResult",
     "PlannedPath",
+    "RolloutResult",
     "StateValidity",
+    "Task",
     "base_pose_matrix",
+    "check_tasks",
     "collision_bound",
     "component_bounds",
+    "generate_tasks",
     "load_environment",
+    "load_tasks",
     "make_cavity",
+    "monte_carlo_check",
     "monte_carlo_collision_probability",
     "optimize_trajectory",
     "plan_prm",
+    "simulate_rollouts",
     "trajectory_bound",
 ]

@@ -1,0 +1,54 @@
+# tdcr-plan: plan (PRM), bound, optimise (BO and the random baseline) and validate
+# (Monte Carlo, simulated robot) every task of a task set in one environment.
+#   tdcr-plan                                        # the sweep's selected model, env=cavity
+#   tdcr-plan env=collapse tasks.n_tasks=20          # a real chest mesh (../shared/data)
+#   tdcr-plan env=mesh env.path=my.stl env.scale=0.001 model.uri=models:/tdcr-mdn/3
+#   tdcr-plan tasks.file=tasks.json                  # your own tasks (JSON or CSV)
+defaults:
+  - _self_
+  - paths: default
+  - tracking: default
+  - hydra: default
+  - robot: tdcr_4tendon
+  - uncertainty: hysteresis
+  - env: cavity
+  - planner: prm_bo
+
+# torch intra-op threads (rod solver, MDN, GP): 1, because every tensor here is small and
+# extra threads on a busy machine spin-wait (measured: rollouts 3x, BO 4x slower with 2)
+threads: 1
+
+model:
+  uri: null          # checkpoint (.pt/.ckpt) or MLflow URI (models:/tdcr-mdn/3, runs:/...);
+                     # null: the sweep's selected model (sweep_summary), else the registry's latest
+  registry: tdcr-mdn # registered model name used when there is no sweep summary
+  fast: true         # fused numpy forward pass (tdcr_mdn.models.fast) for the many small queries
+sweep_summary: ${paths.reports_dir}/sweep.json   # written by `tdcr-train -m sweep=n_components`
+
+tasks:
+  file: null         # JSON or CSV task file (tdcr_mdn.planning.tasks); null: generate
+  n_tasks: 20        # generated tasks (start and goal valid, straight line not)
+  seed: 0
+  min_separation: 0.01     # m of displacement between start and goal
+  require_feasible: true   # start and goal reachable by the robot within its tension limit
+  require_free_body: true  # the robot's nominal body mesh (no hysteresis) is free at start and goal
+
+validation:          # tdcr_mdn.planning.pipeline.ValidationSettings
+  mc_samples: 10000        # Monte Carlo samples per waypoint
+  mc_sigma: 3.0            # flag a waypoint whose bound is below MC by more standard errors
+  n_rollouts: 50           # simulated-robot rollouts per trajectory
+  rollout_trajectories: [initial, bo]
+  path_step: 1.0e-4        # m, commanded-path sampling for the hysteresis
+  body_clearance: 0.0      # m, margin of the body mesh from the surface
+  seed: 0
+
+figures:
+  enabled: true
+  n_std: 2.0               # ellipsoid size, standard deviations
+  plotlyjs: cdn            # plotly.js in the HTML files: cdn (small files) or true (offline)
+
+outputs:
+  metrics: ${paths.reports_dir}/plan.json        # DVC metrics
+  dir: ${paths.reports_dir}/plan                 # figures, tasks.json, per-task records
+  cache: ${paths.cache_dir}/plan                 # finished tasks (a re-run skips them)
+force: false               # recompute finished tasks

@@ -1,0 +1,297 @@
+"""Planning figures: the bound-versus-iteration curve and the 3-D scene.
+
+The scene shows the environment mesh, the robot's nominal backbone at every waypoint of
+a trajectory (the simulated robot without hysteresis), and the predicted mixtures'
+ellipsoids (``n_std`` standard deviations) at the waypoints. Matplotlib gives a PNG
+(mesh cropped to the region the robot uses, so the view is not a wall); plotly gives an
+interactive figure with the whole mesh, every trajectory toggled from the legend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from tdcr_mdn.planning.environment import Environment
+
+COLORS = {"initial": "#7f7f7f", "bo": "#1f77b4", "random": "#ff7f0e"}
+LABELS = {"initial": "PRM (initial)", "bo": "Bayesian optimisation", "random": "random search"}
+
+
+def bound_history_figure(histories: Mapping[str, Sequence[float]], title: str = "") -> Any:
+    """Trajectory bound after each iteration, one line per method. Returns a matplotlib Figure."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    positive = True
+    for name, history in histories.items():
+        h = np.asarray(history, dtype=np.float64)
+        positive &= bool((h > 0).all())
+        ax.plot(np.arange(len(h)), h, color=COLORS.get(name), label=LABELS.get(name, name), lw=1.8)
+    if positive:
+        ax.set_yscale("log")
+    ax.set_xlabel("iteration (bound evaluations)")
+    ax.set_ylabel("trajectory collision bound")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def ellipsoid_grid(
+    mean: np.ndarray, covariance: np.ndarray, n_std: float = 2.0, resolution: int = 12
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Surface grid of the ellipsoid ``(x - mu)^T Sigma^-1 (x - mu) = n_std^2``.
+
+    ``mean [3]`` m, ``covariance [3, 3]`` m^2 -> ``x, y, z`` each ``[resolution, resolution]``.
+    """
+    vals, vecs = np.linalg.eigh(np.asarray(covariance, dtype=np.float64))
+    radii = n_std * np.sqrt(np.clip(vals, 0.0, None))
+    u = np.linspace(0.0, 2 * np.pi, resolution)
+    v = np.linspace(0.0, np.pi, resolution)
+    sphere = np.stack(
+        [
+            np.outer(np.cos(u), np.sin(v)),
+            np.outer(np.sin(u), np.sin(v)),
+            np.outer(np.ones_like(u), np.cos(v)),
+        ],
+        axis=-1,
+    )
+    points = (sphere * radii) @ vecs.T + mean
+    return points[..., 0], points[..., 1], points[..., 2]
+
+
+def _mixture_numpy(gmm: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(weights [B, K], means [B, K, 3], covariances [B, K, 3, 3])`` float64."""
+
+    def arr(x: Any) -> np.ndarray:
+        return np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x, np.float64)
+
+    return arr(gmm.weights), arr(gmm.means), arr(gmm.covariances())
+
+
+def _crop_faces(env: Environment, points: np.ndarray, margin: float, max_faces: int) -> np.ndarray:
+    """Indices of the faces whose centroid is within ``margin`` of a drawn point (the
+    obstacles and the stretch of wall the robot comes near), at most ``max_faces``."""
+    from scipy.spatial import cKDTree
+
+    centroids = env.triangles.mean(axis=1)
+    near, _ = cKDTree(points).query(centroids, distance_upper_bound=margin)
+    index = np.flatnonzero(np.isfinite(near))
+    if len(index) > max_faces:
+        index = index[np.linspace(0, len(index) - 1, max_faces).astype(np.int64)]
+    return index
+
+
+def scene_figure(
+    env: Environment,
+    backbones: Mapping[str, np.ndarray],
+    gmm: Any = None,
+    *,
+    mixture_trajectory: str = "bo",
+    n_std: float = 2.0,
+    min_weight: float = 0.02,
+    margin: float = 0.04,
+    max_faces: int = 6000,
+    title: str = "",
+) -> Any:
+    """Matplotlib 3-D scene (PNG). Returns a Figure.
+
+    Args:
+        env: the environment.
+        backbones: trajectory name -> ``[N, S, 3]`` m nominal backbones at its waypoints.
+        gmm: the mixtures at the waypoints of ``mixture_trajectory`` (batch ``N``), or None.
+        mixture_trajectory: label of the trajectory the mixtures belong to.
+        n_std: ellipsoid size in standard deviations.
+        min_weight: components lighter than this are not drawn.
+        margin: only mesh faces within this of the drawn geometry are drawn, m.
+        max_faces: at most this many mesh faces are drawn.
+        title: figure title.
+    """
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(7.5, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    pts = [b.reshape(-1, 3) for b in backbones.values()]
+    if gmm is not None:
+        w, mu, cov = _mixture_numpy(gmm)
+        pts.append(mu.reshape(-1, 3))
+    allpts = np.concatenate(pts)
+    allpts = allpts[np.isfinite(allpts).all(axis=1)]
+    faces = _crop_faces(env, allpts, margin, max_faces)
+    if len(faces):
+        ax.add_collection3d(
+            Poly3DCollection(
+                env.triangles[faces],
+                facecolor="#c8864b",
+                edgecolor="#8c5a2b",
+                linewidth=0.1,
+                alpha=0.3,
+            )
+        )
+    for name, b in backbones.items():
+        color = COLORS.get(name, "k")
+        for i, line in enumerate(b):
+            ax.plot(
+                *line.T,
+                color=color,
+                lw=0.9,
+                alpha=0.7,
+                label=LABELS.get(name, name) if i == 0 else None,
+            )
+        ax.plot(*b[:, -1].T, color=color, lw=2.0, ls="--")
+    if gmm is not None:
+        cmap = plt.get_cmap("viridis")
+        n = len(w)
+        for t in range(n):
+            for k in range(w.shape[1]):
+                if w[t, k] < min_weight:
+                    continue
+                x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=10)
+                ax.plot_surface(x, y, z, color=cmap(t / max(n - 1, 1)), alpha=0.25, linewidth=0)
+    lo, hi = allpts.min(axis=0) - 0.01, allpts.max(axis=0) + 0.01
+    centre, half = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    label = LABELS.get(mixture_trajectory, mixture_trajectory)
+    suffix = f"; ellipsoids ({n_std:g} sd) of the {label} mixtures" if gmm is not None else ""
+    ax.set_title(title + suffix, fontsize=9)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def scene_plotly(
+    env: Environment,
+    backbones: Mapping[str, np.ndarray],
+    mixtures: Mapping[str, Any] | None = None,
+    *,
+    n_std: float = 2.0,
+    min_weight: float = 0.02,
+    title: str = "",
+) -> Any:
+    """Interactive plotly scene: whole mesh, backbones and ellipsoids per trajectory.
+
+    Args:
+        env: the environment.
+        backbones: trajectory name -> ``[N, S, 3]`` m nominal backbones.
+        mixtures: trajectory name -> mixtures at its waypoints (batch ``N``); each
+            trajectory's ellipsoids form one legend group with its backbones.
+        n_std: ellipsoid size in standard deviations.
+        min_weight: components lighter than this are not drawn.
+        title: figure title.
+
+    Returns:
+        a ``plotly.graph_objects.Figure`` (write it with ``to_html``).
+    """
+    import plotly.graph_objects as go
+
+    v, f = env.vertices, env.faces
+    traces: list[Any] = [
+        go.Mesh3d(
+            x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
+            color="#d9b38c", opacity=0.2, name=f"environment ({env.name})", showlegend=True,
+            hoverinfo="skip",
+        )
+    ]  # fmt: skip
+    for name, b in backbones.items():
+        color = COLORS.get(name, "black")
+        label = LABELS.get(name, name)
+        xs, ys, zs = [], [], []
+        for line in b:
+            xs += [*line[:, 0], None]
+            ys += [*line[:, 1], None]
+            zs += [*line[:, 2], None]
+        traces.append(
+            go.Scatter3d(
+                x=xs, y=ys, z=zs, mode="lines", line={"color": color, "width": 3},
+                name=f"{label}: backbones", legendgroup=name,
+            )
+        )  # fmt: skip
+        tip = b[:, -1]
+        traces.append(
+            go.Scatter3d(
+                x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="lines+markers",
+                line={"color": color, "width": 6, "dash": "dash"}, marker={"size": 3},
+                name=f"{label}: tip path", legendgroup=name,
+            )
+        )  # fmt: skip
+    for name, gmm in (mixtures or {}).items():
+        w, mu, cov = _mixture_numpy(gmm)
+        first = True
+        for t in range(len(w)):
+            for k in range(w.shape[1]):
+                if w[t, k] < min_weight:
+                    continue
+                x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=10)
+                traces.append(
+                    go.Surface(
+                        x=x, y=y, z=z, opacity=0.3, showscale=False,
+                        surfacecolor=np.full_like(x, t / max(len(w) - 1, 1)),
+                        colorscale="Viridis", cmin=0.0, cmax=1.0,
+                        name=f"{LABELS.get(name, name)}: ellipsoids ({n_std:g} sd)",
+                        legendgroup=f"{name}-mixtures", showlegend=first,
+                        hovertext=f"waypoint {t}, component {k}, weight {w[t, k]:.2f}",
+                        hoverinfo="text",
+                    )
+                )  # fmt: skip
+                first = False
+    fig = go.Figure(traces)
+    fig.update_layout(
+        title=title,
+        scene={"aspectmode": "data", "xaxis_title": "x [m]", "yaxis_title": "y [m]",
+               "zaxis_title": "z [m]"},
+        legend={"itemsizing": "constant"},
+        margin={"l": 0, "r": 0, "t": 40, "b": 0},
+    )  # fmt: skip
+    return fig
+
+
+def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
+    """Per solved task: trajectory bound before/after (BO, random) and collision rates."""
+    import matplotlib.pyplot as plt
+
+    solved = [r for r in records if r.get("solved")]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    x = np.arange(len(solved))
+    names = [r["task"]["name"] for r in solved]
+    ax = axes[0]
+    for offset, name in zip((-0.27, 0.0, 0.27), ("initial", "bo", "random"), strict=True):
+        values = [r["trajectories"][name]["bound"] for r in solved]
+        ax.bar(x + offset, values, width=0.27, color=COLORS[name], label=LABELS[name])
+    ax.set_ylabel("trajectory collision bound")
+    ax.set_yscale("log")
+    ax.set_xticks(x, names, rotation=90, fontsize=7)
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    rolled = [
+        n for n in ("initial", "bo", "random") if any(n in r.get("rollouts", {}) for r in solved)
+    ]
+    width = 0.8 / max(len(rolled), 1)
+    for j, name in enumerate(rolled):
+        values = [
+            r["rollouts"][name]["collision_rate"] if name in r.get("rollouts", {}) else np.nan
+            for r in solved
+        ]
+        ax.bar(
+            x + (j - (len(rolled) - 1) / 2) * width,
+            values,
+            width=width,
+            color=COLORS[name],
+            label=LABELS[name],
+        )
+    ax.set_ylabel("simulated-robot collision rate")
+    ax.set_ylim(0, 1)
+    ax.set_xticks(x, names, rotation=90, fontsize=7)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
