@@ -9,8 +9,8 @@ cameras:
     position: [0.4, 0.0, 0.09]
     look_at: [0.0, 0.0, 0.09]
     up: [0.0, 0.0, 1.0]   # world +z appears upwards in the image
-    width: 640            # a D405 depth mode (640x360): pixel pitch 1.2 mm at 0.4 m
-    height: 360
+    width: 424            # a D405 depth mode (424x240): pixel pitch 1.8 mm at 0.4 m
+    height: 240
     fov_deg: [87.0, 58.0]
     intrinsics: []        # [fx, fy, cx, cy] px to override fov_deg
     min_range: 0.07       # D405: ideal range 0.07-0.5 m; depth is returned (noisier) beyond
@@ -19,8 +19,8 @@ cameras:
     position: [-0.4, 0.0, 0.09]
     look_at: [0.0, 0.0, 0.09]
     up: [0.0, 0.0, 1.0]
-    width: 640
-    height: 360
+    width: 424
+    height: 240
     fov_deg: [87.0, 58.0]
     intrinsics: []
     min_range: 0.07
@@ -31,6 +31,6 @@ flying_pixel_edge: 0.01     # m: depth jump to a neighbour that makes an edge
 flying_pixel_max_jump: 0.03 # m: farthest a flying pixel moves
 crop_min: [-0.25, -0.25, -0.1]  # m: workspace box (base frame) kept by the clean-up
 crop_max: [0.25, 0.25, 0.25]
-voxel_size: 0.0025          # m: voxel down-sampling edge (about 1,000-1,500 points per capture)
+voxel_size: 0.0025          # m: voxel down-sampling edge (about 700-1,000 points per capture)
 outlier_neighbors: 16       # statistical outlier removal: neighbours...
 outlier_std_ratio: 2.5      # ...and the std multiple beyond which a point is dropped

@@ -124,7 +124,12 @@ def _log_mlflow(cfg: DictConfig, plain: dict, summary: dict, figure: Path) -> No
         mlflow.log_artifact(str(cfg.summary))
 
 
-@hydra.main(config_path="../../conf", config_name="simulate", version_base="1.3")
+# An absolute config path: a relative one is resolved as a package when the console script
+# (not ``python -m``) runs this module, and ``conf/`` is not a package.
+CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+
+
+@hydra.main(config_path=CONF_DIR, config_name="simulate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     """Console script ``tdcr-simulate``."""
     summary = run(cfg)
