@@ -33,10 +33,10 @@ bench_report: ${paths.reports_dir}/bench/mdn.json  # timing from `tdcr-bench mdn
 metrics:            # tdcr_mdn.evaluation.pipeline.EvaluationSettings
   levels: [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95]
   hdr_samples: 2048       # per configuration: threshold MC error ~1 % per configuration
-  oracle_points: 1500     # seeded subsample per configuration for the oracle fits and the gap
+  oracle_points: 1000     # seeded subsample per configuration for the oracle fits and the gap
   baselines: [constant_curvature, cosserat]
   tube_fit_configurations: 48   # training configurations (seeded) for the tube radius
-  tube_fit_points: 500
+  tube_fit_points: 300
   shape_samples: 1024     # mixture samples per configuration for the shape metrics
   seed: ${seed}
 

@@ -15,8 +15,8 @@
   training split; and the sweep's K = 1 model, all with the same metrics;
 - the sweep table (``sweep_rows``): NLL, calibration and mode collapse of every K of a
   sweep on the same split;
-- timing (``timing_records``): the ``tdcr-bench mdn`` records when given, otherwise a
-  small latency measurement of the evaluated network (labelled as such).
+- timing: the ``tdcr-bench mdn`` records when given, otherwise ``measure_latency``, a
+  small latency measurement of the evaluated network (labelled ``inline_latency``).
 
 Library code: arguments in, values out. The entry point ``tdcr-evaluate`` loads the
 model and the split, logs to MLflow and writes the files.
@@ -88,7 +88,7 @@ class EvaluationSettings:
     levels: tuple[float, ...] = tuple(float(a) for a in DEFAULT_LEVELS)
     hdr_samples: int = 2048
     n_worst: int = 5
-    oracle_points: int = 1500
+    oracle_points: int = 1000
     oracle_n_init: int = 3
     oracle_max_iter: int = 500
     oracle_reg_covar_mm2: float = 1e-3
@@ -98,7 +98,7 @@ class EvaluationSettings:
     baselines: tuple[str, ...] = PHYSICS_BASELINES
     tube_node_spacing: float = 1e-3
     tube_fit_configurations: int = 48
-    tube_fit_points: int = 500
+    tube_fit_points: int = 300
     figure_samples: int = 2000
     slice_axes: tuple[int, int] = (0, 1)
     latency_batch_sizes: tuple[int, ...] = (1, 64)
