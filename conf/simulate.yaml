@@ -11,8 +11,10 @@ defaults:
   - data: default
 
 progress: true          # tqdm progress bars
-# torch intra-op threads for the rod solver (null: torch's default).
-threads: null
+# torch intra-op threads for the rod solver (null: torch's default, all cores). One thread is
+# 2-3x faster here: the solver's batches are small enough that thread hand-offs dominate,
+# and the machine is shared.
+threads: 1
 figure:
   split: test           # which split's configuration is drawn
   config: 0             # its index in that split

@@ -5,4 +5,6 @@ presets: [nano, default, paper]
 # Presets timed on a fraction and extrapolated: the feasibility phase runs in full, the
 # trial phase for `trial_shards` shards; the rest is scaled by the number of shards.
 extrapolate: [paper]
-trial_shards: 4
+trial_shards: 6
+# torch intra-op threads while timing (as tdcr-simulate's default); null leaves torch's.
+threads: 1

@@ -47,14 +47,22 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     """Generate (or reuse) the data set of ``cfg.data``; write the figure and summary."""
     import torch
 
+    threads = torch.get_num_threads()
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
+    try:
+        return _run(cfg)
+    finally:
+        torch.set_num_threads(threads)  # leave the caller's setting as it was
+
+
+def _run(cfg: DictConfig) -> dict[str, Any]:
     from tdcr_mdn.robot import TendonRobot
     from tdcr_mdn.sim.figures import capture_figure
     from tdcr_mdn.sim.hysteresis import HysteresisConfig
     from tdcr_mdn.sim.protocol import ProtocolConfig, generate_dataset
     from tdcr_mdn.sim.sensor import SensorConfig
 
-    if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
     plain = {
         group: OmegaConf.to_container(cfg[group], resolve=True)
         for group in ("robot", "uncertainty", "sensor", "data")

@@ -31,7 +31,7 @@ def test_extrapolated_record_on_nano() -> None:
     assert record["preset"] == "nano" and record["method"] == "extrapolated"
     assert record["timed_fraction_of_trials"] == 0.5  # 1 of 2 shards of 4 targets
     assert record["configs"] == 8 and record["trials"] == 32
-    assert record["seconds"] > record["feasibility_s"] > 0
+    assert record["seconds"] > record["feasibility_s"] > 0 and record["cpu_seconds"] > 0
     assert record["points_per_capture"] > 300
     assert record["points_per_s"] == pytest.approx(record["points"] / record["seconds"])
 
