@@ -12,7 +12,7 @@ early_stopping:
   _target_: lightning.pytorch.callbacks.EarlyStopping
   monitor: val/nll
   mode: min
-  patience: 10
+  patience: 15
   min_delta: 0.001
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor

@@ -16,4 +16,4 @@ scheduler:
   _partial_: true
   mode: min
   factor: 0.5
-  patience: 4
+  patience: 6

@@ -24,6 +24,8 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.confdir import CONF_DIR
+
 log = logging.getLogger(__name__)
 
 
@@ -296,12 +298,7 @@ def run(
     return {**result, "skipped": False, "figure": str(figure) if figure else None}
 
 
-# absolute: Hydra resolves a relative config_path against the package when the console
-# script imports this module, and the configs live beside src/, not inside the package
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
-
-
-@hydra.main(config_path=CONF_DIR, config_name="train", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
