@@ -2,15 +2,9 @@
 
 Built once per test session (``build_nano_project`` caches it under pytest's base temp
 folder) with the entry points' own ``run(cfg)`` functions and a temporary SQLite MLflow
-store: ``data/nano/{train,test}``, ``tdcr-train`` sweep over K = 1, 2 (two epochs, parent
-run, children, registry), and ``tdcr-evaluate`` of the selected model (``reports/eval.json``).
-
-The data set is the models package's closed-form toy arcs, not ``tdcr-simulate``: the
-simulator needs ``TendonRobot.body_faces`` (not there yet), and ``tdcr-train`` cannot yet
-reload a checkpoint whose robot config is nested (Hydra's ``instantiate`` hands it to the
-network as a DictConfig, which ``torch.load(weights_only=True)`` refuses), so the toy data
-carries a flat robot record and this evaluation runs without the physics baselines (they are
-tested on their own in ``tests/test_evaluate.py`` and ``tests/evaluation``).
+store: ``tdcr-simulate data=nano`` (``data/nano/{train,test}``, 6 + 2 configurations),
+a ``tdcr-train`` sweep over K = 1, 2 (two epochs; parent run, children, registry) and
+``tdcr-evaluate`` of the selected model with both physics baselines (``reports/eval.json``).
 """
 
 from __future__ import annotations
@@ -27,7 +21,6 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-NANO_ROBOT = {"name": "toy_arc", "n_tendons": 4}
 TRAIN_FAST = [
     "data=nano",
     "trainer.max_epochs=2",
@@ -46,7 +39,7 @@ EVAL_FAST = [
     "data=nano",
     "metrics.hdr_samples=1024",
     "metrics.oracle_points=200",
-    "metrics.tube_fit_configurations=16",
+    "metrics.tube_fit_configurations=6",
     "metrics.shape_samples=500",
     "++metrics.figure_samples=300",
     "++metrics.latency_repeats=3",
@@ -92,9 +85,8 @@ def tracking_env(uri: str) -> Iterator[None]:
 
 def build_nano_project(base: Path) -> NanoProject:
     """The nano project under ``base/nano-project`` (built on the first call)."""
-    from tdcr_mdn import evaluate, train
+    from tdcr_mdn import evaluate, simulate, train
     from tdcr_mdn.models.sweep import start_parent, summarize
-    from tdcr_mdn.models.toy import write_toy_dataset
 
     root = base / "nano-project"
     uri = f"sqlite:///{root / 'mlflow.db'}"
@@ -103,16 +95,22 @@ def build_nano_project(base: Path) -> NanoProject:
         state = json.loads(done.read_text())
         return NanoProject(root, uri, state["sweep"], state["evaluation"])
     root.mkdir(parents=True, exist_ok=True)
-    write_toy_dataset(
-        root / "data" / "nano", n_train=24, n_test=6, robot=NANO_ROBOT, points_per_config=400
-    )
     project = NanoProject(root, uri, {}, {})
     with tracking_env(uri):
+        simulate.run(
+            compose_config(
+                "simulate",
+                "data=nano",
+                f"paths.root_dir={root}",
+                f"tracking.uri={uri}",
+                "progress=false",
+            )
+        )
         cfg = project.compose("train")
         parent = start_parent(cfg, TRAIN_FAST, {"model.n_components": "1,2"})
         for k in (1, 2):
             train.run(project.compose("train", f"model.n_components={k}"), parent=parent)
         sweep = summarize(cfg, parent)
-        evaluation = evaluate.run(project.compose("evaluate", "metrics.baselines=[]"))
+        evaluation = evaluate.run(project.compose("evaluate"))
     done.write_text(json.dumps({"sweep": sweep, "evaluation": evaluation}, default=str))
     return NanoProject(root, uri, sweep, evaluation)

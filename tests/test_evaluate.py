@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import pytest
-from nano_project import EVAL_FAST, NANO_ROBOT, NanoProject, build_nano_project, compose_config
+from nano_project import EVAL_FAST, NanoProject, build_nano_project, compose_config
 from omegaconf import OmegaConf
 
 from tdcr_mdn import evaluate
@@ -76,6 +76,11 @@ def test_selected_model_run_and_reports(nano: NanoProject, store: str) -> None:
         "eval/oracle_gap/in_sample",
         "eval/oracle_gap/cross_fitted",
         "eval/oracle/points_per_configuration",
+        "eval/shape/tip_error",
+        "eval/shape/chamfer",
+        "eval/baseline/cosserat/nll",
+        "eval/baseline/cosserat/sigma",
+        "eval/baseline/constant_curvature/calibration_error",
     ):
         assert np.isfinite(metrics[key]), key
     assert metrics["eval/oracle/points_per_configuration"] == 200  # the seeded subsample
@@ -92,6 +97,7 @@ def test_selected_model_run_and_reports(nano: NanoProject, store: str) -> None:
         "figures/nll_histogram.png",
         "figures/oracle_gap.png",
         "figures/displacement_slice.png",
+        "figures/baselines.png",
         "figures/samples_best_median_worst.png",
     } <= figures
     tables = {a.path for a in client.list_artifacts(run.info.run_id, "tables")}
@@ -102,7 +108,8 @@ def test_selected_model_run_and_reports(nano: NanoProject, store: str) -> None:
     assert headline["evaluation_run_id"] == run.info.run_id
     assert headline["nll"] == pytest.approx(metrics["eval/nll"])
     assert set(headline["per_k"]) == {"k01", "k02"}
-    assert "shape" in headline["skipped"]  # the toy data carry no backbones
+    assert {"constant_curvature", "cosserat"} <= set(headline["baselines"])
+    assert headline["tip_error_mm"] > 0  # simulated data carry the true backbones
     assert "bench" in headline["skipped"] and headline["timing"]
     with open(reports / "plots" / "eval_reliability.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -156,7 +163,7 @@ def _capture_folder(split_path: Path, folder: Path) -> Path:
 def test_imported_capture_folder(nano: NanoProject, store: str, tmp_path: Path) -> None:
     table = _capture_folder(nano.root / "data" / "nano" / "test", tmp_path / "captures")
     lab = tmp_path / "lab" / "test"
-    import_captures(tmp_path / "captures", table, lab, units="mm", meta={"robot": NANO_ROBOT})
+    import_captures(tmp_path / "captures", table, lab, units="mm")
     split = load_split(lab)
     assert split.meta["source"] == "imported" and split.backbones is None
     selected = nano.sweep["selection"]["job"]
@@ -167,12 +174,12 @@ def test_imported_capture_folder(nano: NanoProject, store: str, tmp_path: Path) 
             f"model.uri={checkpoint}",
             f"split_path={lab}",
             "outputs.name=eval_lab",
-            "metrics.baselines=[]",
             "tracking.enabled=false",
         )
     )
     assert result["data"]["source"] == "imported" and result["run_id"] is None
-    assert "backbones.npy" in result["skipped"]["shape"]
+    assert "backbones.npy" in result["skipped"]["shape"] and "tip_error_mm" not in result
+    assert {"constant_curvature", "cosserat"} <= set(result["baselines"])  # no robot check
     assert result["model"]["run_id"] == nano.sweep["jobs"][selected]["run_id"]
     # the same points as the simulated test split: the same NLL, up to the float32 CSV
     assert result["nll"] == pytest.approx(nano.evaluation["nll"], abs=1e-3)

@@ -66,7 +66,7 @@ def test_explore_dataset(nano: NanoProject, monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setenv("TDCR_SPLIT", str(nano.root / "data" / "nano" / "train"))
     notebook = _execute("01_explore_dataset.ipynb", nano.root)
     text = _text(notebook)
-    assert "24 configurations, 4 tendons" in text
+    assert "6 configurations, 4 tendons" in text
     assert _images(notebook) >= 3
 
 
