@@ -51,7 +51,7 @@ def test_benchmark_records(tmp_path: Path) -> None:
         "bench=mdn",
         f"paths.root_dir={tmp_path}",
         "bench.batches=[1,16]",
-        "bench.cosserat_batches=[1]",
+        "bench.cosserat_batches=[1,2]",
         "bench.cosserat_repeats=1",
         "bench.min_seconds=0.005",
         "bench.repeats=1",
@@ -66,8 +66,9 @@ def test_benchmark_records(tmp_path: Path) -> None:
     model = records[0]
     assert model["source"].startswith("random-init")
     assert model["numpy_fused_max_rel_error"] < 1e-5
-    speed = records[-1]
-    assert speed["case"] == "speedup" and speed["cosserat_us"] > 0
+    summary = records[-1]
+    assert summary["case"] == "summary" and summary["single_speedup"] > 0
+    assert summary["batched_speedup"] > 0
     for r in records:
         if r["case"] == "mdn":
             assert r["us_per_config"] > 0 and 0 < r["pct_of_peak"]

@@ -14,7 +14,9 @@ Records (one dict each):
   configuration, configurations per second, GFLOP/s of the network's matrix products and
   their share of the matmul peak.
 * ``case=cosserat``: ``TendonRobot.solve_displacements`` per configuration (cold start).
-* ``case=speedup``: Cosserat time per configuration over the MDN's, single and batched.
+* ``case=summary``: Cosserat time per configuration over the MDN's (one configuration
+  against one, a batch against a batch), the best batched share of the peak, and whether
+  the targets (<= 10 us single, >= 60 % of peak batched, >= 100x) are met.
 """
 
 from __future__ import annotations
@@ -149,6 +151,7 @@ def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any
     )
 
     best_single = best_batched = float("inf")
+    best_pct = 0.0
     for batch in bench.batches:
         batch = int(batch)
         d = np.ascontiguousarray(rng.uniform(lo, hi, size=(batch, net.n_tendons)), dtype=np.float32)
@@ -180,12 +183,14 @@ def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any
             )
             if batch == 1:
                 best_single = min(best_single, per)
-            best_batched = min(best_batched, per)
+            else:
+                best_batched = min(best_batched, per)
+                best_pct = max(best_pct, 100.0 * gflops / peak_gflops)
 
     from tdcr_mdn.robot import TendonRobot
 
     robot = TendonRobot.from_config(cfg.robot)
-    best_cosserat = float("inf")
+    cosserat_single = cosserat_batched = float("inf")
     for batch in bench.cosserat_batches:
         batch = int(batch)
         d = rng.uniform(lo, hi, size=(batch, net.n_tendons))
@@ -194,7 +199,10 @@ def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any
         for _ in range(int(bench.cosserat_repeats)):
             sol = robot.solve_displacements(d)
         per = (time.perf_counter() - start) / int(bench.cosserat_repeats) / batch
-        best_cosserat = min(best_cosserat, per)
+        if batch == 1:
+            cosserat_single = per
+        else:
+            cosserat_batched = min(cosserat_batched, per)
         records.append(
             {
                 "case": "cosserat",
@@ -204,16 +212,22 @@ def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any
                 "converged_fraction": float(sol.converged.double().mean()) if sol else 0.0,
             }
         )
+    # like with like: one configuration against one, a batch against a batch
+    single_ratio = cosserat_single / best_single
+    batched_ratio = cosserat_batched / best_batched
     records.append(
         {
-            "case": "speedup",
+            "case": "summary",
             "mdn_single_us": best_single * 1e6,
             "mdn_batched_us": best_batched * 1e6,
-            "cosserat_us": best_cosserat * 1e6,
-            "single_vs_cosserat": best_cosserat / best_single,
-            "batched_vs_cosserat": best_cosserat / best_batched,
-            "single_target_met": bool(best_single <= 10e-6),
-            "speedup_target_met": bool(best_cosserat / best_single >= 100.0),
+            "cosserat_single_us": cosserat_single * 1e6,
+            "cosserat_batched_us": cosserat_batched * 1e6,
+            "single_speedup": single_ratio,
+            "batched_speedup": batched_ratio,
+            "batched_pct_of_peak": best_pct,
+            "single_le_10us": bool(best_single <= 10e-6),
+            "batched_ge_60pct_peak": bool(best_pct >= 60.0),
+            "speedup_ge_100x": bool(min(single_ratio, batched_ratio) >= 100.0),
         }
     )
     return records
