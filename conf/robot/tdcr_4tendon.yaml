@@ -39,13 +39,15 @@ base:                    # base frame in the world: backbone leaves the base alo
   rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # ASSUMPTION: pointing up
 gravity: [0.0, 0.0, -9.81]         # m/s^2, world frame
 
-n_nodes: 19              # arc-length nodes (18 segments, 2 per disk interval): the 4th-order
-                         # scheme is then accurate to 0.1 um (median) and 15 um (worst) at the
-                         # tip over the displacement range; 37 nodes: 0.01 um and 1 um
+n_nodes: 10              # arc-length nodes: one segment per disk interval. The 4th-order scheme
+                         # (two Gauss points and a Magnus step per segment) then puts the tip
+                         # within 2 um (median) / 0.2 mm (99th percentile) of the converged
+                         # shape over the displacement range, at twice the speed of 19 nodes
+                         # (0.1 um / 12 um) and four times that of 37 (0.006 um / 0.7 um)
 solver:
   tolerance: 1.0e-9      # dimensionless residual below which a configuration is converged
   max_iterations: 200    # Newton iterations / relaxation sweeps
   chunk_size: 0          # configurations per solver chunk (0 = automatic)
 mesh:                    # body mesh (backbone tube + disks) handed to the cameras / planner
   circle_vertices: 16    # vertices per cross-section circle
-  rings_per_segment: 2   # tube rings per solver segment (shape-exact sub-rings)
+  rings_per_segment: 4   # tube rings per solver segment (sub-rings placed on the solved shape)

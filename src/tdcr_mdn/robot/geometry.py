@@ -122,25 +122,29 @@ class BodyMesh:
         arc_length: torch.Tensor,
     ) -> np.ndarray:
         """``[B, V, 3]`` m (float64) for node poses ``[B, S, 3]``, ``[B, S, 3, 3]``."""
-        p_r, R_r = self.ring_poses(positions, rotations, strains, arc_length)
-        p_r = p_r.detach().cpu().numpy()
-        R_r = R_r.detach().cpu().numpy()
-        B = p_r.shape[0]
-        circ = self.circle * self.backbone_radius  # [n, 3] body frame
-        tube = p_r[:, :, None, :] + np.einsum("bkij,nj->bkni", R_r, circ)
-        parts = [tube.reshape(B, -1, 3), p_r[:, :1], p_r[:, -1:]]
-        if self.disk_nodes.size:
-            pos = positions.detach().cpu().numpy()[:, self.disk_nodes]  # [B, D, 3]
-            rot = rotations.detach().cpu().numpy()[:, self.disk_nodes]  # [B, D, 3, 3]
-            D = self.disk_nodes.size
-            half = 0.5 * self.disk_thickness
-            axis = rot[..., :, 2]  # [B, D, 3]
-            ring = np.einsum("bdij,nj->bdni", rot, self.circle * self.disk_radius)
-            bottom = pos[:, :, None] - half * axis[:, :, None] + ring
-            top = pos[:, :, None] + half * axis[:, :, None] + ring
-            caps = np.stack((pos - half * axis, pos + half * axis), 2)  # [B, D, 2, 3]
-            disks = np.concatenate((bottom, top, caps), 2).reshape(
-                B, D * (2 * self.n_circle + 2), 3
-            )
-            parts.append(disks)
-        return np.concatenate(parts, 1)
+        with torch.no_grad():
+            p_r, R_r = self.ring_poses(positions, rotations, strains, arc_length)
+            B = p_r.shape[0]
+            dtype = p_r.dtype
+            circle = torch.as_tensor(self.circle, dtype=dtype)  # [n, 3] body frame
+            # ring vertices: p + R (r cos phi, r sin phi, 0) = p + r (cos phi R_x + sin phi R_y)
+            tube = p_r[:, :, None, :] + self.backbone_radius * torch.matmul(
+                circle[:, :2], R_r[..., :2].transpose(-1, -2)
+            )  # [B, rings, n, 3]
+            parts = [tube.reshape(B, -1, 3), p_r[:, :1], p_r[:, -1:]]
+            if self.disk_nodes.size:
+                idx = torch.from_numpy(self.disk_nodes)
+                pos = positions[:, idx]  # [B, D, 3]
+                rot = rotations[:, idx]  # [B, D, 3, 3]
+                D = self.disk_nodes.size
+                half = 0.5 * self.disk_thickness * rot[..., 2]  # [B, D, 3]
+                ring = self.disk_radius * torch.matmul(
+                    circle[:, :2], rot[..., :2].transpose(-1, -2)
+                )
+                centre = pos[:, :, None]
+                bottom = centre - half[:, :, None] + ring
+                top = centre + half[:, :, None] + ring
+                caps = torch.stack((pos - half, pos + half), 2)  # [B, D, 2, 3]
+                disks = torch.cat((bottom, top, caps), 2)
+                parts.append(disks.reshape(B, D * (2 * self.n_circle + 2), 3))
+            return torch.cat(parts, 1).cpu().numpy()

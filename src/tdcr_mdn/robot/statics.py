@@ -380,12 +380,14 @@ def _poly_integral(roots: list[float], a: float, b: float) -> float:
 # _REFRESH_RATIO per iteration; otherwise reuse its factor (lagged Newton).
 _REFRESH_ABOVE = 1e-3
 _REFRESH_RATIO = 0.05
-# Residual to which the unloaded problem is solved before the first load sweep.
-_START_TOL = 1e-3
+# Without load, once this fraction of a chunk has converged the rest is solved apart.
+_SPLIT_FRACTION = 0.5
 # Newton steps are shortened so that no tendon tangent turns by more than about this
 # (rad) per step: the local energy is convex, and bounded steps keep Newton from
 # overshooting at large tensions.
 _MAX_TILT = 0.25
+# Below this residual Newton steps are small and are not limited.
+_LIMIT_ABOVE = 1e-2
 
 
 def _limit_step(rod: CosseratRod, step: torch.Tensor) -> torch.Tensor:
@@ -453,6 +455,7 @@ def solve_chunk(
     tau0: torch.Tensor | None,
     tol: float,
     max_iter: int,
+    poses: bool = True,
 ) -> tuple[StrainState, torch.Tensor, torch.Tensor]:
     """Solve a chunk of ``C`` configurations; returns the state and node poses ``R, p``.
 
@@ -499,7 +502,7 @@ def solve_chunk(
 
     schur: tuple[torch.Tensor, torch.Tensor] | None = None  # J^-1 w and S at the factor
 
-    def newton(X, tau, target, inner_tol, max_steps, ev):
+    def newton(X, tau, target, inner_tol, max_steps, ev, evaluate_last=True, split=False):
         """Newton on the local systems (and tendon lengths) with the loads frozen.
 
         The Jacobian factor (and, under displacement control, ``J^-1 w`` and the ``T x T``
@@ -507,10 +510,12 @@ def solve_chunk(
         """
         nonlocal factor, schur
         prev = math.inf
-        for _ in range(max_steps):
+        for step in range(max_steps):
             F, w, inv, ell, gap, res = ev
             worst = float(res.max())
             if worst < inner_tol:
+                break
+            if split and step > 0 and float((res < inner_tol).double().mean()) >= _SPLIT_FRACTION:
                 break
             if factor is None or worst > _REFRESH_ABOVE or worst > _REFRESH_RATIO * prev:
                 factor = rod.factor_jacobian(tau[:, None, :], w, inv)
@@ -529,18 +534,40 @@ def solve_chunk(
                 M = torch.where(active[..., None], S, eye)
                 rhs = torch.where(active, b - free, -tau)
                 dtau = torch.linalg.solve_ex(M, rhs[..., None])[0][..., 0]
-                X = X - _limit_step(rod, XF + torch.einsum("acgt,ct->acg", XC, dtau))
+                step_ = XF + torch.einsum("acgt,ct->acg", XC, dtau)
+                X = X - (_limit_step(rod, step_) if worst > _LIMIT_ABOVE else step_)
                 tau = torch.where(active, tau + dtau, torch.zeros_like(tau))
             else:
-                X = X - _limit_step(rod, _cholesky_solve6(factor, F))
-            ev = local(X, tau, target)
+                step_ = _cholesky_solve6(factor, F)
+                X = X - (_limit_step(rod, step_) if worst > _LIMIT_ABOVE else step_)
+            if evaluate_last or step + 1 < max_steps:
+                ev = local(X, tau, target)
         return X, tau, ev
 
     if not loaded:
-        X, tau, ev = newton(X, tau, None, tol, max_iter, local(X, tau, None))
+        X, tau, ev = newton(X, tau, None, tol, max_iter, local(X, tau, None), split=True)
         xi = _strain_field(X).contiguous()
-        R, p, _, _ = rod.kinematics(xi)
-        return StrainState(xi, tau, ev[-1], ev[3]), R, p
+        res, ell = ev[-1], ev[3]
+        todo = res >= tol
+        if bool(todo.any()) and not bool(todo.all()):
+            # most configurations converged: finish the others on their own (cheaper)
+            sub, _, _ = solve_chunk(
+                rod,
+                mode,
+                data[todo],
+                None,
+                xi[todo],
+                tau[todo] if displacement else None,
+                tol,
+                max_iter,
+                poses=False,
+            )
+            xi, tau, res, ell = xi.clone(), tau.clone(), res.clone(), ell.clone()
+            xi[todo], tau[todo], res[todo], ell[todo] = sub.xi, sub.tau, sub.residual, sub.lengths
+        R = p = None
+        if poses:
+            R, p, _, _ = rod.kinematics(xi)
+        return StrainState(xi, tau, res, ell), R, p
 
     accel = _Anderson()
     x_scale = torch.cat((torch.ones(3, dtype=_DTYPE), torch.full((3,), rod.length, dtype=_DTYPE)))[
@@ -557,8 +584,6 @@ def solve_chunk(
         Xn = (x[:, :n_x].reshape(C, 6, -1) / x_scale).permute(1, 0, 2).contiguous()
         return Xn, (x[:, n_x:] / tau_scale if displacement else tau)
 
-    if xi0 is None:  # start the sweeps from the unloaded shape: the loads are then a correction
-        X, tau, _ = newton(X, tau, None, _START_TOL, max_iter, local(X, tau, None))
     for sweep in range(max_iter + 1):
         R, p, Rg, pg = rod.kinematics(_strain_field(X), with_gauss=True)
         target = rod.load_targets(R, p, Rg, pg, tip_force)
@@ -566,8 +591,11 @@ def solve_chunk(
         worst = float(ev[-1].max())
         if worst < tol or sweep == max_iter:
             break
+        # the first sweep solves the frozen-load problem to 1 % of its residual; later
+        # sweeps start close to their frozen-load solution and take one Newton step
         inner_tol = max(0.01 * worst, 0.1 * tol)
-        X_new, tau_new, _ = newton(X, tau, target, inner_tol, max_iter, ev)
+        steps = max_iter if sweep == 0 else 1
+        X_new, tau_new, _ = newton(X, tau, target, inner_tol, steps, ev, evaluate_last=sweep == 0)
         X, tau = unstate(accel(state(X, tau), state(X_new, tau_new)))
         if displacement:
             tau = tau.clamp_min(0.0)
