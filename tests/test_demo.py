@@ -1,9 +1,9 @@
 import json
 
-from conftest import CONF_DIR
 from hydra import compose, initialize_config_dir
 
 from tdcr_mdn import demo
+from tdcr_mdn.confdir import CONF_DIR
 
 
 def test_demo_writes_figure_and_summary(tmp_path):
