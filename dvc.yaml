@@ -24,6 +24,7 @@ stages:
       - src/tdcr_mdn/robot
       - src/tdcr_mdn/sim
       - src/tdcr_mdn/data/split.py
+      - src/tdcr_mdn/io.py
     params:
       - conf/simulate.yaml:
       - conf/data/default.yaml:
