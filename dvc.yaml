@@ -40,7 +40,7 @@ stages:
           cache: false
 
   train:
-    cmd: tdcr-train -m sweep=n_components data=default
+    cmd: tdcr-train -m sweep=n_components data=default hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
     deps:
       - data/default
       - src/tdcr_mdn/train.py
