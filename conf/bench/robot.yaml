@@ -10,3 +10,7 @@ seed: 0
 # the tendon offset, where the rod model stops being meaningful. Displacements are drawn
 # uniformly within the robot's displacement limits.
 max_tension: 50.0
+# torch intra-op threads while timing (null: as set by tdcr-bench `threads`). The solver's
+# per-chunk tensors are small; on a shared 2-core machine two OpenMP threads spin-wait on
+# each other and run many times slower than one.
+threads: 1

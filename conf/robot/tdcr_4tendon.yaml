@@ -31,8 +31,13 @@ tendons:
   - {offset: 0.008, angle_deg: 90.0, turns: 1.5}
 
 displacement_limits: [-0.010, 0.040]  # m per tendon, positive = pulled (DESIGN.md)
-tension_limit: 100.0     # N, ASSUMPTION: working load of a braided polymer tendon / actuator;
-                         # configurations needing more are solved but flagged (within_limits)
+tension_limit: 100.0     # N, ASSUMPTION: working load of a braided polymer tendon / actuator.
+                         # Displacement solutions needing more are solved but flagged
+                         # (RodSolution.within_limits False: ~18 % of the displacement box,
+                         # where pulls on opposing tendons compress the backbone; the box
+                         # corners need up to 172 N). Tension inputs above it are rejected;
+                         # beyond ~50 N on one side the backbone bends tighter than the
+                         # tendon offset and the solver may report non-convergence.
 
 base:                    # base frame in the world: backbone leaves the base along its +z
   position: [0.0, 0.0, 0.0]        # m
@@ -46,7 +51,7 @@ n_nodes: 10              # arc-length nodes: one segment per disk interval. The 
                          # (0.1 um / 12 um) and four times that of 37 (0.006 um / 0.7 um)
 solver:
   tolerance: 1.0e-9      # dimensionless residual below which a configuration is converged
-  max_iterations: 200    # Newton iterations / relaxation sweeps
+  max_iterations: 200    # Newton iterations / relaxation sweeps (typically 5-8 / 7-9)
   chunk_size: 0          # configurations per solver chunk (0 = automatic)
 mesh:                    # body mesh (backbone tube + disks) handed to the cameras / planner
   circle_vertices: 16    # vertices per cross-section circle

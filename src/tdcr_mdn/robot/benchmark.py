@@ -5,6 +5,7 @@ Cases: ``tension_noload`` (tensions in, no gravity: the fast path), ``tension_gr
 gravity as configured: what data collection runs). Inputs are drawn uniformly from a seed
 within the robot's limits (tensions up to ``bench.max_tension``). Each case and batch size
 is solved once to warm up and then ``bench.repeats`` times; the fastest run counts.
+``bench.threads`` sets torch's intra-op threads for the run (null: leave as is).
 """
 
 from __future__ import annotations
@@ -52,6 +53,27 @@ def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
         raise ValueError(
             f"bench.max_tension={max_tension!r} N: must be in (0, {robot.tension_limit}] N"
         )
+    threads = bench.get("threads")
+    previous = torch.get_num_threads()
+    if threads is not None:
+        if int(threads) < 1:
+            raise ValueError(f"bench.threads={threads!r}: must be >= 1 or null")
+        torch.set_num_threads(int(threads))
+    try:
+        return _run_cases(robot, weightless, cases, batches, repeats, seed, max_tension)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _run_cases(
+    robot: TendonRobot,
+    weightless: TendonRobot,
+    cases: list[str],
+    batches: list[int],
+    repeats: int,
+    seed: int,
+    max_tension: float,
+) -> list[dict[str, Any]]:
     records = []
     for case in cases:
         solver = weightless if case == "tension_noload" else robot
@@ -77,6 +99,7 @@ def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
                     "converged": float(sol.converged.double().mean()),
                     "within_limits": float(sol.within_limits.double().mean()),
                     "n_nodes": solver.n_nodes,
+                    "threads": torch.get_num_threads(),
                 }
             )
     return records

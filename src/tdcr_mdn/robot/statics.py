@@ -385,7 +385,7 @@ _SPLIT_FRACTION = 0.5
 # Newton steps are shortened so that no tendon tangent turns by more than about this
 # (rad) per step: the local energy is convex, and bounded steps keep Newton from
 # overshooting at large tensions.
-_MAX_TILT = 0.25
+_MAX_TILT = 0.5
 # Below this residual Newton steps are small and are not limited.
 _LIMIT_ABOVE = 1e-2
 
