@@ -22,14 +22,16 @@ frame this is, at every ``s``, the 6-equation system
 whose Jacobian ``K + sum_i tau_i/|q_i| a_i^T (I - q^_i q^_i^T) a_i`` (``a_i = [I, -[r_i]x]``) is
 symmetric positive definite for non-negative tensions: the strains are the minimiser of a
 convex local energy. Differentiating ``N, M`` in ``s`` gives back Rucker and Webster's ODE
-(:func:`shoot` integrates that ODE independently, as the reference).
+(:mod:`tdcr_mdn.robot.shooting` integrates that ODE independently, as the reference).
 
 Without distributed load or tip force, ``N = M = 0`` and the strains at every arc length are
-a purely local problem, solved in parallel over all configurations and nodes (the fast
-path). With loads, ``N`` is known and ``M`` depends on the shape: the strains are relaxed
-with the shape (each sweep: kinematics, loads, one Newton step of the local systems), which
-converges linearly with a rate of the order of the load's geometric stiffness relative to
-the bending stiffness (about 0.1-0.2 for the reference robot's own weight).
+a purely local problem, solved by Newton in parallel over all configurations and nodes (the
+fast path). With loads, ``N`` is known and ``M`` depends on the shape, so the strains are
+relaxed together with the shape: every sweep computes the shape and the loads, solves the
+local systems with those loads frozen, and the sweeps are Anderson-accelerated (plain
+sweeps converge at a rate of the order of the load's geometric stiffness over the bending
+stiffness and diverge for large tip loads; accelerated, the reference robot's weight takes
+7-9 sweeps to 1e-9 and a cantilever with F L^2/EI = 10 still converges).
 
 Discretisation: arc-length nodes ``s_0 = 0 < ... < s_K = L``; on each segment the strains are
 sampled at its two Gauss-Legendre points and the pose is advanced with the fourth-order
@@ -108,8 +110,7 @@ class CosseratRod:
         self.t_gauss = torch.stack((h * (0.5 - _GAUSS), h * (0.5 + _GAUSS), h), -1)
         self.stiffness = torch.tensor(stiffness, dtype=_DTYPE)
         self.xi_ref = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=_DTYPE)
-        r, r_p, r_pp = tendon_geometry(self.tendons, self.gauss)
-        self.r, self.r_p, self.r_pp = r, r_p, r_pp  # [G, T, 3]
+        r, r_p, _ = tendon_geometry(self.tendons, self.gauss)  # [G, T, 3], routing in-plane
         self.rx, self.ry = r[..., 0], r[..., 1]  # [G, T]
         self.rpx, self.rpy = r_p[..., 0], r_p[..., 1]
         rx, ry = self.rx, self.ry
@@ -127,9 +128,9 @@ class CosseratRod:
             (1.0 / self.stiffness[:3], self.length / self.stiffness[3:])
         )
         self.residual_scale_col = self.residual_scale[:, None, None]
-        mean_offset = sum(t.offset for t in self.tendons) / max(self.n_tendons, 1)
-        # Tendon stiffness scale (bending-dominated), N/m: converts tension to length.
         self.max_offset = max(t.offset for t in self.tendons)
+        mean_offset = sum(t.offset for t in self.tendons) / self.n_tendons
+        # Tendon stiffness scale (bending-dominated), N/m: converts tension to length.
         self.tendon_stiffness_scale = float(self.stiffness[3]) / (mean_offset**2 * self.length)
         self._setup_loads(float(distributed_mass), tuple(point_masses), gravity)
 
@@ -354,13 +355,6 @@ def _cholesky_solve6(L: list[list[torch.Tensor]], b: torch.Tensor) -> torch.Tens
     return torch.stack(x)
 
 
-def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Broadcasting cross product over the last axis."""
-    a1, a2, a3 = a.unbind(-1)
-    b1, b2, b3 = b.unbind(-1)
-    return torch.stack((a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1), -1)
-
-
 def _poly_integral(roots: list[float], a: float, b: float) -> float:
     """``int_a^b prod_j (t - roots_j) dt`` for a cubic given by its three roots."""
     r1, r2, r3 = roots
@@ -416,9 +410,6 @@ class _Anderson:
         self.dG: list[torch.Tensor] = []
         self.f_prev: torch.Tensor | None = None
         self.g_prev: torch.Tensor | None = None
-
-    def reset(self) -> None:
-        self.dF, self.dG, self.f_prev, self.g_prev = [], [], None, None
 
     def __call__(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         f = g - x
