@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -40,8 +41,9 @@ def test_reference_yaml_values():
 
 def test_round_trip_through_dict():
     cfg = RobotConfig.from_mapping(robot_cfg())
-    again = RobotConfig.from_mapping(cfg.to_dict())
+    again = RobotConfig.from_mapping(json.loads(json.dumps(cfg.to_dict())))
     assert again == cfg
+    assert TendonRobot.from_config(cfg.to_dict()).config == cfg
 
 
 def test_direct_construction_matches_interface():
