@@ -27,7 +27,8 @@ sweep_summary: ${paths.reports_dir}/sweep.json   # written by `tdcr-train -m swe
 
 tasks:
   file: null         # JSON or CSV task file (tdcr_mdn.planning.tasks); null: generate
-  n_tasks: 20        # generated tasks (start and goal valid, straight line not)
+  n_tasks: 6         # generated tasks (start and goal valid, straight line not); 6 keep `make
+                     # run` within ~4 min on 2 cores; the study uses tasks.n_tasks=20
   seed: 0
   min_separation: 0.01     # m of displacement between start and goal
   require_feasible: true   # start and goal reachable by the robot within its tension limit

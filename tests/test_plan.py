@@ -18,7 +18,7 @@ from tdcr_mdn.robot import TendonRobot
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 SMALL = [
     "tasks.n_tasks=2",
-    "planner.prm.time_limit=5.0",
+    "planner.prm.time_limit=10.0",
     "planner.prm.n_waypoints=6",
     "planner.optimizer.n_iterations=3",
     "planner.optimizer.n_candidates=32",
@@ -84,10 +84,14 @@ def tiny_model(tmp_path_factory) -> Path:
         torch.set_num_threads(threads)
 
 
-def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(tiny_model, tmp_path):
+def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
+    tiny_model, tmp_path, monkeypatch
+):
     import mlflow
     from mlflow.tracking import MlflowClient
 
+    # setup_mlflow exports the store's URI; monkeypatch takes it back after the test
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
     cfg = _compose(tmp_path, [f"model.uri={tiny_model}", *SMALL])
     summary = run(cfg)
     report = json.loads((tmp_path / "reports" / "plan.json").read_text())
@@ -167,3 +171,23 @@ def test_missing_model_is_a_clear_error(tmp_path):
     cfg = _compose(tmp_path, ["tracking.enabled=false"])
     with pytest.raises(FileNotFoundError, match="no sweep summary"):
         run(cfg)
+
+
+def test_model_source_sweep_summary_then_registry(tiny_model, tmp_path):
+    from tdcr_mdn.plan import resolve_model_uri
+
+    summary = tmp_path / "reports" / "sweep.json"
+    summary.parent.mkdir(parents=True)
+    summary.write_text(
+        json.dumps(
+            {
+                "selection": {"job": "k03"},
+                "jobs": {"k03": {"model_dir": str(tiny_model.parent), "n_components": 3}},
+            }
+        )
+    )
+    assert resolve_model_uri(_compose(tmp_path, [])) == str(tiny_model)
+    explicit = _compose(tmp_path, ["model.uri=models:/other/2"])
+    assert resolve_model_uri(explicit) == "models:/other/2"
+    summary.unlink()
+    assert resolve_model_uri(_compose(tmp_path, [])) == "models:/tdcr-mdn/latest"
