@@ -54,7 +54,10 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format .
 
 bench: $(STAMP)
-	$(VENV)/bin/tdcr-bench target=robot
+	$(VENV)/bin/tdcr-bench robot
+	$(VENV)/bin/tdcr-bench simulate
+	$(VENV)/bin/tdcr-bench mdn
+	$(VENV)/bin/tdcr-bench plan
 
 clean-outputs:
 	rm -rf outputs multirun

@@ -10,5 +10,6 @@ defaults:
   - data: default
   - bench: robot
 
-# torch intra-op threads (null: torch's default, all cores).
-threads: null
+# torch intra-op threads: 1 by default (the figures are per core; on a busy 2-core machine
+# two threads wait on each other); null = torch's default, all cores.
+threads: 1
