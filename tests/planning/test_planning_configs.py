@@ -47,3 +47,21 @@ def test_bench_plan_runs_on_a_small_problem():
     cavity = [r for r in records if r["env"] == "cavity"]
     assert len(cavity) == 1 and cavity[0]["ms_per_config_cpu"] > 0
     assert {r["env"] for r in records} == {"cavity", "collapse", "effusion"}
+
+
+def test_bench_plan_reports_absent_real_meshes_as_skipped(tmp_path):
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose(
+            config_name="bench",
+            overrides=[
+                "bench=plan",
+                "bench.n_configs=2",
+                "bench.n_components=[1]",
+                "bench.repeats=1",
+                f"paths.root_dir={tmp_path}",  # ../shared/data is not beside it
+            ],
+        )
+    records = {r["env"]: r for r in run_benchmark(cfg)}
+    assert "not found" in records["collapse"]["skipped"]
+    assert "not found" in records["effusion"]["skipped"]
+    assert records["cavity"]["ms_per_config_cpu"] > 0

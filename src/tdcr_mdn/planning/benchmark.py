@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
@@ -99,8 +100,12 @@ def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
     for env_name, env_cfg in bench.envs.items():
         try:
             env = instantiate(env_cfg, _convert_="all")
-        except FileNotFoundError as err:  # a real mesh outside the repository is absent
-            records.append({"env": str(env_name), "skipped": str(err)})
+        except (FileNotFoundError, InstantiationException) as err:
+            # A real mesh outside the repository is absent (Hydra wraps the error).
+            cause = err if isinstance(err, FileNotFoundError) else err.__cause__
+            if not isinstance(cause, FileNotFoundError):
+                raise
+            records.append({"env": str(env_name), "skipped": str(cause)})
             continue
         for k in bench.n_components:
             gmm = synthetic_mixtures(
