@@ -77,8 +77,11 @@ stages:
       - reports/sweep.json
       - src/tdcr_mdn/evaluate.py
       - src/tdcr_mdn/evaluation
+      - src/tdcr_mdn/models
+      - src/tdcr_mdn/robot
     params:
       - conf/evaluate.yaml:
+      - conf/robot/tdcr_4tendon.yaml:
     outs:
       - reports/eval:
           cache: false
@@ -90,6 +93,8 @@ stages:
           cache: false
           x: level
           y: coverage
+      - reports/plots/eval_reliability_all.csv:
+          cache: false
       - reports/plots/eval_per_k.csv:
           cache: false
           x: n_components
@@ -102,10 +107,15 @@ stages:
       - reports/sweep.json
       - src/tdcr_mdn/plan.py
       - src/tdcr_mdn/planning
+      - src/tdcr_mdn/models
+      - src/tdcr_mdn/robot
+      - src/tdcr_mdn/sim/hysteresis.py
     params:
       - conf/plan.yaml:
       - conf/env/cavity.yaml:
       - conf/planner/prm_bo.yaml:
+      - conf/robot/tdcr_4tendon.yaml:
+      - conf/uncertainty/hysteresis.yaml:
     outs:
       - reports/plan:
           cache: false
