@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tdcr_mdn.confdir import CONF_DIR
 from tdcr_mdn.io import atomic_write_json
+from tdcr_mdn.threads import torch_threads
 
 BenchFn = Callable[[DictConfig], list[dict[str, Any]]]
 
@@ -91,13 +92,10 @@ def metric_items(records: Sequence[dict[str, Any]]) -> dict[str, float]:
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Run the benchmark named by ``cfg.bench``; return the written report."""
-    import torch
-
-    if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
     name = str(cfg.bench.name)
-    records = load_target(str(cfg.bench.target))(cfg)
-    report = {"target": name, "machine": machine_info(), "records": records}
+    with torch_threads(cfg.get("threads")):
+        records = load_target(str(cfg.bench.target))(cfg)
+        report = {"target": name, "machine": machine_info(), "records": records}
     print(f"\ntdcr-bench {name}\n" + format_table(records))
     out = Path(cfg.paths.reports_dir) / "bench" / f"{name}.json"
     atomic_write_json(out, report)

@@ -29,6 +29,9 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.confdir import CONF_DIR
+from tdcr_mdn.threads import torch_threads
+
 log = logging.getLogger(__name__)
 
 CACHE_VERSION = 1  # bump when a task record changes meaning
@@ -405,15 +408,8 @@ def _run_tasks(
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Plan every task of the set; write the reports and the MLflow runs; return the summary."""
-    import torch
-
-    threads = torch.get_num_threads()
-    if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
-    try:
+    with torch_threads(cfg.get("threads")):
         return _run(cfg)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _run(cfg: DictConfig) -> dict[str, Any]:
@@ -535,12 +531,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     return summary
 
 
-# absolute: Hydra resolves a relative config_path against the package when the console
-# script imports this module, and the configs live beside src/, not inside the package
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
-
-
-@hydra.main(config_path=CONF_DIR, config_name="plan", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="plan", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run(cfg)
 

@@ -17,8 +17,10 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.confdir import CONF_DIR
 from tdcr_mdn.data import DataSplit
 from tdcr_mdn.io import atomic_savefig, atomic_write_json
+from tdcr_mdn.threads import torch_threads
 
 
 def dataset_sha256(*splits: DataSplit) -> str:
@@ -45,15 +47,8 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Generate (or reuse) the data set of ``cfg.data``; write the figure and summary."""
-    import torch
-
-    threads = torch.get_num_threads()
-    if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
-    try:
+    with torch_threads(cfg.get("threads")):
         return _run(cfg)
-    finally:
-        torch.set_num_threads(threads)  # leave the caller's setting as it was
 
 
 def _run(cfg: DictConfig) -> dict[str, Any]:
@@ -132,12 +127,7 @@ def _log_mlflow(cfg: DictConfig, plain: dict, summary: dict, figure: Path) -> No
         mlflow.log_artifact(str(cfg.summary))
 
 
-# An absolute config path: a relative one is resolved as a package when the console script
-# (not ``python -m``) runs this module, and ``conf/`` is not a package.
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
-
-
-@hydra.main(config_path=CONF_DIR, config_name="simulate", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="simulate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     """Console script ``tdcr-simulate``."""
     summary = run(cfg)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from tdcr_mdn.confdir import CONF_DIR
 from tdcr_mdn.data.split import DataSplit, load_split, write_split
 
 UNITS = {"m": 1.0, "mm": 1e-3}
@@ -37,7 +38,7 @@ CAPTURE_COLUMN = "capture"
 TRIAL_COLUMN = "trial"
 SUFFIXES = (".ply", ".pcd")
 CLEANUP_KEYS = ("crop_min", "crop_max", "voxel_size", "outlier_neighbors", "outlier_std_ratio")
-DEFAULT_SENSOR_CONFIG = Path(__file__).resolve().parents[3] / "conf" / "sensor" / "d405_pair.yaml"
+DEFAULT_SENSOR_CONFIG = CONF_DIR / "sensor" / "d405_pair.yaml"
 
 
 class CaptureImportError(ValueError):

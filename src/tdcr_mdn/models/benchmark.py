@@ -33,6 +33,7 @@ from omegaconf import DictConfig
 
 from tdcr_mdn.models.fast import FusedMDN, FusedTorchMDN, max_relative_error
 from tdcr_mdn.models.network import MixtureDensityNetwork
+from tdcr_mdn.threads import torch_threads
 
 
 def time_per_call(fn: Callable[[], Any], *, min_seconds: float, repeats: int) -> float:
@@ -104,13 +105,8 @@ def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
 
     bench = cfg.bench
     threads = int(bench.threads)
-    previous = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        with threadpool_limits(limits=threads):
-            return _run(cfg, bench, threads)
-    finally:
-        torch.set_num_threads(previous)
+    with torch_threads(threads, "bench.threads"), threadpool_limits(limits=threads):
+        return _run(cfg, bench, threads)
 
 
 def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any]]:

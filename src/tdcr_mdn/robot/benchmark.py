@@ -17,6 +17,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from tdcr_mdn.robot.robot import TendonRobot
+from tdcr_mdn.threads import torch_threads
 
 CASES = ("tension_noload", "tension_gravity", "displacement_gravity")
 
@@ -53,16 +54,8 @@ def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
         raise ValueError(
             f"bench.max_tension={max_tension!r} N: must be in (0, {robot.tension_limit}] N"
         )
-    threads = bench.get("threads")
-    previous = torch.get_num_threads()
-    if threads is not None:
-        if int(threads) < 1:
-            raise ValueError(f"bench.threads={threads!r}: must be >= 1 or null")
-        torch.set_num_threads(int(threads))
-    try:
+    with torch_threads(bench.get("threads"), "bench.threads"):
         return _run_cases(robot, weightless, cases, batches, repeats, seed, max_tension)
-    finally:
-        torch.set_num_threads(previous)
 
 
 def _run_cases(

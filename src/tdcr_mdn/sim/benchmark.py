@@ -23,11 +23,11 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.confdir import CONF_DIR
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tdcr_mdn.sim.protocol import ProtocolConfig, generate_dataset
 from tdcr_mdn.sim.sensor import SensorConfig
-
-CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
+from tdcr_mdn.threads import torch_threads
 
 
 class _Enough(Exception):
@@ -135,10 +135,7 @@ def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
     """One record per preset in ``cfg.bench.presets`` (see the module docstring)."""
     from tdcr_mdn.robot import TendonRobot
 
-    threads = torch.get_num_threads()
-    if cfg.bench.get("threads"):
-        torch.set_num_threads(int(cfg.bench.threads))
-    try:
+    with torch_threads(cfg.bench.get("threads"), "bench.threads"):
         robot = TendonRobot.from_config(cfg.robot)
         plain = {
             group: OmegaConf.to_container(cfg[group], resolve=True)
@@ -152,5 +149,3 @@ def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
             time_preset(robot, plain, _preset(str(name)), shards if name in extrapolate else None)
             for name in cfg.bench.presets
         ]
-    finally:
-        torch.set_num_threads(threads)
