@@ -58,8 +58,10 @@ stages:
       # (jobs are keyed by their parameters and the data's hashes, so stale models are not reused).
       - models/n_components:
           persist: true
+      # persist: the samples figures belong to finished jobs, which a re-run skips
       - reports/figures/train:
           cache: false
+          persist: true
     metrics:
       - reports/sweep.json:
           cache: false
