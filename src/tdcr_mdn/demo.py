@@ -15,6 +15,7 @@ from omegaconf import DictConfig
 
 from tdcr_mdn.confdir import CONF_DIR
 from tdcr_mdn.io import atomic_savefig, atomic_write_json
+from tdcr_mdn.plotting import equal_axes_3d
 
 
 def draw_shapes(robot: Any, sol: Any, labels: list[str], title: str) -> Any:
@@ -41,15 +42,7 @@ def draw_shapes(robot: Any, sol: Any, labels: list[str], title: str) -> Any:
             ax.plot(*rim.T, color=colors[b], lw=0.8, alpha=0.8)
     ax.scatter([0], [0], [0], color="k", marker="s", s=30, label="base")
     all_pts = np.concatenate([positions.reshape(-1, 3), disk_p.reshape(-1, 3)])
-    centre = 0.5 * (all_pts.max(0) + all_pts.min(0))
-    half = 0.5 * float((all_pts.max(0) - all_pts.min(0)).max()) + robot.disk_radius * 1e3
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    ax.set_box_aspect((1.0, 1.0, 1.0))
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
+    equal_axes_3d(ax, all_pts, margin=robot.disk_radius * 1e3)
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()

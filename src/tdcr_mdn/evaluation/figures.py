@@ -26,6 +26,7 @@ from tdcr_mdn.evaluation._arrays import (
 from tdcr_mdn.evaluation.calibration import calibration_error, check_levels
 from tdcr_mdn.io import atomic_savefig
 from tdcr_mdn.models import GaussianMixture
+from tdcr_mdn.plotting import equal_axes_3d
 
 _MM = 1000.0
 
@@ -228,18 +229,7 @@ def mixture_samples_figure(
         ax = fig.add_subplot(1, len(idx), n + 1, projection="3d")
         ax.scatter(*cloud.T, s=1, color="0.35", alpha=0.5, label="captured")
         ax.scatter(*samples[n].T, s=1, color="C1", alpha=0.4, label="mixture samples")
-        both = np.concatenate([cloud, samples[n]])
-        lo, hi = both.min(axis=0), both.max(axis=0)
-        centre, half = 0.5 * (lo + hi), 0.5 * float((hi - lo).max()) + 1e-6
-        ax.set(
-            xlim=(centre[0] - half, centre[0] + half),
-            ylim=(centre[1] - half, centre[1] + half),
-            zlim=(centre[2] - half, centre[2] + half),
-            xlabel="x (mm)",
-            ylabel="y (mm)",
-            zlabel="z (mm)",
-        )
-        ax.set_box_aspect((1, 1, 1))
+        equal_axes_3d(ax, np.concatenate([cloud, samples[n]]), margin=1e-6)
         ax.set_title(titles[n] if titles is not None else f"config {i}", fontsize=9)
         if n == 0:
             ax.legend(loc="upper left", fontsize=7, markerscale=6)

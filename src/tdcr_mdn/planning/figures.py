@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from tdcr_mdn.planning.environment import Environment
+from tdcr_mdn.plotting import equal_axes_3d
 
 COLORS = {"initial": "#7f7f7f", "bo": "#1f77b4", "random": "#ff7f0e"}
 LABELS = {"initial": "PRM (initial)", "bo": "Bayesian optimisation", "random": "random search"}
@@ -153,15 +154,7 @@ def scene_figure(
                     continue
                 x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=10)
                 ax.plot_surface(x, y, z, color=cmap(t / max(n - 1, 1)), alpha=0.25, linewidth=0)
-    lo, hi = allpts.min(axis=0) - 0.01, allpts.max(axis=0) + 0.01
-    centre, half = (lo + hi) / 2, (hi - lo).max() / 2
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+    equal_axes_3d(ax, allpts, margin=0.01, unit="m")
     label = LABELS.get(mixture_trajectory, mixture_trajectory)
     suffix = f"; ellipsoids ({n_std:g} sd) of the {label} mixtures" if gmm is not None else ""
     ax.set_title(title + suffix, fontsize=9)

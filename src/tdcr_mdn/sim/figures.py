@@ -8,17 +8,11 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from tdcr_mdn.data import DataSplit
+from tdcr_mdn.plotting import equal_axes_3d
 
 
 def _equal_axes(ax: Any, points: np.ndarray) -> None:
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    centre, half = 0.5 * (lo + hi), 0.5 * float((hi - lo).max()) + 5.0
-    for axis, c in zip("xyz", centre, strict=True):
-        getattr(ax, f"set_{axis}lim")(c - half, c + half)
-    ax.set_box_aspect((1.0, 1.0, 1.0))
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
+    equal_axes_3d(ax, points, margin=5.0)
 
 
 def capture_figure(split: DataSplit, index: int, trial: int = 0) -> Figure:
