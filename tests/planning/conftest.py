@@ -2,9 +2,13 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
+
+from tdcr_mdn.models import GaussianMixture
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -41,3 +45,21 @@ def require_shared_mesh():
 @pytest.fixture(scope="session")
 def cavity_env():
     return _env_from_config("cavity")
+
+
+def _point_predictor(d: np.ndarray) -> GaussianMixture:
+    """A toy "robot": one component whose mean moves with 2 displacements (metres)."""
+    d = np.atleast_2d(d)
+    means = np.column_stack([0.2 * (d[:, 0] - 0.5), 0.2 * (d[:, 1] - 0.5), np.full(len(d), 0.05)])
+    b = len(d)
+    return GaussianMixture(
+        weights=torch.ones(b, 1, dtype=torch.float64),
+        means=torch.from_numpy(means[:, None]),
+        precision_factors=torch.eye(3, dtype=torch.float64).expand(b, 1, 3, 3) * 500.0,
+    )
+
+
+@pytest.fixture(scope="session")
+def point_predictor():
+    """Predictor d [B, 2] -> one-component GaussianMixture whose mean follows d."""
+    return _point_predictor

@@ -4,10 +4,8 @@ import json
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 
-from tdcr_mdn.models import GaussianMixture
 from tdcr_mdn.planning import Environment, MixtureValidity, StateValidity
 from tdcr_mdn.planning.tasks import Task, check_tasks, generate_tasks, load_tasks
 
@@ -41,26 +39,14 @@ def test_feasibility_filter_applies_to_start_and_goal():
     assert all(t.start[1] < 0.5 and t.goal[1] < 0.5 for t in tasks)
 
 
-def _point_predictor(d):
-    """One component whose mean moves with the displacements (2 "tendons", metres)."""
-    d = np.atleast_2d(d)
-    means = np.column_stack([0.2 * (d[:, 0] - 0.5), 0.2 * (d[:, 1] - 0.5), np.full(len(d), 0.05)])
-    b = len(d)
-    return GaussianMixture(
-        weights=torch.ones(b, 1, dtype=torch.float64),
-        means=torch.from_numpy(means[:, None]),
-        precision_factors=torch.eye(3, dtype=torch.float64).expand(b, 1, 3, 3) * 500.0,
-    )
-
-
-def test_generated_tasks_under_the_mixture_rule():
+def test_generated_tasks_under_the_mixture_rule(point_predictor):
     # A closed box with a sphere obstacle in the middle of the means' plane.
     box = trimesh.creation.box(extents=[0.3, 0.3, 0.3])
     box.apply_translation([0.0, 0.0, 0.05])
     ball = trimesh.creation.icosphere(subdivisions=2, radius=0.03)
     ball.apply_translation([0.0, 0.0, 0.05])
     env = Environment(trimesh.util.concatenate([box, ball]), free_space="cavity")
-    validity = MixtureValidity(_point_predictor, env, clearance=0.005, resolution=0.01)
+    validity = MixtureValidity(point_predictor, env, clearance=0.005, resolution=0.01)
     tasks = generate_tasks(validity, LOWER, UPPER, n_tasks=4, seed=1)
     for t in tasks:
         assert validity.states_valid(np.stack([t.start, t.goal])).all()

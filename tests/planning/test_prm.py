@@ -4,10 +4,8 @@ import itertools
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 
-from tdcr_mdn.models import GaussianMixture
 from tdcr_mdn.planning import Environment
 from tdcr_mdn.planning.prm import MixtureValidity, StateValidity, interpolate_motion, plan_prm
 
@@ -75,19 +73,7 @@ def test_bad_tasks_raise_clear_errors():
         interpolate_motion(START, GOAL, 0.0)
 
 
-def _point_predictor(d: np.ndarray) -> GaussianMixture:
-    """A toy "robot": one component whose mean moves with the displacements."""
-    d = np.atleast_2d(d)
-    means = np.column_stack([0.2 * (d[:, 0] - 0.5), 0.2 * (d[:, 1] - 0.5), np.full(len(d), 0.05)])
-    b = len(d)
-    return GaussianMixture(
-        weights=torch.ones(b, 1, dtype=torch.float64),
-        means=torch.from_numpy(means[:, None]),
-        precision_factors=torch.eye(3, dtype=torch.float64).expand(b, 1, 3, 3) * 500.0,
-    )
-
-
-def test_mixture_validity_checks_clearance_and_crossing():
+def test_mixture_validity_checks_clearance_and_crossing(point_predictor):
     # A thin wall (triangle soup) in the plane x = 0 for y < 0.05: means on both sides are
     # free, the motion across is not; going around the end of the wall is.
     wall = trimesh.Trimesh(
@@ -96,7 +82,7 @@ def test_mixture_validity_checks_clearance_and_crossing():
         process=False,
     )
     env = Environment(wall, free_space="soup")
-    validity = MixtureValidity(_point_predictor, env, clearance=0.005, resolution=0.01)
+    validity = MixtureValidity(point_predictor, env, clearance=0.005, resolution=0.01)
     left, right = np.array([0.3, 0.5]), np.array([0.7, 0.5])
     assert validity.states_valid(np.stack([left, right])).all()
     assert not validity.states_valid(np.array([[0.51, 0.5]]))[0]  # within the clearance
