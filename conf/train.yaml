@@ -39,4 +39,4 @@ outputs:
 hydra:
   callbacks:
     sweep:
-      _target_: tdcr_mdn.models.sweep.SweepCallback
+      _target_: tdcr_mdn.training.sweep.SweepCallback

@@ -13,8 +13,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from tdcr_mdn.data.datamodule import CloudDataModule
 from tdcr_mdn.models.module import MDNModule
+from tests.helpers.paths import CONF_DIR as CONF
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 NORM = {
     "input_mean": [0.0] * 4,
     "input_scale": [1.0] * 4,

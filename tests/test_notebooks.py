@@ -6,10 +6,11 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from nano_project import NanoProject, build_nano_project
 from nbclient import NotebookClient
 
-NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+from tests.helpers.nano_project import NanoProject, build_nano_project
+from tests.helpers.paths import NOTEBOOKS
+
 CELL_TIMEOUT_S = 120
 
 

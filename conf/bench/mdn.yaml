@@ -6,7 +6,7 @@ defaults:
   - /model@architecture: mdn
 
 name: mdn
-target: "tdcr_mdn.models.benchmark:run_benchmark"
+target: "tdcr_mdn.bench.mdn:run_benchmark"
 # a checkpoint / network file / models:/ or runs:/ URI; null: the model selected by the
 # last sweep (reports/sweep.json), else a randomly initialised network of `architecture`
 model: null

@@ -8,7 +8,7 @@ defaults:
   - _self_
 
 name: plan
-target: "tdcr_mdn.planning.benchmark:run_benchmark"
+target: "tdcr_mdn.bench.plan:run_benchmark"
 n_configs: 256
 n_components: [1, 5, 10]
 repeats: 3

@@ -1,6 +1,6 @@
 # tdcr-bench robot: shapes per second of the Cosserat solver (robot: conf/robot/).
 name: robot
-target: "tdcr_mdn.robot.benchmark:run_benchmark"
+target: "tdcr_mdn.bench.robot:run_benchmark"
 batch_sizes: [1, 100, 10000]
 cases: [tension_noload, tension_gravity, displacement_gravity]
 repeats: 3              # timed runs per case and batch; the fastest counts

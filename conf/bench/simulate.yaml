@@ -1,6 +1,6 @@
 # tdcr-bench simulate: configurations/s and points/s of each data preset.
 name: simulate
-target: "tdcr_mdn.sim.benchmark:run_benchmark"
+target: "tdcr_mdn.bench.sim:run_benchmark"
 presets: [nano, default, paper]
 # Presets timed on a fraction and extrapolated: the feasibility phase runs in full, the
 # trial phase for `trial_shards` shards; the rest is scaled by the number of shards.

@@ -11,7 +11,7 @@ import torch
 
 from tdcr_mdn.data import DataFormatError, load_split
 from tdcr_mdn.data.datamodule import CloudDataModule
-from tdcr_mdn.models.toy import write_toy_dataset
+from tdcr_mdn.data.toy import write_toy_dataset
 
 
 @pytest.fixture(scope="module")

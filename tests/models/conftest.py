@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tdcr_mdn.models.toy import write_toy_dataset
+from tdcr_mdn.data.toy import write_toy_dataset
 
 
 @pytest.fixture(scope="session")

@@ -9,11 +9,10 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from tdcr_mdn.bench.mdn import run_benchmark
 from tdcr_mdn.models import MixtureDensityNetwork
-from tdcr_mdn.models.benchmark import run_benchmark
 from tdcr_mdn.models.fast import FusedMDN, FusedTorchMDN, max_relative_error
-
-CONF = Path(__file__).resolve().parents[2] / "conf"
+from tests.helpers.paths import CONF_DIR as CONF
 
 
 @pytest.mark.parametrize("activation", ["tanh", "silu", "relu", "gelu", "elu", "leaky_relu"])

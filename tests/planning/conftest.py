@@ -9,9 +9,8 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from tdcr_mdn.models import GaussianMixture
-
-REPO = Path(__file__).resolve().parents[2]
-SHARED_DATA = REPO.parent / "shared" / "data"
+from tests.helpers.paths import REPO_ROOT as REPO
+from tests.helpers.paths import SHARED_DATA
 
 
 def _env_from_config(name: str, **overrides):

@@ -7,9 +7,9 @@ import trimesh
 from scipy.spatial.transform import Rotation
 from scipy.special import ndtr
 
+from tdcr_mdn.bench.plan import synthetic_mixtures
 from tdcr_mdn.models import GaussianMixture
 from tdcr_mdn.planning import Environment
-from tdcr_mdn.planning.benchmark import synthetic_mixtures
 from tdcr_mdn.planning.bound import (
     collision_bound,
     component_bounds,

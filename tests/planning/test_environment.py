@@ -1,13 +1,13 @@
 """Environments: the procedural cavity, user meshes, validation and repair, real meshes."""
 
 import logging
-from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 
 from tdcr_mdn.planning import Environment, base_pose_matrix, make_cavity
+from tests.helpers.paths import ROBOT_YAML
 
 HOME = np.column_stack([np.zeros(201), np.zeros(201), np.linspace(0.0, 0.2, 201)])
 
@@ -161,7 +161,7 @@ def test_robot_home_shape_and_body_are_free(
     if file_name is not None:
         require_shared_mesh(file_name)
     env = env_from_config(config)
-    robot_cfg = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf/robot/tdcr_4tendon.yaml")
+    robot_cfg = OmegaConf.load(ROBOT_YAML)
     robot = TendonRobot.from_config(robot_cfg)
     sol = robot.solve_displacements(np.zeros((1, robot.n_tendons)))
     backbone = sol.positions[0].numpy()

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 import torch
-from robot_helpers import robot_cfg
 
 from tdcr_mdn.robot import TendonRobot
+from tests.helpers.robot_configs import robot_cfg
 
 
 @pytest.fixture(scope="session")

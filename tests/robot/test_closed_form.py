@@ -13,7 +13,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from robot_helpers import EA, EI, OFFSET, L, straight_robot
+
+from tests.helpers.robot_configs import EA, EI, OFFSET, L, straight_robot
 
 
 def arc_tip(tau: float, angle: float) -> np.ndarray:

@@ -8,9 +8,9 @@ import math
 import pytest
 import torch
 from omegaconf import OmegaConf
-from robot_helpers import ROBOT_YAML, robot_cfg
 
 from tdcr_mdn.robot import RobotConfig, Tendon, TendonRobot
+from tests.helpers.robot_configs import ROBOT_YAML, robot_cfg
 
 
 def test_reference_yaml_values():

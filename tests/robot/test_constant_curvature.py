@@ -6,9 +6,9 @@ import math
 
 import pytest
 import torch
-from robot_helpers import EA, EI, OFFSET, L, robot_cfg, straight_robot
 
 from tdcr_mdn.robot import TendonRobot
+from tests.helpers.robot_configs import EA, EI, OFFSET, L, robot_cfg, straight_robot
 
 ANGLES = (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
 

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 import torch
-from robot_helpers import AREA, EA, EI, INERTIA, NU, E, L, robot_cfg, straight_robot
 from scipy.integrate import solve_bvp
 
 from tdcr_mdn.robot import TendonRobot
-from tdcr_mdn.robot.shooting import Shooter
+from tests.helpers.robot_configs import AREA, EA, EI, INERTIA, NU, E, L, robot_cfg, straight_robot
+from tests.oracles.shooting import Shooter
 
 GA = E / (2 * (1 + NU)) * AREA
 HORIZONTAL = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # base z along world x

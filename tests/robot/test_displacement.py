@@ -6,9 +6,9 @@ import math
 
 import pytest
 import torch
-from robot_helpers import robot_cfg
 
 from tdcr_mdn.robot import TendonRobot
+from tests.helpers.robot_configs import robot_cfg
 
 TENSIONS = torch.tensor(
     [[5.0, 0.0, 0.0, 3.0], [0.0, 2.0, 8.0, 10.0], [12.0, 3.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]],

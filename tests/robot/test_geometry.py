@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 import trimesh
-from robot_helpers import robot_cfg
 
 from tdcr_mdn.robot import TendonRobot
+from tests.helpers.robot_configs import robot_cfg
 
 
 def polygon_area(radius: float, n: int) -> float:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +14,8 @@ from tdcr_mdn.sim.hysteresis import (
     effective_displacements,
     straight_path,
 )
+from tests.helpers.paths import CONF_DIR
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 PLAY = HysteresisConfig(
     name="test",
     play_half_widths=(1e-4, 3e-4),

@@ -15,8 +15,8 @@ from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tdcr_mdn.sim.protocol import Lab, ProtocolConfig, generate_dataset, simulate_trials
 from tdcr_mdn.sim.sensor import SensorConfig
+from tests.helpers.paths import CONF_DIR
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 SMALL = ProtocolConfig(
     name="small", grid_points=3, n_configs=4, n_test=1, n_starts=3, shard_size=2,
     feasibility_batch=27,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +10,8 @@ import trimesh
 from omegaconf import OmegaConf
 
 from tdcr_mdn.sim.sensor import CameraConfig, DepthCamera, DepthSensor, SensorConfig
+from tests.helpers.paths import CONF_DIR
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 CAM = CameraConfig(name="c", position=(0.3, 0.0, 0.1), look_at=(0.0, 0.0, 0.1), up=(0, 1, 0))
 OPPOSITE = dataclasses.replace(CAM, name="o", position=(-0.3, 0.0, 0.1))
 RAW = {"voxel_size": 0.0, "outlier_neighbors": 0}  # no clean-up: test the measurement itself

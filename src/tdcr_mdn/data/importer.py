@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from tdcr_mdn.confdir import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR
 from tdcr_mdn.data.split import DataSplit, load_split, write_split
 
 UNITS = {"m": 1.0, "mm": 1e-3}

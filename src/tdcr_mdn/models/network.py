@@ -296,7 +296,7 @@ class MixtureDensityNetwork(nn.Module):
         """
         text = str(path_or_uri)
         if text.startswith(("models:/", "runs:/", "mlflow-artifacts:/")):
-            from tdcr_mdn.models.registry import load_mlflow_network
+            from tdcr_mdn.tracking.registry import load_mlflow_network
 
             net = load_mlflow_network(text, map_location=map_location)
         else:

@@ -1,0 +1,1 @@
+"""The benchmarks of every stage (``tdcr-bench <target>``)."""

@@ -1,0 +1,1 @@
+"""The train stage: idempotent jobs, the sweep summary and its Hydra callback."""

@@ -1,0 +1,193 @@
+"""tdcr-plan end to end: a tiny MDN fitted to the robot, a small cavity, two tasks, MLflow."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from tdcr_mdn.cli.plan import run
+from tdcr_mdn.models import MixtureDensityNetwork
+from tdcr_mdn.robot import TendonRobot
+from tests.helpers.paths import CONF_DIR
+
+SMALL = [
+    "tasks.n_tasks=2",
+    "planner.prm.time_limit=10.0",
+    "planner.prm.n_waypoints=6",
+    "planner.optimizer.n_iterations=3",
+    "planner.optimizer.n_candidates=32",
+    "planner.optimizer.refit_every=2",
+    "validation.mc_samples=2000",
+    "validation.n_rollouts=3",
+    "+env.sections=32",
+    "+env.arc_points=16",
+    "+env.obstacle_subdivisions=1",
+]
+
+
+def _compose(root: Path, overrides: list[str]):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(
+            config_name="plan",
+            overrides=[
+                f"paths.root_dir={root}",
+                f"tracking.uri=sqlite:///{root}/mlflow.db",
+                f"tracking.artifact_location={root}/mlartifacts",
+                *overrides,
+            ],
+        )
+
+
+def _fit_tiny_model(file: Path) -> Path:
+    robot_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "robot" / "tdcr_4tendon.yaml"))
+    robot = TendonRobot.from_config(robot_cfg)
+    rng = np.random.default_rng(0)
+    lo, hi = (t.numpy() for t in robot.displacement_limits)
+    d = rng.uniform(lo, hi, (160, 4))
+    sol = robot.solve_displacements(d)
+    ok = (sol.converged & sol.within_limits).numpy()
+    d, backbones = d[ok], sol.positions.numpy()[ok]
+    nodes = rng.integers(0, backbones.shape[1], (len(d), 96))
+    points = backbones[np.arange(len(d))[:, None], nodes]
+    points = points + 0.004 * rng.standard_normal(points.shape)
+    flat = points.reshape(-1, 3)
+    torch.manual_seed(0)
+    net = MixtureDensityNetwork(
+        4, 3, width=32, depth=2, input_mean=d.mean(0), input_scale=d.std(0),
+        output_mean=flat.mean(0), output_scale=flat.std(0), robot_config=robot_cfg,
+    )  # fmt: skip
+    x = torch.tensor(d, dtype=torch.float32)
+    y = torch.tensor(points, dtype=torch.float32)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    for _ in range(200):
+        loss = -net.mixture(x).log_prob(y).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return net.eval().save(file)
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory) -> Path:
+    """A K = 3 MDN fitted in a few seconds to points around the robot's nominal backbones."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small tensors: extra threads only spin on a busy machine
+    try:
+        return _fit_tiny_model(tmp_path_factory.mktemp("model") / "mdn.pt")
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
+    tiny_model, tmp_path, monkeypatch
+):
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    # setup_mlflow exports the store's URI; monkeypatch takes it back after the test
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+    cfg = _compose(tmp_path, [f"model.uri={tiny_model}", *SMALL])
+    summary = run(cfg)
+    report = json.loads((tmp_path / "reports" / "plan.json").read_text())
+    assert report["n_tasks"] == 2 and report["tasks_solved"] >= 1
+    assert report["success_rate"] == report["tasks_solved"] / 2
+    bound = report["bound"]
+    assert bound["bo"]["mean"] <= bound["initial"]["mean"] + 1e-12
+    assert bound["random"]["mean"] <= bound["initial"]["mean"] + 1e-12
+    assert report["monte_carlo"]["bo"]["waypoints"] >= 6 * report["tasks_solved"]
+    assert set(report["collision_rate"]) == {"initial", "bo"}
+    assert report["timing"]["bound_ms_per_config"]["mean"] > 0
+    out = tmp_path / "reports" / "plan"
+    tasks = json.loads((out / "tasks.json").read_text())["tasks"]
+    assert len(tasks) == 2
+    for name in (t["name"] for t in tasks):
+        record = json.loads((out / "tasks" / f"{name}.json").read_text())
+        if record["solved"]:
+            for suffix in ("bound.png", "scene.png", "scene.html"):
+                assert (out / f"{name}_{suffix}").stat().st_size > 1000
+            assert "plotly" in (out / f"{name}_scene.html").read_text(encoding="utf-8")
+            rollouts = record["rollouts"]["initial"]
+            assert rollouts["n_rollouts"] == 3 and len(rollouts["waypoint_rates"]) >= 6
+
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
+    client = MlflowClient()
+    exp = client.get_experiment_by_name(cfg.tracking.experiment)
+    runs = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs if r.data.tags.get("tdcr.stage") == "plan"]
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
+    assert len(parents) == 1 and len(children) == 2
+    assert parents[0].data.metrics["plan/tasks_solved"] == report["tasks_solved"]
+    child = next(c for c in children if c.data.metrics["plan/solved"] == 1.0)
+    for key in ("plan/collision_bound/initial", "plan/collision_bound/bo",
+                "plan/collision_bound/random", "plan/collision_rate/bo",
+                "plan/planning_time_s", "plan/optimization_time_s/bo"):  # fmt: skip
+        assert key in child.data.metrics
+    history = client.get_metric_history(child.info.run_id, "plan/bound_history/bo")
+    assert len(history) == 4  # initial + 3 iterations
+    artifacts = {a.path for a in client.list_artifacts(child.info.run_id, "figures")}
+    assert any(p.endswith("_scene.html") for p in artifacts)
+
+    again = run(cfg)  # every task is finished: skipped, same numbers, no new runs
+    assert again["skipped_finished"] == 2
+    assert again["bound"] == summary["bound"]
+    runs = client.search_runs([exp.experiment_id])
+    assert len(runs) == 3
+
+
+def test_model_for_another_robot_is_refused(tiny_model, tmp_path):
+    cfg = _compose(tmp_path, [f"model.uri={tiny_model}", "tracking.enabled=false",
+                              "robot.length=0.25"])  # fmt: skip
+    with pytest.raises(ValueError, match=r"trained for another robot .*length"):
+        run(cfg)
+    three = _compose(
+        tmp_path,
+        [f"model.uri={tiny_model}", "tracking.enabled=false",
+         "robot.tendons=[{offset: 0.008, angle_deg: 0.0}, {offset: 0.008, angle_deg: 120.0}, "
+         "{offset: 0.008, angle_deg: 240.0}]"],
+    )  # fmt: skip
+    with pytest.raises(ValueError, match=r"n_tendons=4 but robot .* has 3 tendons"):
+        run(three)
+
+
+def test_task_file_with_an_invalid_goal_is_refused(tiny_model, tmp_path):
+    file = tmp_path / "tasks.json"
+    outside = [0.0, 0.0, 0.0, 0.0]
+    file.write_text(
+        json.dumps([{"name": "home", "start": outside, "goal": [0.04, -0.01, -0.01, 0.04]}])
+    )
+    cfg = _compose(tmp_path, [f"model.uri={tiny_model}", "tracking.enabled=false",
+                              f"tasks.file={file}"])  # fmt: skip
+    with pytest.raises(ValueError, match=r"task 'home'"):
+        run(cfg)
+
+
+def test_missing_model_is_a_clear_error(tmp_path):
+    cfg = _compose(tmp_path, ["tracking.enabled=false"])
+    with pytest.raises(FileNotFoundError, match="no sweep summary"):
+        run(cfg)
+
+
+def test_model_source_sweep_summary_then_registry(tiny_model, tmp_path):
+    from tdcr_mdn.cli.plan import resolve_model_uri
+
+    summary = tmp_path / "reports" / "sweep.json"
+    summary.parent.mkdir(parents=True)
+    summary.write_text(
+        json.dumps(
+            {
+                "selection": {"job": "k03"},
+                "jobs": {"k03": {"model_dir": str(tiny_model.parent), "n_components": 3}},
+            }
+        )
+    )
+    assert resolve_model_uri(_compose(tmp_path, [])) == str(tiny_model)
+    explicit = _compose(tmp_path, ["model.uri=models:/other/2"])
+    assert resolve_model_uri(explicit) == "models:/other/2"
+    summary.unlink()
+    assert resolve_model_uri(_compose(tmp_path, [])) == "models:/tdcr-mdn/latest"

@@ -1,0 +1,41 @@
+"""Constants and robot builders shared by the robot tests."""
+
+from __future__ import annotations
+
+import math
+
+from omegaconf import OmegaConf
+
+from tdcr_mdn.robot import Tendon, TendonRobot
+from tests.helpers.paths import ROBOT_YAML
+
+L = 0.2
+RADIUS = 0.003
+E = 91e6
+NU = 0.3
+OFFSET = 0.008
+AREA = math.pi * RADIUS**2
+INERTIA = math.pi * RADIUS**4 / 4.0
+EI = E * INERTIA
+EA = E * AREA
+
+
+def robot_cfg(**overrides):
+    """The reference robot's config with dotted-key overrides, e.g. ``gravity=None``."""
+    cfg = OmegaConf.load(ROBOT_YAML)
+    for key, value in overrides.items():
+        OmegaConf.update(cfg, key, value, merge=False)
+    return cfg
+
+
+def straight_robot(n_nodes: int = 19, angles=(0.0,), **kwargs) -> TendonRobot:
+    """A weightless robot with straight tendons at ``angles`` (rad), no disks."""
+    return TendonRobot(
+        length=L,
+        backbone_radius=RADIUS,
+        youngs_modulus=E,
+        poisson_ratio=NU,
+        tendons=[Tendon(offset=OFFSET, angle=a) for a in angles],
+        n_nodes=n_nodes,
+        **kwargs,
+    )

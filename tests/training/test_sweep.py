@@ -1,0 +1,42 @@
+"""Selection rule and job naming of the sweep bookkeeping."""
+
+from __future__ import annotations
+
+from omegaconf import OmegaConf
+
+from tdcr_mdn.training.sweep import ParentRun, flatten, job_name, selected_job, swept_keys_of
+
+
+def row(job: str, k: int, val: float, test: float, collapsed: bool = False) -> dict:
+    return {"job": job, "n_components": k, "val_nll": val, "test_nll": test, "collapsed": collapsed}
+
+
+def test_selection_lowest_val_without_collapse_ties_to_fewer_k() -> None:
+    rows = [
+        row("k01", 1, -10.0, -10.0),
+        row("k02", 2, -12.000, -11.0),
+        row("k03", 3, -12.005, -13.0),  # within the tie tolerance of the best: K=2 wins
+        row("k04", 4, -12.5, -14.0, collapsed=True),  # best val but collapsed
+    ]
+    assert selected_job(rows, tie_tolerance=0.01) == "k02"
+    assert selected_job(rows, tie_tolerance=0.0) == "k03"
+    # the test NLL never matters
+    swapped = [{**r, "test_nll": -r["test_nll"]} for r in rows]
+    assert selected_job(swapped, tie_tolerance=0.0) == "k03"
+    # everything collapsed: fall back to all models
+    assert selected_job([{**r, "collapsed": True} for r in rows], 0.0) == "k04"
+
+
+def test_job_names_and_swept_keys() -> None:
+    cfg = OmegaConf.create({"model": {"n_components": 3, "depth": 2}})
+    assert job_name(cfg, None) == "k03"
+    keys = swept_keys_of(["model.depth=2,3", "data=nano"], {"model.n_components": "range(1,11)"})
+    assert keys == ["model.depth", "model.n_components"]
+    parent = ParentRun(key="x", sweep_name="s", swept_keys=keys)
+    assert job_name(cfg, parent) == "k03-depth=2"
+    assert ParentRun.from_json(parent.to_json()) == parent
+
+
+def test_flatten_for_params() -> None:
+    flat = flatten({"a": {"b": 1, "c": [1, 2]}, "d": [{"e": 1}], "f": None})
+    assert flat == {"a.b": "1", "a.c": "[1, 2]", "d.0.e": "1", "f": "None"}
