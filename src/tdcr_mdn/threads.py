@@ -1,4 +1,4 @@
-"""Torch's intra-op thread count for a block of work, restored afterwards.
+"""Compute threads for a block of work, restored afterwards: the one way every stage sets them.
 
 On small batched kernels (the rod solver, the MDN, the bound) one thread per process is
 usually fastest on a busy machine: two threads wait on each other.
@@ -10,20 +10,29 @@ import contextlib
 from collections.abc import Iterator
 
 import torch
+from threadpoolctl import threadpool_limits
 
 
 @contextlib.contextmanager
-def torch_threads(threads: int | None, field: str = "threads") -> Iterator[None]:
-    """Run the block with ``threads`` torch threads (``None``/0: leave the setting as it is).
+def compute_threads(threads: int | None, field: str = "threads") -> Iterator[None]:
+    """Run the block with ``threads`` torch intra-op threads and as many BLAS/OpenMP threads
+    for numpy and scipy (threadpoolctl); ``None``/0 leaves both as they are.
 
     ``field`` names the config key in the error for a bad value.
     """
-    previous = torch.get_num_threads()
-    if threads:
-        if int(threads) < 1:
-            raise ValueError(f"{field}={threads!r}: must be a positive integer or null")
-        torch.set_num_threads(int(threads))
-    try:
+    if not threads:
         yield
+        return
+    if isinstance(threads, bool) or int(threads) != threads or int(threads) < 1:
+        raise ValueError(f"{field}={threads!r}: must be a positive integer or null")
+    previous = torch.get_num_threads()
+    torch.set_num_threads(int(threads))
+    try:
+        with threadpool_limits(limits=int(threads)):
+            yield
     finally:
         torch.set_num_threads(previous)
+
+
+# the former name, until every caller has moved to compute_threads
+torch_threads = compute_threads

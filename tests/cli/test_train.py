@@ -16,6 +16,7 @@ from tdcr_mdn.cli import train
 from tdcr_mdn.data.toy import write_toy_dataset
 from tdcr_mdn.models import MixtureDensityNetwork
 from tdcr_mdn.models.module import MDNModule
+from tdcr_mdn.tracking.registry import load_network
 from tdcr_mdn.training.sweep import start_parent, summarize
 from tests.helpers.paths import CONF_DIR as CONF
 
@@ -121,7 +122,8 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
     ).stat().st_size > 0
 
     version = summary["registered"]["version"]
-    net = MixtureDensityNetwork.load(f"models:/tdcr-mdn-test/{version}", n_components=selected_k)
+    net = load_network(f"models:/tdcr-mdn-test/{version}")
+    net.check_compatible(n_components=selected_k)
     gmm = net.predict([[0.002, 0.001, 0.0, 0.003]])
     assert gmm.n_components == selected_k
     mv = client.get_model_version("tdcr-mdn-test", version)

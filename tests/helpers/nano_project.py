@@ -17,10 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-from tests.helpers.paths import CONF_DIR
+from tests.helpers.configs import compose_config
 
 TRAIN_FAST = [
     "data=nano",
@@ -63,11 +62,6 @@ class NanoProject:
             *fast,
             *overrides,
         )
-
-
-def compose_config(config_name: str, *overrides: str) -> DictConfig:
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(config_name, overrides=list(overrides))
 
 
 @contextlib.contextmanager

@@ -73,7 +73,9 @@ def load_benchmark_network(cfg: DictConfig) -> tuple[MixtureDensityNetwork, str]
     """The network to time and a description of where it came from."""
     bench = cfg.bench
     if bench.get("model"):
-        return MixtureDensityNetwork.load(str(bench.model)), f"given: {bench.model}"
+        from tdcr_mdn.tracking.registry import load_network
+
+        return load_network(str(bench.model)), f"given: {bench.model}"
     sweep = Path(cfg.paths.reports_dir) / "sweep.json"
     if sweep.is_file():
         report = json.loads(sweep.read_text(encoding="utf-8"))

@@ -1,11 +1,45 @@
-"""Where the Hydra configs live: the repository's ``conf/`` (the package is installed with
-``pip install -e .`` from a clone).
+"""The command lines: thin Hydra apps (``@hydra.main`` -> ``run(cfg)``), one per stage.
 
-Entry points pass this absolute path to ``@hydra.main``: a relative ``config_path`` is
-resolved against the package when the program is started as a console script.
+Importing this package registers every config schema in Hydra's ConfigStore (see
+``tdcr_mdn.config``), so compose configs after ``import tdcr_mdn.cli``. ``CONF_DIR`` is the
+repository's ``conf/`` (the package is installed with ``pip install -e .`` from a clone);
+entry points pass it to ``@hydra.main`` as an absolute path, because a relative
+``config_path`` is resolved against the package when a console script starts.
 """
 
 from pathlib import Path
 
+from hydra.core.config_store import ConfigStore
+
+from tdcr_mdn.config import CheckpointConfig, PathsConfig, TrackingConfig
+
+# schema imports: robot, sim, data (one line each, below)
+# schema imports: evaluation
+# schema imports: planning
+
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 """Absolute path of the repository's ``conf/`` folder."""
+
+# (group, schema): conf/<group>/*.yaml extend "<group>/schema"; "schema/<name>" are the
+# schemas of blocks inside primary configs (``- /schema/checkpoint@checkpoint``).
+SCHEMAS: list[tuple[str, type]] = [
+    ("paths", PathsConfig),
+    ("tracking", TrackingConfig),
+    ("schema/checkpoint", CheckpointConfig),
+    # robot, sim, data
+    # evaluation
+    # planning
+]
+
+
+def register_configs() -> None:
+    """Store every schema of ``SCHEMAS`` in Hydra's ConfigStore (idempotent)."""
+    store = ConfigStore.instance()
+    for group, schema in SCHEMAS:
+        if group.startswith("schema/"):
+            store.store(group="schema", name=group.removeprefix("schema/"), node=schema)
+        else:
+            store.store(group=group, name="schema", node=schema)
+
+
+register_configs()

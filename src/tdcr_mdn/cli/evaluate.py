@@ -71,10 +71,11 @@ def _client(cfg: DictConfig) -> Any:
 
 
 def _load_network(uri: str) -> Any:
-    from tdcr_mdn.models import MixtureDensityNetwork
 
     try:
-        return MixtureDensityNetwork.load(uri)
+        from tdcr_mdn.tracking.registry import load_network
+
+        return load_network(uri)
     except FileNotFoundError as err:
         raise FileNotFoundError(f"model.uri={uri!r}: {err}") from None
     except ValueError as err:

@@ -83,13 +83,14 @@ def resolve_model_uri(cfg: DictConfig) -> str:
 
 def load_model(cfg: DictConfig, robot_config: Mapping[str, Any], n_tendons: int) -> tuple[Any, str]:
     """The MDN for ``cfg.robot``; ValueError when it was trained for another robot."""
-    from tdcr_mdn.models import MixtureDensityNetwork
 
     uri = resolve_model_uri(cfg)
     if uri.startswith(_MLFLOW_SCHEMES):
         _tracking_client(cfg)
     try:
-        network = MixtureDensityNetwork.load(uri)
+        from tdcr_mdn.tracking.registry import load_network
+
+        network = load_network(uri)
     except FileNotFoundError as err:
         raise FileNotFoundError(f"model.uri={uri!r}: {err}") from None
     except ValueError as err:

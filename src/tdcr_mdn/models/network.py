@@ -35,6 +35,8 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {
 }
 NETWORK_FORMAT = "tdcr-mdn/network"
 NETWORK_FORMAT_VERSION = 1
+# URI schemes of MLflow-held models (tdcr_mdn.tracking.registry loads those)
+MLFLOW_SCHEMES = ("models:/", "runs:/", "mlflow-artifacts:/")
 
 
 def _vector(name: str, value: Sequence[float] | Tensor | np.ndarray | None, n: int, fill: float):
@@ -276,35 +278,33 @@ class MixtureDensityNetwork(nn.Module):
     @classmethod
     def load(
         cls,
-        path_or_uri: str | os.PathLike[str],
+        path: str | os.PathLike[str],
         *,
         n_components: int | None = None,
         n_tendons: int | None = None,
         robot_config: Mapping[str, Any] | None = None,
         map_location: str | torch.device = "cpu",
     ) -> MixtureDensityNetwork:
-        """Load a trained network from a file or an MLflow URI.
+        """Load a trained network from a checkpoint file.
 
         Args:
-            path_or_uri: a ``.ckpt`` (Lightning) or ``.pt`` (``save``) file, a
-                ``models:/<name>/<version|alias>`` registry URI or a ``runs:/<id>/<path>``
-                URI (a checkpoint file or a logged model).
+            path: a ``.ckpt`` (Lightning) or ``.pt`` (``save``) file. MLflow URIs
+                (``models:/``, ``runs:/``) load with ``tdcr_mdn.tracking.registry.load_network``.
             n_components, n_tendons, robot_config: when given, the checkpoint must match
                 them, otherwise ValueError (catches a model of another K or robot).
 
         Returns the network in eval mode.
         """
-        text = str(path_or_uri)
-        if text.startswith(("models:/", "runs:/", "mlflow-artifacts:/")):
-            from tdcr_mdn.tracking.registry import load_mlflow_network
-
-            net = load_mlflow_network(text, map_location=map_location)
-        else:
-            path = Path(text)
-            if not path.is_file():
-                raise FileNotFoundError(f"model checkpoint {path} does not exist")
-            payload = torch.load(path, map_location=map_location, weights_only=True)
-            net = cls.from_checkpoint_dict(payload, source=str(path))
+        text = str(path)
+        if text.startswith(MLFLOW_SCHEMES):
+            raise ValueError(
+                f"{text!r} is an MLflow URI: load it with "
+                "tdcr_mdn.tracking.registry.load_network (this method reads files)"
+            )
+        if not Path(text).is_file():
+            raise FileNotFoundError(f"model checkpoint {text} does not exist")
+        payload = torch.load(text, map_location=map_location, weights_only=True)
+        net = cls.from_checkpoint_dict(payload, source=text)
         net.check_compatible(
             n_components=n_components, n_tendons=n_tendons, robot_config=robot_config, source=text
         )

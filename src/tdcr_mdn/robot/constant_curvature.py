@@ -26,6 +26,7 @@ import itertools
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from tdcr_mdn.robot.lie import se3_exp
@@ -51,6 +52,46 @@ class ConstantCurvatureSolution:
     curvature: torch.Tensor
     axial_strain: torch.Tensor
     tensions: torch.Tensor
+
+
+def arc_poses(
+    curvature: torch.Tensor, arc_length: torch.Tensor, axial_strain: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Poses along constant-curvature arcs leaving the base along +z.
+
+    Args:
+        curvature: ``[B, 2]`` 1/m, ``(kx, ky)`` about the body x and y axes per unit
+            reference length (the arc bends towards ``(ky, -kx)``).
+        arc_length: ``[S]`` or ``[B, S]`` m, reference arc lengths.
+        axial_strain: ``[B]`` or None (inextensible).
+
+    Returns:
+        ``(R [B, S, 3, 3], p [B, S, 3] m)``: the exact exponential of the constant twist.
+    """
+    kx, ky = curvature.unbind(-1)
+    zero = torch.zeros_like(kx)
+    stretch = 1.0 + (zero if axial_strain is None else axial_strain)
+    twist = torch.stack((zero, zero, stretch, kx, ky, zero), -1)  # [B, 6]
+    s = arc_length if arc_length.dim() == 2 else arc_length[None, :]
+    return se3_exp(s[..., None] * twist[:, None, :])
+
+
+def bending_arcs(
+    bending_angle: np.ndarray, direction: np.ndarray, arc_length: np.ndarray, length: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inextensible arcs of length ``length`` bent by ``bending_angle [B]`` rad (tip angle)
+    towards ``direction [B]`` rad in the base's x-y plane, sampled at ``arc_length``
+    (``[S]`` or ``[B, S]`` m).
+
+    Returns:
+        ``(positions [B, S, 3] m, unit tangents [B, S, 3])`` as float64 numpy arrays.
+    """
+    angle = torch.as_tensor(np.asarray(bending_angle, dtype=np.float64))
+    phi = torch.as_tensor(np.asarray(direction, dtype=np.float64))
+    kappa = angle / length
+    curvature = torch.stack((-kappa * torch.sin(phi), kappa * torch.cos(phi)), -1)
+    R, p = arc_poses(curvature, torch.as_tensor(np.asarray(arc_length, dtype=np.float64)))
+    return p.numpy(), R[..., :, 2].numpy()
 
 
 def tendon_length_gradients(tendons: list[Tendon], length: float) -> torch.Tensor:
@@ -107,11 +148,9 @@ def solve_constant_curvature(
         bad = int((~found).nonzero()[0])
         raise RuntimeError(f"constant-curvature model found no active set for configuration {bad}")
     eps, kx, ky = best_x.unbind(-1)
-    zero = torch.zeros_like(eps)
-    twist = torch.stack((zero, zero, 1.0 + eps, kx, ky, zero), -1)  # [B, 6]
     tensions = torch.zeros(B, n_all, dtype=_DTYPE)
     tensions[:, straight] = best_tau.clamp_min(0.0)
-    R, p = se3_exp(arc_length[None, :, None] * twist[:, None, :])
+    R, p = arc_poses(torch.stack((kx, ky), -1), arc_length, eps)
     return ConstantCurvatureSolution(
         positions=p,
         rotations=R,

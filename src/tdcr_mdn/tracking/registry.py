@@ -1,19 +1,27 @@
-"""MLflow model flavour of the MDN: log, register and load networks by ``models:/``/``runs:/`` URI.
+"""The MDN as an MLflow model: log and register networks, load them from any reference.
 
 A logged model is an MLflow ``pyfunc`` whose only artifact is the network file written by
 ``MixtureDensityNetwork.save`` (plain config + state dict, no pickled modules). Its
 ``predict`` takes ``[B, T]`` float32 displacements in metres and returns the mixture as
 arrays ``weights [B, K]``, ``means [B, K, 3]`` m, ``precision_factors [B, K, 3, 3]`` 1/m.
+
+:func:`load_network` reads any reference: a checkpoint file, ``models:/<name>/<version>``,
+``models:/<name>@<alias>``, ``runs:/<id>/<path>`` or ``mlflow-artifacts:/...``.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from tdcr_mdn.models.network import MLFLOW_SCHEMES, MixtureDensityNetwork
+from tdcr_mdn.tracking import tags as T
 
 try:  # mlflow is a dependency; PythonModel must be a real base class for pyfunc
     from mlflow.pyfunc import PythonModel
@@ -27,8 +35,6 @@ class MDNPyfunc(PythonModel):
     """``mlflow.pyfunc`` wrapper around a saved ``MixtureDensityNetwork``."""
 
     def load_context(self, context: Any) -> None:
-        from tdcr_mdn.models.network import MixtureDensityNetwork
-
         self.network = MixtureDensityNetwork.load(context.artifacts[NETWORK_ARTIFACT])
 
     # np.ndarray: a hint MLflow accepts without deriving a schema (the signature is explicit)
@@ -41,12 +47,12 @@ class MDNPyfunc(PythonModel):
         return {k: out[k] for k in ("weights", "means", "precision_factors")}
 
 
-def input_example(network: Any) -> np.ndarray:
+def input_example(network: MixtureDensityNetwork) -> np.ndarray:
     """``[1, T]`` float32: the training-set mean displacement, metres."""
     return network.input_mean.detach().cpu().numpy()[None].astype(np.float32)
 
 
-def model_signature(network: Any) -> Any:
+def model_signature(network: MixtureDensityNetwork) -> Any:
     """MLflow signature: ``[-1, T]`` float32 in, mixture tensors out."""
     from mlflow.models import infer_signature
 
@@ -57,7 +63,7 @@ def model_signature(network: Any) -> Any:
 
 
 def log_network(
-    network: Any,
+    network: MixtureDensityNetwork,
     *,
     name: str = "model",
     registered_model_name: str | None = None,
@@ -84,18 +90,49 @@ def log_network(
         if run_id is None or (active is not None and active.info.run_id == run_id):
             return mlflow.pyfunc.log_model(**kwargs)
         with mlflow.start_run(run_id=run_id, nested=active is not None):
-            return mlflow.pyfunc.log_model(**kwargs)
+            info = mlflow.pyfunc.log_model(**kwargs)
+        return info
 
 
-def load_mlflow_network(uri: str, map_location: str | torch.device = "cpu") -> Any:
-    """Network behind a ``models:/``, ``runs:/`` or ``mlflow-artifacts:/`` URI.
-
-    The URI may name a logged model (pyfunc directory) or a single checkpoint file.
-    """
+def register_network(
+    client: Any,
+    network: MixtureDensityNetwork,
+    *,
+    run_id: str,
+    name: str,
+    version_tags: Mapping[str, str] | None = None,
+) -> str:
+    """Log ``network`` into ``run_id`` as model ``model``, register it as ``name``, tag the
+    new version with ``version_tags``; return the version."""
     import mlflow
 
-    from tdcr_mdn.models.network import MixtureDensityNetwork
+    info = log_network(network, name="model", registered_model_name=name, run_id=run_id)
+    version = str(info.registered_model_version)
+    for key, value in (version_tags or {}).items():
+        client.set_model_version_tag(name, version, key, str(value))
+    if mlflow.active_run() is not None and mlflow.active_run().info.run_id == run_id:
+        mlflow.end_run()
+    return version
 
+
+def is_mlflow_uri(reference: str | os.PathLike[str]) -> bool:
+    """True for ``models:/``, ``runs:/`` and ``mlflow-artifacts:/`` references."""
+    return str(reference).startswith(MLFLOW_SCHEMES)
+
+
+def load_network(
+    reference: str | os.PathLike[str], map_location: str | torch.device = "cpu"
+) -> MixtureDensityNetwork:
+    """The network behind a checkpoint file or an MLflow URI (see the module docstring).
+
+    MLflow URIs need the tracking store set up first (``Tracker.connect``). The URI may
+    name a logged model (pyfunc directory) or a single checkpoint file.
+    """
+    if not is_mlflow_uri(reference):
+        return MixtureDensityNetwork.load(reference, map_location=map_location)
+    import mlflow
+
+    uri = str(reference)
     with tempfile.TemporaryDirectory() as tmp:
         try:
             local = Path(mlflow.artifacts.download_artifacts(artifact_uri=uri, dst_path=tmp))
@@ -120,3 +157,38 @@ def load_mlflow_network(uri: str, map_location: str | torch.device = "cpu") -> A
         if not isinstance(wrapped, MDNPyfunc):
             raise ValueError(f"{uri!r} is not a tdcr-mdn model ({type(wrapped).__name__})")
         return wrapped.network
+
+
+def model_run_of_uri(client: Any, uri: str) -> tuple[str | None, str | None]:
+    """``(model run id, sweep parent run id)`` of a ``models:/`` or ``runs:/`` URI.
+
+    A registered model is logged in the sweep's parent run, which names the selected job
+    (tag ``tdcr.selected_job``); the model's own run is that job's child run.
+    """
+    run_id = None
+    if uri.startswith("runs:/"):
+        run_id = uri.removeprefix("runs:/").split("/", 1)[0]
+    elif uri.startswith("models:/"):
+        ref = uri.removeprefix("models:/")
+        if "@" in ref:
+            name, alias = ref.split("@", 1)
+            run_id = client.get_model_version_by_alias(name, alias).run_id
+        else:
+            name, _, version = ref.partition("/")
+            if version.isdigit():
+                run_id = client.get_model_version(name, version).run_id
+    if not run_id:
+        return None, None
+    run = client.get_run(run_id)
+    run_tags = run.data.tags
+    if T.MLFLOW_PARENT in run_tags:
+        return run_id, run_tags[T.MLFLOW_PARENT]
+    job = run_tags.get(T.SELECTED_JOB)
+    if job:
+        children = client.search_runs(
+            [run.info.experiment_id],
+            filter_string=f"tags.`{T.MLFLOW_PARENT}` = '{run_id}' and "
+            f"tags.`{T.MLFLOW_RUN_NAME}` = '{job}'",
+        )
+        return (children[0].info.run_id if children else None), run_id
+    return run_id, None

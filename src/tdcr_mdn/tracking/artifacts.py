@@ -1,0 +1,311 @@
+"""Typed records the stages hand each other, and the one way to find a trained model.
+
+* :class:`JobState` (``<job dir>/state.json``) and :class:`JobResult` (``result.json``):
+  a training job's identity while it runs and its outcome once finished.
+* :class:`SweepSummary` (``paths.sweep_summary``, DVC metrics): the jobs of a multirun,
+  the selection rule and the selected job.
+* :func:`resolve_model`: ``checkpoint.uri`` if given, else the sweep's job with
+  ``checkpoint.k`` components (or the selected one), else the registry's latest version;
+  returns a :class:`ModelRef` with the runs it came from. Evaluate, plan and the MDN
+  benchmark all find their model through it.
+
+Every reader checks the file against the record's fields and names the file and the field
+that is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from tdcr_mdn.config import CheckpointConfig, build
+from tdcr_mdn.io import atomic_write_json, read_json
+from tdcr_mdn.tracking import tags as T
+from tdcr_mdn.tracking.registry import is_mlflow_uri, model_run_of_uri
+
+log = logging.getLogger(__name__)
+
+R = TypeVar("R")
+NLL_UNITS = "mean negative log-likelihood per point, nats, coordinates in metres"
+NETWORK_FILE = "mdn.pt"
+
+
+def _record(cls: type[R], data: Any, source: str) -> R:
+    """``cls(**data)`` with the field check: missing or unknown fields name ``source``."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    required = {
+        f.name
+        for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    }
+    missing, unknown = sorted(required - set(data)), sorted(set(data) - names)
+    if missing or unknown:
+        raise ValueError(
+            f"{source}: not a {cls.__name__} record"
+            + (f"; missing fields {missing}" if missing else "")
+            + (f"; unknown fields {unknown}" if unknown else "")
+            + " (written by another version? delete it or rerun the stage that writes it)"
+        )
+    return cls(**data)
+
+
+def _read(cls: type[R], path: str | os.PathLike[str]) -> R | None:
+    data = read_json(path)
+    return None if data is None else _record(cls, data, str(path))
+
+
+# ---------------------------------------------------------------------- training jobs
+@dataclass
+class JobState:
+    """A training job's identity while it runs (``state.json``).
+
+    Attributes:
+        key: hash of everything that changes what the job computes.
+        job: its name (``k03``, ``k03-depth=2``).
+        run_id: its MLflow run (None without tracking).
+        parent_key: key of its multirun (None for a single run).
+        fit_done: training has finished (evaluation may still be pending).
+        epochs: epochs trained, once ``fit_done``.
+    """
+
+    key: str
+    job: str
+    run_id: str | None = None
+    parent_key: str | None = None
+    fit_done: bool = False
+    epochs: int | None = None
+
+    @classmethod
+    def read(cls, path: str | os.PathLike[str]) -> JobState | None:
+        return _read(cls, path)
+
+    def write(self, path: str | os.PathLike[str]) -> None:
+        atomic_write_json(path, dataclasses.asdict(self))
+
+
+@dataclass
+class JobResult:
+    """A finished training job (``result.json``); NLL in nats per point, metres.
+
+    Attributes:
+        metrics: ``best/val/...`` (the best epoch's validation metrics) and ``test/...``.
+        collapsed: some component's mean validation weight is below ``dead_weight``.
+        best_epoch: epoch of ``best.ckpt`` (0-based).
+        model_dir: the job folder (``mdn.pt``, checkpoints, figures).
+    """
+
+    job: str
+    key: str
+    parent_key: str | None
+    run_id: str | None
+    n_components: int
+    n_tendons: int
+    metrics: dict[str, float]
+    collapsed: bool
+    epochs: int
+    best_epoch: int
+    resumed_from_epoch: int | None
+    train_seconds: float
+    model_dir: str
+    units: str = "nll: " + NLL_UNITS
+
+    @classmethod
+    def read(cls, path: str | os.PathLike[str]) -> JobResult | None:
+        return _read(cls, path)
+
+    def write(self, path: str | os.PathLike[str]) -> None:
+        atomic_write_json(path, dataclasses.asdict(self))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------------- the sweep summary
+@dataclass
+class SweepJob:
+    """One job of a sweep summary (``jobs.<name>``); NLL in nats per point, metres."""
+
+    n_components: int
+    val_nll: float
+    test_nll: float
+    collapsed: bool
+    epochs: int
+    best_epoch: int
+    mode: dict[str, float]  # test-split mode-collapse statistics
+    val_mode: dict[str, float]  # the best epoch's validation statistics
+    mean_weights: list[float]  # mean test weight of each component
+    model_dir: str
+    run_id: str | None
+    selected: bool = False
+
+    @property
+    def network_file(self) -> Path:
+        """The job's network file (``<model_dir>/mdn.pt``)."""
+        return Path(self.model_dir) / NETWORK_FILE
+
+    def checkpoint_uri(self, tracking: bool) -> str:
+        """The network file if it exists, else (with ``tracking``) its copy in the job's run.
+
+        Raises FileNotFoundError when neither is available.
+        """
+        if self.network_file.is_file():
+            return str(self.network_file)
+        if tracking and self.run_id:
+            return f"runs:/{self.run_id}/checkpoints/{NETWORK_FILE}"
+        raise FileNotFoundError(
+            f"{self.network_file} does not exist"
+            + ("" if tracking else " (and tracking is off, so its MLflow copy is not used)")
+        )
+
+
+@dataclass
+class SweepSummary:
+    """A multirun's summary (``paths.sweep_summary``).
+
+    Attributes:
+        sweep: the sweep name (``sweep_name``).
+        parent_key, parent_run_id: the multirun's key and MLflow parent run.
+        selection: the rule (text), ``job``, ``n_components``, ``val_nll``, ``test_nll`` of
+            the selected job and the ``dead_weight`` that defines collapse.
+        jobs: every finished job of the multirun by name.
+    """
+
+    sweep: str
+    parent_key: str
+    parent_run_id: str | None
+    selection: dict[str, Any]
+    jobs: dict[str, SweepJob]
+    units: str = NLL_UNITS
+
+    def __post_init__(self) -> None:
+        self.jobs = {
+            name: job if isinstance(job, SweepJob) else _record(SweepJob, job, f"jobs.{name}")
+            for name, job in self.jobs.items()
+        }
+
+    @classmethod
+    def read(cls, path: str | os.PathLike[str]) -> SweepSummary | None:
+        """The summary at ``path``, or None when there is none."""
+        data = read_json(path)
+        if data is None:
+            return None
+        try:
+            return _record(cls, data, str(path))
+        except ValueError as err:
+            if str(path) in str(err):
+                raise
+            raise ValueError(f"{path}: {err}") from None
+
+    def write(self, path: str | os.PathLike[str]) -> None:
+        atomic_write_json(path, self.to_dict())
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @property
+    def dead_weight(self) -> float:
+        """Mean weight below which the sweep counted a component as dead."""
+        return float(self.selection["dead_weight"])
+
+    @property
+    def selected_job(self) -> str:
+        job = self.selection.get("job")
+        if job not in self.jobs:
+            raise ValueError(f"sweep {self.sweep}: the summary names no selected job ({job!r})")
+        return str(job)
+
+
+def select_model(summary: SweepSummary, k: int | None, source: str = "the sweep") -> str:
+    """The job with ``k`` components (the selected one among several), or the selected job."""
+    if k is None:
+        return summary.selected_job
+    matches = sorted(name for name, job in summary.jobs.items() if job.n_components == int(k))
+    if not matches:
+        have = sorted({job.n_components for job in summary.jobs.values()})
+        raise ValueError(f"checkpoint.k={k}: {source} has no job with K={k}; it has K={have}")
+    selected = [name for name in matches if summary.jobs[name].selected]
+    return (selected or matches)[0]
+
+
+# ---------------------------------------------------------------------- model lookup
+@dataclass(frozen=True)
+class ModelRef:
+    """A trained MDN and where it came from.
+
+    Attributes:
+        uri: checkpoint file or MLflow URI (``tdcr_mdn.tracking.registry.load_network``).
+        job: the sweep job it belongs to, when known.
+        run_id: its training run, when known.
+        parent_run_id: its sweep's parent run, when known.
+    """
+
+    uri: str
+    job: str | None = None
+    run_id: str | None = None
+    parent_run_id: str | None = None
+    source: str = field(default="given", compare=False)  # how it was found
+
+
+def resolve_model(
+    checkpoint: CheckpointConfig | Mapping[str, Any],
+    summary_path: str | os.PathLike[str],
+    *,
+    client: Any = None,
+) -> ModelRef:
+    """Find the model a stage should use (see the module docstring).
+
+    Args:
+        checkpoint: ``{uri, k, registry}`` (``CheckpointConfig``).
+        summary_path: the sweep summary (``paths.sweep_summary``).
+        client: an ``MlflowClient`` (``Tracker.client``) when tracking is on: it finds the
+            runs of a given URI and the MLflow copy of a missing network file.
+    """
+    checkpoint = build(CheckpointConfig, checkpoint, field="checkpoint")
+    summary_path = Path(summary_path)
+    summary = SweepSummary.read(summary_path)
+    if checkpoint.uri is not None:
+        return _given_model(str(checkpoint.uri), summary, client)
+    if summary is not None:
+        job = select_model(summary, checkpoint.k, str(summary_path))
+        try:
+            uri = summary.jobs[job].checkpoint_uri(tracking=client is not None)
+        except FileNotFoundError as err:
+            which = "selected" if checkpoint.k is None else f"K={checkpoint.k}"
+            raise FileNotFoundError(
+                f"{summary_path}: the {which} model {job}: {err}; retrain or set checkpoint.uri"
+            ) from None
+        return ModelRef(uri, job, summary.jobs[job].run_id, summary.parent_run_id, "sweep")
+    if checkpoint.registry and client is not None and checkpoint.k is None:
+        return ModelRef(f"models:/{checkpoint.registry}/latest", source="registry")
+    raise FileNotFoundError(
+        f"checkpoint.uri is null and there is no sweep summary at {summary_path}"
+        + ("" if client is not None else " (and tracking is off, so no registry)")
+        + ": run `tdcr-train -m sweep=n_components` first or pass "
+        "checkpoint.uri=<checkpoint file or MLflow URI>"
+    )
+
+
+def _given_model(uri: str, summary: SweepSummary | None, client: Any) -> ModelRef:
+    if is_mlflow_uri(uri):
+        run_id, parent = model_run_of_uri(client, uri) if client is not None else (None, None)
+        return ModelRef(uri, None, run_id, parent)
+    path = Path(uri)
+    job_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
+    record = JobResult.read(job_dir / "result.json") or JobState.read(job_dir / "state.json")
+    run_id = record.run_id if record is not None else None
+    parent = None
+    if summary is not None and record is not None and record.parent_key == summary.parent_key:
+        parent = summary.parent_run_id
+    if run_id is not None and parent is None and client is not None:
+        try:
+            parent = client.get_run(run_id).data.tags.get(T.MLFLOW_PARENT)
+        except Exception as err:  # a run id of another store: keep the link we have
+            log.warning("model run %s not found in the tracking store (%s)", run_id, err)
+    return ModelRef(uri, None, run_id, parent)

@@ -1,0 +1,48 @@
+"""The one tag vocabulary of every MLflow run the project writes (``tdcr.*``).
+
+Filter runs in the MLflow UI or ``search_runs`` with them, e.g.
+``tags.`tdcr.stage` = 'evaluate'``. Each stage tags its runs with ``STAGE``:
+
+=================  ==========================================================
+``train-sweep``    a multirun's parent (one per command line)
+``train``          one training job (a child of its sweep's parent)
+``evaluate``       one evaluation of one model on one split
+``plan``           one task set in one environment (parent)
+``plan-task``      one planning task (child)
+``simulate``       one data-set generation
+``bench``          one benchmark target
+=================  ==========================================================
+"""
+
+from __future__ import annotations
+
+STAGE = "tdcr.stage"
+STATUS = "tdcr.status"  # running | done (train jobs) | finished (plan tasks)
+OVERRIDES = "tdcr.overrides"  # the command-line overrides of the job or multirun
+
+# identity keys: a re-run with the same key finds (and resumes) the same run
+PARENT_KEY = "tdcr.parent_key"
+JOB_KEY = "tdcr.job_key"
+PLAN_KEY = "tdcr.plan_key"
+TASK_KEY = "tdcr.task_key"
+
+# the train-sweep parent
+SWEPT_KEYS = "tdcr.swept_keys"
+SELECTED_JOB = "tdcr.selected_job"
+REGISTERED = "tdcr.registered"  # "<job>:<model dir hash>@<registry version>"
+
+# links from an evaluation or a plan to the model and data it used
+MODEL_URI = "tdcr.model_uri"
+MODEL_RUN = "tdcr.model_run_id"
+MODEL_JOB = "tdcr.model_job"
+SWEEP_PARENT = "tdcr.sweep_parent_run_id"
+DATA = "tdcr.data"
+DATA_SHA = "tdcr.data_sha256"
+
+# simulate and bench
+REUSED = "tdcr.reused"
+BENCH = "tdcr.bench"
+
+# MLflow's own tags
+MLFLOW_PARENT = "mlflow.parentRunId"
+MLFLOW_RUN_NAME = "mlflow.runName"
