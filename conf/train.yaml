@@ -31,12 +31,12 @@ selection:
 registry:
   enabled: true
   name: tdcr-mdn
+# a multirun's summary goes to ${paths.sweep_summary}
 outputs:
-  sweep_json: ${paths.reports_dir}/sweep.json
   nll_plot: ${paths.reports_dir}/plots/nll_vs_k.csv
   figures_dir: ${paths.reports_dir}/figures/train
 
 hydra:
   callbacks:
     sweep:
-      _target_: tdcr_mdn.training.sweep.SweepCallback
+      _target_: tdcr_mdn.cli.callbacks.SweepCallback

@@ -6,6 +6,6 @@ gradient_clip_val: 1.0
 enable_progress_bar: false
 enable_model_summary: false
 log_every_n_steps: 1
-# tdcr_mdn.train passes the logger of the `logger` group
+# tdcr_mdn.training.fit passes the logger of the `logger` group
 logger: false
 default_root_dir: ${paths.root_dir}/outputs/train

@@ -7,6 +7,7 @@ fsyncs it, then renames it over the destination (atomic on POSIX).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -90,8 +91,6 @@ def file_lock(path: str | os.PathLike[str]) -> Iterator[None]:
     Processes that share a store (parallel joblib workers of a sweep) serialise their
     find-or-create steps with it.
     """
-    import fcntl
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+") as handle:
@@ -114,3 +113,8 @@ def read_json(path: str | os.PathLike[str]) -> Any:
         return json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: not valid JSON ({err}); delete it or restore it") from None
+
+
+def sha256_json(obj: Any) -> str:
+    """Hex sha256 of the canonical JSON of ``obj`` (sorted keys; other types by ``str``)."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()

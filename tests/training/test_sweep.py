@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from omegaconf import OmegaConf
 
-from tdcr_mdn.training.sweep import ParentRun, flatten, job_name, selected_job, swept_keys_of
+from tdcr_mdn.tracking.runs import params_of
+from tdcr_mdn.training.job import job_name
+from tdcr_mdn.training.sweep import ParentRun, selected_job, swept_keys_of
 
 
 def row(job: str, k: int, val: float, test: float, collapsed: bool = False) -> dict:
@@ -38,5 +40,5 @@ def test_job_names_and_swept_keys() -> None:
 
 
 def test_flatten_for_params() -> None:
-    flat = flatten({"a": {"b": 1, "c": [1, 2]}, "d": [{"e": 1}], "f": None})
+    flat = params_of({"a": {"b": 1, "c": [1, 2]}, "d": [{"e": 1}], "f": None})
     assert flat == {"a.b": "1", "a.c": "[1, 2]", "d.0.e": "1", "f": "None"}

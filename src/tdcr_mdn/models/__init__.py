@@ -1,9 +1,10 @@
-"""Mixture density network over the robot's body: mixture maths, network, training.
+"""Mixture density network over the robot's body: mixture maths, network, training module.
 
 ``GaussianMixture`` (batched 3-D mixtures with upper-triangular precision factors, metres)
-and ``MixtureDensityNetwork`` (tendon displacements -> mixture; ``load`` from a checkpoint
-or an MLflow ``models:/``/``runs:/`` URI, ``predict``). Training lives in ``module``
-(LightningModule), ``collapse`` (mode-collapse metrics) and ``sweep`` (MLflow runs).
+and ``MixtureDensityNetwork`` (tendon displacements -> mixture; ``save``/``load`` of plain
+checkpoint files, ``predict``). ``module`` holds the LightningModule, ``collapse`` the
+mode-collapse metrics, ``fast`` the fused forward passes, ``figures`` the training figures.
+MLflow-held models (``models:/``, ``runs:/``) load with ``tdcr_mdn.tracking.registry``.
 """
 
 from tdcr_mdn.models.mixture import GaussianMixture

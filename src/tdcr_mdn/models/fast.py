@@ -18,7 +18,7 @@ from math import exp
 
 import numpy as np
 import torch
-from scipy.special import expit
+from scipy.special import erf, expit
 
 from tdcr_mdn.models.mixture import GaussianMixture
 from tdcr_mdn.models.network import MixtureDensityNetwork
@@ -49,8 +49,6 @@ def _activation(name: str):
     if name == "leaky_relu":
         return _in_place(lambda x: np.where(x > 0, x, np.float32(0.01) * x))
     if name == "gelu":
-        from scipy.special import erf
-
         return _in_place(lambda x: 0.5 * x * (1.0 + erf(x * np.float32(1 / np.sqrt(2.0)))))
     raise ValueError(f"activation={name!r}: no fused implementation")
 

@@ -37,7 +37,8 @@ class MDNModule(pl.LightningModule):
             ``val/nll``.
         dead_weight: a component whose split-mean weight is below this is dead.
         n_tendons, normalisation, robot_config, data_format_version: filled in from the
-            training data by ``tdcr_mdn.train``; they go into the checkpoint.
+            training data by ``tdcr_mdn.training.fit.build_module``; they go into the
+            checkpoint.
     """
 
     def __init__(

@@ -1,6 +1,6 @@
 """The mixture density network: tendon displacements -> Gaussian mixture over the body.
 
-A fully connected trunk feeds three heads (DESIGN.md section 6): means (K x 3),
+A fully connected trunk feeds three heads: means (K x 3),
 precision factors (K x 6, the upper triangle of U with an exponentiated diagonal) and
 mixture logits (K). The network works in normalised coordinates: displacements are
 standardised with training-set statistics and points are expressed as
@@ -21,8 +21,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor, nn
 
+from tdcr_mdn.io import atomic_open
 from tdcr_mdn.models.mixture import GaussianMixture
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
@@ -231,8 +233,6 @@ class MixtureDensityNetwork(nn.Module):
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``{format, version, config, state_dict}`` atomically; return the path."""
-        from tdcr_mdn.io import atomic_open
-
         path = Path(path)
         payload = {
             "format": NETWORK_FORMAT,
@@ -340,8 +340,6 @@ class MixtureDensityNetwork(nn.Module):
 
 def _plain(obj: Any) -> Any:
     """Nested OmegaConf/numpy/tuple values -> plain dict, list, str, int, float, bool, None."""
-    from omegaconf import DictConfig, ListConfig, OmegaConf
-
     if isinstance(obj, DictConfig | ListConfig):
         obj = OmegaConf.to_container(obj, resolve=True)
     if isinstance(obj, Mapping):

@@ -17,16 +17,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import mlflow
 import numpy as np
 import torch
+from mlflow.models import infer_signature
+from mlflow.pyfunc import PythonModel
 
 from tdcr_mdn.models.network import MLFLOW_SCHEMES, MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
-
-try:  # mlflow is a dependency; PythonModel must be a real base class for pyfunc
-    from mlflow.pyfunc import PythonModel
-except ImportError:  # pragma: no cover
-    PythonModel = object  # type: ignore[misc,assignment]
 
 NETWORK_ARTIFACT = "network"
 
@@ -54,8 +52,6 @@ def input_example(network: MixtureDensityNetwork) -> np.ndarray:
 
 def model_signature(network: MixtureDensityNetwork) -> Any:
     """MLflow signature: ``[-1, T]`` float32 in, mixture tensors out."""
-    from mlflow.models import infer_signature
-
     d = input_example(network)
     gmm = network.predict(torch.from_numpy(d)).to_numpy()
     example = {k: gmm[k].astype(np.float32) for k in ("weights", "means", "precision_factors")}
@@ -73,8 +69,6 @@ def log_network(
 
     Logs into ``run_id`` if given, else into the active run.
     """
-    import mlflow
-
     with tempfile.TemporaryDirectory() as tmp:
         file = network.save(Path(tmp) / "mdn.pt")
         kwargs: dict[str, Any] = {
@@ -104,8 +98,6 @@ def register_network(
 ) -> str:
     """Log ``network`` into ``run_id`` as model ``model``, register it as ``name``, tag the
     new version with ``version_tags``; return the version."""
-    import mlflow
-
     info = log_network(network, name="model", registered_model_name=name, run_id=run_id)
     version = str(info.registered_model_version)
     for key, value in (version_tags or {}).items():
@@ -130,8 +122,6 @@ def load_network(
     """
     if not is_mlflow_uri(reference):
         return MixtureDensityNetwork.load(reference, map_location=map_location)
-    import mlflow
-
     uri = str(reference)
     with tempfile.TemporaryDirectory() as tmp:
         try:

@@ -1,5 +1,8 @@
 """MLflow runs: one client set-up, find-or-create by tags, chunked logging, one flatten.
 
+The flatteners that turn nested configs and records into params and metrics are in
+:mod:`tdcr_mdn.tracking.flatten` (re-exported here).
+
 The embedded default store is an SQLite file in the project with an explicit artifact
 folder (MLflow 3 refuses the old ``./mlruns`` file store); ``MLFLOW_TRACKING_URI`` in the
 environment points every stage at a server instead. Every stage talks to MLflow through a
@@ -9,19 +12,31 @@ never touches the tracker.
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import mlflow
+from mlflow.entities import Metric, Param
+from mlflow.tracking import MlflowClient
+from omegaconf import OmegaConf
+
 from tdcr_mdn.io import file_lock
 from tdcr_mdn.tracking import tags as T
+from tdcr_mdn.tracking.flatten import finite_number, flatten, metrics_of, params_of, record_metrics
 
-os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-os.environ.setdefault("DVC_NO_ANALYTICS", "1")
+__all__ = [
+    "Tracker",
+    "config_dict",
+    "flatten",
+    "metrics_of",
+    "params_of",
+    "record_metrics",
+    "resolve_tracking_uri",
+    "setup_mlflow",
+]
 
 PARAM_CHUNK = 100  # MLflow's limit of params per log_batch
 METRIC_CHUNK = 500
@@ -49,8 +64,6 @@ def setup_mlflow(tracking_uri: str | None, experiment: str, artifact_location: s
     ``artifact_location`` is used only when the experiment is created (a local
     folder is made absolute), which keeps artifacts out of the working directory.
     """
-    import mlflow
-
     uri = resolve_tracking_uri(tracking_uri)
     mlflow.set_tracking_uri(uri)
     os.environ["MLFLOW_TRACKING_URI"] = uri  # Lightning's MLFlowLogger reads it
@@ -71,69 +84,8 @@ def setup_mlflow(tracking_uri: str | None, experiment: str, artifact_location: s
     return exp_id
 
 
-# ---------------------------------------------------------------------- flattening
-def flatten(tree: Any, *, sep: str = ".", prefix: str = "") -> dict[str, Any]:
-    """Leaves of nested mappings as ``{"a<sep>b": leaf}``.
-
-    Lists that hold a mapping are entered with their index as key (``tendons.0.offset``);
-    other lists and tuples are leaves (``levels: [0.1, 0.2]``).
-    """
-    if isinstance(tree, Mapping):
-        items: Iterable[tuple[Any, Any]] = tree.items()
-    elif isinstance(tree, list | tuple) and any(isinstance(v, Mapping) for v in tree):
-        items = enumerate(tree)
-    else:
-        return {prefix: tree} if prefix else {"": tree}
-    out: dict[str, Any] = {}
-    for key, value in items:
-        out.update(flatten(value, sep=sep, prefix=f"{prefix}{sep}{key}" if prefix else str(key)))
-    return out
-
-
-def params_of(tree: Any) -> dict[str, str]:
-    """MLflow params of a nested config: dotted keys, lists as JSON, everything else ``str``."""
-    return {
-        key: json.dumps(value) if isinstance(value, list | tuple) else str(value)
-        for key, value in flatten(tree).items()
-    }
-
-
-def _finite_number(value: Any) -> bool:
-    return isinstance(value, int | float) and math.isfinite(float(value))
-
-
-def metrics_of(tree: Any, prefix: str) -> dict[str, float]:
-    """MLflow metrics of a nested summary: ``{prefix/a/b: value}`` for its finite numbers
-    (booleans as 0/1); strings, lists and None are left out."""
-    return {
-        f"{prefix}/{key}": float(value)
-        for key, value in flatten(tree, sep="/").items()
-        if _finite_number(value)
-    }
-
-
-def record_metrics(records: Sequence[Mapping[str, Any]], prefix: str) -> dict[str, float]:
-    """Benchmark-style records as ``{prefix/<string fields>/b<batch>/<numeric field>}``.
-
-    A record's string values (and its ``batch``) identify it; its other finite numbers
-    are the metrics (booleans left out).
-    """
-    out: dict[str, float] = {}
-    for record in records:
-        ids = [str(v) for v in record.values() if isinstance(v, str)]
-        if "batch" in record:
-            ids.append(f"b{record['batch']}")
-        head = "/".join([prefix, *ids])
-        for key, value in record.items():
-            if key != "batch" and not isinstance(value, bool) and _finite_number(value):
-                out[f"{head}/{key}"] = float(value)
-    return out
-
-
 def config_dict(cfg: Any) -> dict[str, Any]:
     """A composed config as a plain dict (resolved, without ``hydra``) for ``config.yaml``."""
-    from omegaconf import OmegaConf
-
     plain = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
     assert isinstance(plain, dict)
     plain.pop("hydra", None)
@@ -154,21 +106,22 @@ class Tracker:
     Args:
         client: an ``MlflowClient`` of the store.
         experiment_id: the experiment every run goes to.
+        uri: the store's URI.
     """
 
-    def __init__(self, client: Any, experiment_id: str) -> None:
+    def __init__(self, client: Any, experiment_id: str, uri: str | None = None) -> None:
         self.client = client
         self.experiment_id = experiment_id
+        self.uri = uri  # the store's resolved URI (what Lightning's MLFlowLogger needs)
 
     @classmethod
     def connect(
         cls, uri: str | None, experiment: str, artifact_location: str | None = None
     ) -> Tracker:
         """Set MLflow up for ``uri`` (``MLFLOW_TRACKING_URI`` wins) and ``experiment``."""
-        from mlflow.tracking import MlflowClient
-
         experiment_id = setup_mlflow(uri, experiment, artifact_location)
-        return cls(MlflowClient(), experiment_id)
+        resolved = resolve_tracking_uri(uri)
+        return cls(MlflowClient(resolved), experiment_id, resolved)
 
     @classmethod
     def from_config(cls, tracking: Mapping[str, Any]) -> Tracker | None:
@@ -252,8 +205,6 @@ class Tracker:
         A param the run already holds with another value raises ValueError: params
         identify what a run computed.
         """
-        from mlflow.entities import Param
-
         have = self.client.get_run(run_id).data.params
         values = {k: str(v)[:PARAM_LENGTH] for k, v in params.items()}
         changed = [k for k, v in values.items() if k in have and have[k] != v]
@@ -268,25 +219,27 @@ class Tracker:
 
     def log_metrics(self, run_id: str, metrics: Mapping[str, float], *, step: int = 0) -> None:
         """Log finite ``metrics`` at ``step`` (in chunks MLflow accepts)."""
-        from mlflow.entities import Metric
-
         now = int(time.time() * 1000)
-        items = [Metric(k, float(v), now, step) for k, v in metrics.items() if _finite_number(v)]
+        items = [Metric(k, float(v), now, step) for k, v in metrics.items() if finite_number(v)]
         self._log_metric_items(run_id, items)
 
     def log_curve(
         self, run_id: str, key: str, values: Sequence[float], steps: Sequence[int] | None = None
     ) -> None:
         """Log a curve: ``values[i]`` of ``key`` at step ``steps[i]`` (default ``i``)."""
-        from mlflow.entities import Metric
-
         now = int(time.time() * 1000)
         steps = range(len(values)) if steps is None else steps
         items = [
             Metric(key, float(v), now, int(s))
             for v, s in zip(values, steps, strict=True)
-            if _finite_number(v)
+            if finite_number(v)
         ]
+        self._log_metric_items(run_id, items)
+
+    def log_points(self, run_id: str, points: Iterable[tuple[str, float, int]]) -> None:
+        """Log ``(key, value, step)`` points of several curves at once (non-finite dropped)."""
+        now = int(time.time() * 1000)
+        items = [Metric(k, float(v), now, int(s)) for k, v, s in points if finite_number(v)]
         self._log_metric_items(run_id, items)
 
     def _log_metric_items(self, run_id: str, items: list[Any]) -> None:

@@ -1,84 +1,41 @@
-"""Sweep bookkeeping: idempotent jobs, MLflow parent/child runs, the sweep summary.
+"""A multirun of the train stage: its MLflow parent and its summary.
 
-Every job is keyed by its parameters (the resolved training config without paths,
-tracking and logging, plus the sha256 of the data arrays). Its folder
-``<models_dir>/<sweep_name>/<job>/`` holds ``state.json`` (key, MLflow run), the
-Lightning checkpoints ``best.ckpt``/``last.ckpt``, and ``result.json`` once finished.
-Re-running a job with the same key skips it when finished and resumes it from
-``last.ckpt`` in the same MLflow run otherwise, so an interrupted Hydra multirun is
-finished by simply running the same command again.
-
-A multirun (any ``-m``) is one MLflow parent run keyed by the command line (its
-overrides and the sweeper's parameters) with one child per job. ``SweepCallback``
-(a Hydra callback, see ``conf/train.yaml``) opens the parent before the jobs start and
-writes the summary when they have finished: ``reports/sweep.json``, the NLL-vs-K plot
-data (DVC plots format) and figure, the mode-collapse summary, the selected model
-(lowest validation NLL among models without collapse, ties to fewer components; test
-NLL reported beside, never used to choose) registered in the MLflow model registry.
+A multirun (any ``-m``) is one MLflow parent run keyed by its command line (the overrides
+and the sweeper's parameters) with one child per job (:mod:`tdcr_mdn.training.job`).
+:func:`start_parent` opens the parent before the jobs start; :func:`summarize` writes the
+summary when they have finished: ``paths.sweep_summary`` (a :class:`SweepSummary`, DVC
+metrics), the NLL-vs-K plot data (DVC plots format) and figure, and logs them to the parent
+with the selected model (lowest validation NLL among models without collapse, ties to fewer
+components; the test NLL is reported beside it, never used to choose), which it registers in
+the MLflow model registry. ``tdcr_mdn.training.callback.SweepCallback`` calls both.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import fcntl
-import hashlib
 import io
 import json
 import logging
-import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import DictConfig
 
-from tdcr_mdn.io import atomic_savefig, atomic_write_json, atomic_write_text
+from tdcr_mdn.io import atomic_savefig, atomic_write_text, sha256_json
+from tdcr_mdn.models.figures import nll_vs_k_figure
+from tdcr_mdn.tracking import tags as T
+from tdcr_mdn.tracking.artifacts import JobResult, SweepJob, SweepSummary
+from tdcr_mdn.tracking.registry import load_network, register_network
+from tdcr_mdn.tracking.runs import Tracker
 
 log = logging.getLogger(__name__)
 
-PARENT_ENV = "TDCR_SWEEP_PARENT"
-TAG_PARENT_KEY = "tdcr.parent_key"
-TAG_JOB_KEY = "tdcr.job_key"
-TAG_STATUS = "tdcr.status"
-TAG_REGISTERED = "tdcr.registered"
-MLFLOW_PARENT_TAG = "mlflow.parentRunId"
-MLFLOW_RUN_NAME = "mlflow.runName"
-# config keys that never change what a job computes
-NON_JOB_KEYS = (
-    "paths",
-    "tracking",
-    "hydra",
-    "logger",
-    "outputs",
-    "registry",
-    "selection",
-    "threads",
-    "force",
-    "sweep_name",
-)
+MODE_STATISTICS = ("effective_k", "min_weight", "dead_fraction")
 
 
-def _sha(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def flatten(obj: Any, prefix: str = "") -> dict[str, str]:
-    """Nested dicts/lists -> ``{"a.b.0": "value"}`` (MLflow params)."""
-    out: dict[str, str] = {}
-    if isinstance(obj, Mapping):
-        for key, value in obj.items():
-            out.update(flatten(value, f"{prefix}{key}."))
-    elif isinstance(obj, list | tuple) and obj and any(isinstance(v, Mapping) for v in obj):
-        for i, value in enumerate(obj):
-            out.update(flatten(value, f"{prefix}{i}."))
-    else:
-        out[prefix.rstrip(".")] = json.dumps(obj) if isinstance(obj, list | tuple) else str(obj)
-    return out
-
-
-# ---------------------------------------------------------------------- the parent run
 @dataclass
 class ParentRun:
     """One multirun: its key, MLflow run (None without tracking) and swept config keys."""
@@ -99,8 +56,6 @@ class ParentRun:
 
 def swept_keys_of(overrides: Sequence[str], sweeper_params: Mapping[str, Any] | None) -> list[str]:
     """Config keys a multirun varies: sweep overrides on the command line + sweeper params."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     parsed = OverridesParser.create().parse_overrides(list(overrides))
     keys = [o.key_or_group for o in parsed if o.is_sweep_override()]
     for key in sweeper_params or {}:
@@ -110,35 +65,20 @@ def swept_keys_of(overrides: Sequence[str], sweeper_params: Mapping[str, Any] | 
     return keys
 
 
-def mlflow_client(cfg: DictConfig) -> Any:
-    """Point MLflow at the configured store (``tracking.setup_mlflow``); return a client."""
-    from mlflow.tracking import MlflowClient
-
-    from tdcr_mdn.tracking.runs import setup_mlflow
-
-    setup_mlflow(cfg.tracking.uri, cfg.tracking.experiment, cfg.tracking.artifact_location)
-    return MlflowClient()
-
-
-def _experiment_id(client: Any, cfg: DictConfig) -> str:
-    return client.get_experiment_by_name(cfg.tracking.experiment).experiment_id
-
-
-def _find_runs(client: Any, experiment_id: str, tags: Mapping[str, str]) -> list[Any]:
-    filters = " and ".join(f"tags.`{k}` = '{v}'" for k, v in tags.items())
-    return client.search_runs(
-        [experiment_id], filter_string=filters, order_by=["attributes.start_time DESC"]
-    )
-
-
 def start_parent(
-    cfg: DictConfig, overrides: Sequence[str], sweeper_params: Mapping[str, Any] | None = None
+    cfg: DictConfig,
+    overrides: Sequence[str],
+    sweeper_params: Mapping[str, Any] | None = None,
+    tracker: Tracker | None = None,
 ) -> ParentRun:
-    """Find or create the parent run of a multirun (same command line -> same parent)."""
+    """Find or create the parent run of a multirun (same command line -> same parent).
+
+    ``tracker`` defaults to the one of ``cfg.tracking`` (none when tracking is off).
+    """
     overrides = [str(o) for o in overrides]
     swept = swept_keys_of(overrides, sweeper_params)
     sweep_name = str(cfg.sweep_name)
-    key = _sha(
+    key = sha256_json(
         {
             "sweep_name": sweep_name,
             "overrides": sorted(overrides),
@@ -146,119 +86,21 @@ def start_parent(
         }
     )[:16]
     parent = ParentRun(key=key, sweep_name=sweep_name, swept_keys=swept, overrides=overrides)
-    if cfg.tracking.enabled:
-        client = mlflow_client(cfg)
-        exp = _experiment_id(client, cfg)
-        found = _find_runs(client, exp, {TAG_PARENT_KEY: key})
-        if found:
-            parent.run_id = found[0].info.run_id
-            client.update_run(parent.run_id, status="RUNNING")
-        else:
-            run = client.create_run(
-                exp,
-                run_name=sweep_name,
-                tags={
-                    TAG_PARENT_KEY: key,
-                    "tdcr.stage": "train-sweep",
-                    "tdcr.overrides": " ".join(overrides)[:5000],
-                    "tdcr.swept_keys": ",".join(swept),
-                },
-            )
-            parent.run_id = run.info.run_id
-            client.log_param(parent.run_id, "sweep_name", sweep_name)
+    tracker = tracker if tracker is not None else Tracker.from_config(cfg.tracking)
+    if tracker is not None:
+        parent.run_id, created = tracker.find_or_create(
+            sweep_name,
+            {T.PARENT_KEY: key},
+            tags={
+                T.STAGE: "train-sweep",
+                T.OVERRIDES: " ".join(overrides),
+                T.SWEPT_KEYS: ",".join(swept),
+            },
+        )
+        if created:
+            tracker.log_params(parent.run_id, {"sweep_name": sweep_name})
     log.info("sweep %s: parent key %s, MLflow run %s", sweep_name, key, parent.run_id)
     return parent
-
-
-# ---------------------------------------------------------------------- job identity
-def job_config(cfg: DictConfig) -> dict[str, Any]:
-    """The part of the config that changes what a job computes (no paths, tracking, ...).
-
-    These values are the job's MLflow params; everything else goes to ``config.yaml``.
-    """
-    container = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(container, dict)
-    relevant = {k: v for k, v in container.items() if k not in NON_JOB_KEYS}
-    datamodule = dict(relevant.get("datamodule") or {})
-    datamodule.pop("data_dir", None)  # the data content is keyed by its hashes instead
-    relevant["datamodule"] = datamodule
-    return relevant
-
-
-def job_key(cfg: DictConfig, data_hashes: Mapping[str, Any]) -> str:
-    """Hash of everything that changes what a job computes (config + data content)."""
-    return _sha({"config": job_config(cfg), "data": data_hashes})[:16]
-
-
-def job_name(cfg: DictConfig, parent: ParentRun | None) -> str:
-    """``kXX`` plus ``-<leaf>=<value>`` for every other swept key (``k03-depth=2``)."""
-    name = f"k{int(cfg.model.n_components):02d}"
-    for key in parent.swept_keys if parent else []:
-        if key == "model.n_components":
-            continue
-        value = OmegaConf.select(cfg, key, default=None)
-        leaf = key.rsplit(".", 1)[-1].replace("/", "_")
-        text = str(value).replace("/", "_").replace(" ", "")
-        name += f"-{leaf}={text}"
-    return name
-
-
-@contextlib.contextmanager
-def file_lock(path: Path) -> Iterator[None]:
-    """Exclusive advisory lock on ``path`` (parallel joblib workers share one store)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
-def find_or_create_child(
-    client: Any,
-    cfg: DictConfig,
-    *,
-    key: str,
-    name: str,
-    parent: ParentRun | None,
-    lock_dir: Path,
-) -> tuple[str, bool]:
-    """The MLflow run of this job (same key under the same parent); ``(run_id, is_new)``."""
-    exp = _experiment_id(client, cfg)
-    tags = {TAG_JOB_KEY: key}
-    if parent is not None and parent.run_id is not None:
-        tags[MLFLOW_PARENT_TAG] = parent.run_id
-    with file_lock(lock_dir / ".mlflow-runs.lock"):
-        found = [
-            r
-            for r in _find_runs(client, exp, tags)
-            if parent is not None or MLFLOW_PARENT_TAG not in r.data.tags
-        ]
-        if found:
-            run_id = found[0].info.run_id
-            client.update_run(run_id, status="RUNNING")
-            return run_id, False
-        run = client.create_run(
-            exp, run_name=name, tags={**tags, "tdcr.stage": "train", TAG_STATUS: "running"}
-        )
-        return run.info.run_id, True
-
-
-def log_params_once(client: Any, run_id: str, params: Mapping[str, str]) -> None:
-    """Log only params the run does not have yet (a resumed run keeps its values)."""
-    from mlflow.entities import Param
-
-    have = client.get_run(run_id).data.params
-    changed = [k for k, v in params.items() if k in have and have[k] != str(v)[:6000]]
-    if changed:
-        raise ValueError(
-            f"MLflow run {run_id} already has different values for {changed[:5]}; "
-            "a job's parameters define its key, so this run belongs to another job"
-        )
-    new = [Param(k, str(v)[:6000]) for k, v in params.items() if k not in have]
-    for i in range(0, len(new), 100):
-        client.log_batch(run_id, params=new[i : i + 100])
 
 
 # ---------------------------------------------------------------------- the summary
@@ -273,20 +115,93 @@ def selected_job(rows: Sequence[Mapping[str, Any]], tie_tolerance: float) -> str
     return min(close, key=lambda r: (r["n_components"], r["val_nll"]))["job"]
 
 
-def collect_results(models_dir: Path, parent_key: str) -> list[dict[str, Any]]:
+def collect_results(models_dir: Path, parent_key: str) -> list[JobResult]:
     """``result.json`` of every finished job of this parent, sorted by K then name."""
-    rows = []
-    for file in sorted(models_dir.glob("*/result.json")):
-        result = json.loads(file.read_text(encoding="utf-8"))
-        if result.get("parent_key") == parent_key:
-            rows.append(result)
-    return sorted(rows, key=lambda r: (r["n_components"], r["job"]))
+    results = [JobResult.read(file) for file in sorted(models_dir.glob("*/result.json"))]
+    mine = [r for r in results if r is not None and r.parent_key == parent_key]
+    return sorted(mine, key=lambda r: (r.n_components, r.job))
 
 
-def summarize(cfg: DictConfig, parent: ParentRun) -> dict[str, Any]:
-    """Write the sweep summary files and log them (and the selected model) to the parent."""
-    from tdcr_mdn.models.figures import nll_vs_k_figure
+def _mode(metrics: Mapping[str, float], prefix: str) -> dict[str, float]:
+    return {
+        k.removeprefix(prefix): v
+        for k, v in metrics.items()
+        if k.startswith(prefix) and "weight_k" not in k
+    }
 
+
+def sweep_job(result: JobResult) -> SweepJob:
+    """The summary's row of a finished job."""
+    m = result.metrics
+    return SweepJob(
+        n_components=result.n_components,
+        val_nll=m["best/val/nll"],
+        test_nll=m["test/nll"],
+        collapsed=result.collapsed,
+        epochs=result.epochs,
+        best_epoch=result.best_epoch,
+        mode=_mode(m, "test/mode/"),
+        val_mode=_mode(m, "best/val/mode/"),
+        mean_weights=[v for k, v in sorted(m.items()) if k.startswith("test/mode/weight_k")],
+        model_dir=result.model_dir,
+        run_id=result.run_id,
+    )
+
+
+def build_summary(
+    parent: ParentRun, results: Sequence[JobResult], *, tie_tolerance: float, dead_weight: float
+) -> SweepSummary:
+    """The sweep summary of finished ``results``, with the selected job marked."""
+    jobs = {r.job: sweep_job(r) for r in results}
+    rows = [{"job": name, **asdict(job)} for name, job in jobs.items()]
+    chosen = selected_job(rows, tie_tolerance)
+    for name, job in jobs.items():
+        job.selected = name == chosen
+    selected = jobs[chosen]  # type: ignore[index]
+    return SweepSummary(
+        sweep=parent.sweep_name,
+        parent_key=parent.key,
+        parent_run_id=parent.run_id,
+        selection={
+            "rule": "lowest val NLL among models without collapse (no component with "
+            f"mean val weight < {dead_weight}); within {tie_tolerance} nats of the best the "
+            "fewest components wins; test NLL is not used",
+            "job": chosen,
+            "n_components": selected.n_components,
+            "val_nll": selected.val_nll,
+            "test_nll": selected.test_nll,
+            "dead_weight": dead_weight,
+        },
+        jobs=jobs,
+    )
+
+
+def nll_plot_csv(summary: SweepSummary) -> str:
+    """The NLL-vs-K table in DVC's plots format (one row per job, by K)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["n_components", "job", "val_nll", "test_nll", "effective_k", "collapsed"])
+    for name, job in summary.jobs.items():
+        effective_k = job.mode.get("effective_k", float("nan"))
+        writer.writerow(
+            [
+                job.n_components,
+                name,
+                f"{job.val_nll:.6f}",
+                f"{job.test_nll:.6f}",
+                f"{effective_k:.4f}",
+                int(job.collapsed),
+            ]
+        )
+    return buf.getvalue()
+
+
+def summarize(cfg: DictConfig, parent: ParentRun, tracker: Tracker | None = None) -> dict[str, Any]:
+    """Write the sweep summary files and log them (and the selected model) to the parent.
+
+    Returns the summary as a dict, with ``files`` (what was written) and ``registered``
+    (the registry version, when tracking and the registry are on).
+    """
     models_dir = Path(cfg.paths.models_dir) / parent.sweep_name
     results = collect_results(models_dir, parent.key)
     if not results:
@@ -294,192 +209,114 @@ def summarize(cfg: DictConfig, parent: ParentRun) -> dict[str, Any]:
             f"sweep {parent.sweep_name}: no finished job found under {models_dir} "
             f"for parent key {parent.key}"
         )
-    rows = [
-        {
-            "job": r["job"],
-            "n_components": r["n_components"],
-            "val_nll": r["metrics"]["best/val/nll"],
-            "test_nll": r["metrics"]["test/nll"],
-            "collapsed": r["collapsed"],
-            "epochs": r["epochs"],
-            "best_epoch": r["best_epoch"],
-            "mode": {
-                k.removeprefix("test/mode/"): v
-                for k, v in r["metrics"].items()
-                if k.startswith("test/mode/") and "weight_k" not in k
-            },
-            "val_mode": {
-                k.removeprefix("best/val/mode/"): v
-                for k, v in r["metrics"].items()
-                if k.startswith("best/val/mode/") and "weight_k" not in k
-            },
-            "mean_weights": [
-                v for k, v in sorted(r["metrics"].items()) if k.startswith("test/mode/weight_k")
-            ],
-            "model_dir": r["model_dir"],
-            "run_id": r.get("run_id"),
-        }
-        for r in results
-    ]
-    chosen = selected_job(rows, float(cfg.selection.tie_tolerance))
-    for row in rows:
-        row["selected"] = row["job"] == chosen
-    selected = next(r for r in rows if r["selected"])
-    summary = {
-        "sweep": parent.sweep_name,
-        "parent_key": parent.key,
-        "parent_run_id": parent.run_id,
-        "selection": {
-            "rule": "lowest val NLL among models without collapse (no component with "
-            f"mean val weight < {cfg.model.dead_weight}); within {cfg.selection.tie_tolerance} "
-            "nats of the best the fewest components wins; test NLL is not used",
-            "job": chosen,
-            "n_components": selected["n_components"],
-            "val_nll": selected["val_nll"],
-            "test_nll": selected["test_nll"],
-        },
-        "units": "mean negative log-likelihood per point, nats, coordinates in metres",
-        "jobs": {r["job"]: {k: v for k, v in r.items() if k != "job"} for r in rows},
+    summary = build_summary(
+        parent,
+        results,
+        tie_tolerance=float(cfg.selection.tie_tolerance),
+        dead_weight=float(cfg.model.dead_weight),
+    )
+    summary.write(cfg.paths.sweep_summary)
+    atomic_write_text(cfg.outputs.nll_plot, nll_plot_csv(summary))
+    rows = [{"job": name, **asdict(job)} for name, job in summary.jobs.items()]
+    figure = Path(cfg.outputs.figures_dir) / f"{parent.sweep_name}_nll_vs_k.png"
+    atomic_savefig(nll_vs_k_figure(rows), figure, dpi=120)
+    out: dict[str, Any] = summary.to_dict()
+    out["files"] = {
+        "sweep_json": str(cfg.paths.sweep_summary),
+        "nll_plot": str(cfg.outputs.nll_plot),
+        "figure": str(figure),
     }
-    out = cfg.outputs
-    atomic_write_json(out.sweep_json, summary)
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["n_components", "job", "val_nll", "test_nll", "effective_k", "collapsed"])
-    for r in rows:
-        writer.writerow(
-            [
-                r["n_components"],
-                r["job"],
-                f"{r['val_nll']:.6f}",
-                f"{r['test_nll']:.6f}",
-                f"{r['mode'].get('effective_k', float('nan')):.4f}",
-                int(r["collapsed"]),
-            ]
-        )
-    atomic_write_text(out.nll_plot, buf.getvalue())
-    figure_path = Path(out.figures_dir) / f"{parent.sweep_name}_nll_vs_k.png"
-    atomic_savefig(nll_vs_k_figure(rows), figure_path, dpi=120)
-    summary["files"] = {
-        "sweep_json": str(out.sweep_json),
-        "nll_plot": str(out.nll_plot),
-        "figure": str(figure_path),
-    }
-    if cfg.tracking.enabled and parent.run_id is not None:
-        summary["registered"] = _log_parent(cfg, parent, rows, selected, summary, figure_path)
+    tracker = tracker if tracker is not None else Tracker.from_config(cfg.tracking)
+    if tracker is not None and parent.run_id is not None:
+        registry = cfg.registry.name if cfg.registry.enabled else None
+        out["registered"] = log_parent(tracker, parent.run_id, summary, figure, registry)
+    selection = summary.selection
     log.info(
         "sweep %s: selected %s (K=%d, val NLL %.4f, test NLL %.4f)",
         parent.sweep_name,
-        chosen,
-        selected["n_components"],
-        selected["val_nll"],
-        selected["test_nll"],
+        selection["job"],
+        selection["n_components"],
+        selection["val_nll"],
+        selection["test_nll"],
     )
-    return summary
+    return out
 
 
-def _log_parent(
-    cfg: DictConfig,
-    parent: ParentRun,
-    rows: Sequence[Mapping[str, Any]],
-    selected: Mapping[str, Any],
-    summary: Mapping[str, Any],
-    figure_path: Path,
-) -> dict[str, Any] | None:
-    import mlflow
-    from mlflow.entities import Metric
+def sweep_metrics(summary: SweepSummary) -> list[tuple[str, float, int]]:
+    """``(key, value, step = K)`` of the parent's NLL-vs-K and mode-collapse curves."""
+    out = []
+    for job in summary.jobs.values():
+        values = {
+            "sweep/val_nll": job.val_nll,
+            "sweep/test_nll": job.test_nll,
+            **{f"sweep/{k}": job.mode.get(k) for k in MODE_STATISTICS},
+            "sweep/collapsed": float(job.collapsed),
+        }
+        out += [(k, float(v), job.n_components) for k, v in values.items() if v is not None]
+    return out
 
-    from tdcr_mdn.models.network import MixtureDensityNetwork
-    from tdcr_mdn.tracking.registry import log_network
 
-    client = mlflow_client(cfg)
-    run_id = parent.run_id
-    assert run_id is not None
-    metrics = []
-    for r in rows:
-        k = int(r["n_components"])
-        for name, value in (
-            ("sweep/val_nll", r["val_nll"]),
-            ("sweep/test_nll", r["test_nll"]),
-            ("sweep/effective_k", r["mode"].get("effective_k")),
-            ("sweep/min_weight", r["mode"].get("min_weight")),
-            ("sweep/dead_fraction", r["mode"].get("dead_fraction")),
-            ("sweep/collapsed", float(r["collapsed"])),
-        ):
-            if value is not None:
-                metrics.append(Metric(name, float(value), 0, k))
-    metrics += [
-        Metric("sweep/selected_k", float(selected["n_components"]), 0, 0),
-        Metric("sweep/selected_val_nll", float(selected["val_nll"]), 0, 0),
-        Metric("sweep/selected_test_nll", float(selected["test_nll"]), 0, 0),
-    ]
-    client.log_batch(run_id, metrics=metrics)
-    client.set_tag(run_id, "tdcr.selected_job", selected["job"])
-    client.log_dict(run_id, dict(summary), "sweep.json")
-    client.log_artifact(run_id, str(figure_path), "figures")
-    table = {
-        "n_components": [r["n_components"] for r in rows],
-        "job": [r["job"] for r in rows],
-        "val_nll": [r["val_nll"] for r in rows],
-        "test_nll": [r["test_nll"] for r in rows],
-        "effective_k": [r["mode"].get("effective_k") for r in rows],
-        "min_weight": [r["mode"].get("min_weight") for r in rows],
-        "dead_fraction": [r["mode"].get("dead_fraction") for r in rows],
-        "collapsed": [bool(r["collapsed"]) for r in rows],
-        "selected": [bool(r["selected"]) for r in rows],
-    }
-    client.log_dict(run_id, table, "nll_vs_k_table.json")
-
-    registered = None
-    if cfg.registry.enabled:
-        marker = f"{selected['job']}:{_sha(selected['model_dir'])[:8]}"
-        previous = client.get_run(run_id).data.tags.get(TAG_REGISTERED, "")
-        if previous.startswith(marker + "@"):
-            registered = {"name": cfg.registry.name, "version": previous.rsplit("@", 1)[1]}
-        else:
-            network = MixtureDensityNetwork.load(Path(selected["model_dir"]) / "mdn.pt")
-            info = log_network(
-                network, name="model", registered_model_name=cfg.registry.name, run_id=run_id
-            )
-            version = str(info.registered_model_version)
-            client.set_tag(run_id, TAG_REGISTERED, f"{marker}@{version}")
-            mv = client.get_model_version(cfg.registry.name, version)
-            client.set_model_version_tag(
-                cfg.registry.name, version, "n_components", str(selected["n_components"])
-            )
-            client.set_model_version_tag(
-                cfg.registry.name, version, "val_nll", f"{selected['val_nll']:.6f}"
-            )
-            registered = {"name": cfg.registry.name, "version": str(mv.version)}
-    client.set_terminated(run_id, "FINISHED")
-    if mlflow.active_run() is not None and mlflow.active_run().info.run_id == run_id:
-        mlflow.end_run()
+def log_parent(
+    tracker: Tracker,
+    run_id: str,
+    summary: SweepSummary,
+    figure: Path,
+    registry: str | None,
+) -> dict[str, str] | None:
+    """The parent's curves, selection, summary, figure and table; registers the selected
+    model as ``registry`` (once per selected model); ends the parent run."""
+    tracker.log_points(run_id, sweep_metrics(summary))
+    selection = summary.selection
+    tracker.log_metrics(
+        run_id,
+        {
+            "sweep/selected_k": float(selection["n_components"]),
+            "sweep/selected_val_nll": float(selection["val_nll"]),
+            "sweep/selected_test_nll": float(selection["test_nll"]),
+        },
+    )
+    tracker.set_tags(run_id, {T.SELECTED_JOB: selection["job"]})
+    tracker.log_dict(run_id, summary.to_dict(), "sweep.json")
+    tracker.log_artifacts(run_id, [(figure, "figures")])
+    tracker.log_dict(run_id, nll_table(summary), "nll_vs_k_table.json")
+    registered = register_selected(tracker, run_id, summary, registry) if registry else None
+    tracker.finish(run_id)
     return registered
 
 
-# ---------------------------------------------------------------------- Hydra callback
-try:
-    from hydra.experimental.callback import Callback as _HydraCallback
-except ImportError:  # pragma: no cover - hydra is a dependency
-    _HydraCallback = object  # type: ignore[misc,assignment]
+def nll_table(summary: SweepSummary) -> dict[str, list[Any]]:
+    """Column-wise NLL-vs-K table (``nll_vs_k_table.json`` of the parent)."""
+    jobs = list(summary.jobs.items())
+    table: dict[str, list[Any]] = {
+        "n_components": [j.n_components for _, j in jobs],
+        "job": [name for name, _ in jobs],
+        "val_nll": [j.val_nll for _, j in jobs],
+        "test_nll": [j.test_nll for _, j in jobs],
+    }
+    for key in MODE_STATISTICS:
+        table[key] = [j.mode.get(key) for _, j in jobs]
+    table["collapsed"] = [bool(j.collapsed) for _, j in jobs]
+    table["selected"] = [bool(j.selected) for _, j in jobs]
+    return table
 
 
-class SweepCallback(_HydraCallback):
-    """Opens the MLflow parent before a multirun's jobs and summarises after them.
-
-    The parent travels to the jobs (also in joblib worker processes, which inherit the
-    environment) through the ``TDCR_SWEEP_PARENT`` environment variable.
-    """
-
-    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        overrides = list(OmegaConf.select(config, "hydra.overrides.task", default=[]) or [])
-        params = OmegaConf.select(config, "hydra.sweeper.params", default=None)
-        params = OmegaConf.to_container(params) if params is not None else None
-        parent = start_parent(config, overrides, params)
-        os.environ[PARENT_ENV] = parent.to_json()
-
-    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        text = os.environ.pop(PARENT_ENV, None)
-        if text is None:
-            return
-        summarize(config, ParentRun.from_json(text))
+def register_selected(
+    tracker: Tracker, run_id: str, summary: SweepSummary, registry: str
+) -> dict[str, str]:
+    """Register the selected job's network as ``registry`` from the parent run, unless this
+    parent already registered this very model (tag ``tdcr.registered``)."""
+    name = summary.selected_job
+    job = summary.jobs[name]
+    marker = f"{name}:{sha256_json(job.model_dir)[:8]}"
+    previous = tracker.tags(run_id).get(T.REGISTERED, "")
+    if previous.startswith(marker + "@"):
+        return {"name": registry, "version": previous.rsplit("@", 1)[1]}
+    version = register_network(
+        tracker.client,
+        load_network(job.network_file),
+        run_id=run_id,
+        name=registry,
+        version_tags={"n_components": str(job.n_components), "val_nll": f"{job.val_nll:.6f}"},
+    )
+    tracker.set_tags(run_id, {T.REGISTERED: f"{marker}@{version}"})
+    return {"name": registry, "version": version}

@@ -1,0 +1,191 @@
+"""One training job: its identity, its folder and its MLflow run.
+
+A job is keyed by its parameters (the resolved training config without paths, tracking
+and logging, plus the sha256 of the data arrays). Its folder
+``<models_dir>/<sweep_name>/<job>/`` holds ``state.json`` (key, MLflow run), the Lightning
+checkpoints ``best.ckpt``/``last.ckpt``, and ``result.json`` once finished. Running a job
+again with the same key skips it when finished and resumes it from ``last.ckpt`` in the same
+MLflow run otherwise, so an interrupted Hydra multirun is finished by running the same
+command again; a changed key starts the folder afresh.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from tdcr_mdn.io import sha256_json
+from tdcr_mdn.tracking import tags as T
+from tdcr_mdn.tracking.artifacts import JobResult, JobState
+from tdcr_mdn.tracking.runs import Tracker, config_dict, params_of
+from tdcr_mdn.training.sweep import ParentRun
+
+log = logging.getLogger(__name__)
+
+# config keys that never change what a job computes
+NON_JOB_KEYS = (
+    "paths",
+    "tracking",
+    "hydra",
+    "logger",
+    "outputs",
+    "registry",
+    "selection",
+    "threads",
+    "force",
+    "sweep_name",
+)
+# the job's files that go to its MLflow run: (file in the job folder, artifact folder)
+RUN_ARTIFACTS = (
+    ("checkpoints/best.ckpt", "checkpoints"),
+    ("checkpoints/last.ckpt", "checkpoints"),
+    ("mdn.pt", "checkpoints"),
+    ("result.json", None),
+    ("samples.png", "figures"),
+)
+
+
+def job_config(cfg: DictConfig) -> dict[str, Any]:
+    """The part of the config that changes what a job computes (no paths, tracking, ...).
+
+    These values are the job's MLflow params; everything else goes to ``config.yaml``.
+    """
+    container = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(container, dict)
+    relevant = {k: v for k, v in container.items() if k not in NON_JOB_KEYS}
+    datamodule = dict(relevant.get("datamodule") or {})
+    datamodule.pop("data_dir", None)  # the data content is keyed by its hashes instead
+    relevant["datamodule"] = datamodule
+    return relevant
+
+
+def data_hashes(dm: Any) -> dict[str, dict[str, str]]:
+    """sha256 of every array of the datamodule's train and test splits."""
+    out = {}
+    for name, split in (("train", dm.train_data), ("test", dm.test_data)):
+        arrays = split.meta.get("arrays", {})
+        out[name] = {k: v.get("sha256") for k, v in sorted(arrays.items())}
+    return out
+
+
+def job_key(cfg: DictConfig, hashes: Mapping[str, Any]) -> str:
+    """Hash of everything that changes what a job computes (config + data content)."""
+    return sha256_json({"config": job_config(cfg), "data": hashes})[:16]
+
+
+def job_name(cfg: DictConfig, parent: ParentRun | None) -> str:
+    """``kXX`` plus ``-<leaf>=<value>`` for every other swept key (``k03-depth=2``)."""
+    name = f"k{int(cfg.model.n_components):02d}"
+    for key in parent.swept_keys if parent else []:
+        if key == "model.n_components":
+            continue
+        value = OmegaConf.select(cfg, key, default=None)
+        leaf = key.rsplit(".", 1)[-1].replace("/", "_")
+        text = str(value).replace("/", "_").replace(" ", "")
+        name += f"-{leaf}={text}"
+    return name
+
+
+@dataclass
+class Job:
+    """A training job and what its folder holds.
+
+    Attributes:
+        name, key: see the module docstring.
+        folder: ``<models_dir>/<sweep_name>/<name>``.
+        parent_key: its multirun's key (None for a single run).
+        finished: the ``result.json`` of a finished run with the same key, if any.
+        state: the ``state.json`` of an unfinished run with the same key, if any.
+    """
+
+    name: str
+    key: str
+    folder: Path
+    parent_key: str | None
+    finished: JobResult | None = None
+    state: JobState | None = None
+
+    @property
+    def last_checkpoint(self) -> Path:
+        return self.folder / "checkpoints" / "last.ckpt"
+
+    @property
+    def best_checkpoint(self) -> Path:
+        return self.folder / "checkpoints" / "best.ckpt"
+
+    def state_record(self, run_id: str | None, **extra: Any) -> JobState:
+        return JobState(
+            key=self.key, job=self.name, run_id=run_id, parent_key=self.parent_key, **extra
+        )
+
+
+def open_job(
+    folder: Path, name: str, key: str, parent: ParentRun | None, *, force: bool, owner: bool
+) -> Job:
+    """Look at the job folder: a finished job with the same key is returned with
+    ``finished`` set (its parent key updated to this multirun's); an unfinished one with
+    ``state``; a folder of other parameters (or ``force``) is removed.
+
+    ``owner`` is False in the DDP ranks that only train: they read but never write.
+    """
+    parent_key = parent.key if parent is not None else None
+    job = Job(name=name, key=key, folder=folder, parent_key=parent_key)
+    previous = JobResult.read(folder / "result.json")
+    if previous is not None and previous.key == key and not force:
+        log.info("job %s (key %s) already finished: skipping", name, key)
+        if parent_key is not None and previous.parent_key != parent_key and owner:
+            previous.parent_key = parent_key
+            previous.write(folder / "result.json")
+        job.finished = previous
+        return job
+    state = JobState.read(folder / "state.json")
+    if owner and folder.exists() and (force or state is None or state.key != key):
+        log.info("job %s: parameters changed (or force): starting afresh in %s", name, folder)
+        shutil.rmtree(folder)
+        state = None
+    folder.mkdir(parents=True, exist_ok=True)
+    job.state = state
+    return job
+
+
+def open_job_run(
+    tracker: Tracker,
+    cfg: DictConfig,
+    job: Job,
+    parent: ParentRun | None,
+    *,
+    data_sha256: str,
+    overrides: Sequence[str],
+) -> str:
+    """The job's MLflow run (found by its key under the parent, or created), with its
+    params (logged once), overrides, status and resolved ``config.yaml``."""
+    lock = job.folder.parent / ".mlflow-runs.lock"
+    parent_id = parent.run_id if parent is not None else None
+    run_id, _ = tracker.find_or_create(
+        job.name,
+        {T.JOB_KEY: job.key},
+        tags={T.STAGE: "train", T.STATUS: "running"},
+        parent_id=parent_id,
+        top_level=parent is None,
+        lock=lock,
+    )
+    tracker.log_params(run_id, {**params_of(job_config(cfg)), "data.sha256": data_sha256})
+    tracker.set_tags(run_id, {T.OVERRIDES: " ".join(overrides) or "(none)", T.STATUS: "running"})
+    tracker.log_dict(run_id, config_dict(cfg), "config.yaml")
+    return run_id
+
+
+def close_job_run(tracker: Tracker, run_id: str, job: Job, result: JobResult) -> None:
+    """Log the finished job's metrics and files to its run and end the run."""
+    tracker.log_metrics(
+        run_id, {**result.metrics, "best/epoch": float(result.best_epoch)}, step=result.epochs
+    )
+    tracker.log_artifacts(run_id, [(job.folder / f, folder) for f, folder in RUN_ARTIFACTS])
+    tracker.set_tags(run_id, {T.STATUS: "done"})
+    tracker.finish(run_id)
