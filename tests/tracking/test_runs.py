@@ -103,7 +103,7 @@ def test_flatten_enters_mappings_and_lists_of_mappings():
     assert flatten(tree, sep="/")["d/1/e"] == 2
 
 
-def test_params_metrics_and_records():
+def test_params_metrics_and_records(tracker):
     assert params_of({"a": [0.1, 0.2], "b": {"c": True}}) == {"a": "[0.1, 0.2]", "b.c": "True"}
     summary = {"n": 3, "ok": True, "bound": {"bo": {"mean": 0.5, "median": None}}, "x": "s"}
     assert metrics_of(summary, "plan") == {
@@ -114,11 +114,16 @@ def test_params_metrics_and_records():
     records = [
         {"case": "mdn", "path": "numpy", "batch": 1, "us": 2.5, "ok": True, "nan": math.nan},
         {"case": "summary", "speedup": 100},
+        {"case": "model", "source": "given: models/k03-depth=2/mdn.pt (v1)", "n": 3},
     ]
     assert record_metrics(records, "bench") == {
         "bench/mdn/numpy/b1/us": 2.5,
         "bench/summary/speedup": 100.0,
+        "bench/model/given: models/k03-depth_2/mdn.pt _v1_/n": 3.0,
     }
+    run_id = tracker.create_run("names", {})
+    tracker.log_metrics(run_id, record_metrics(records, "bench"))  # MLflow accepts the names
+    assert len(tracker.client.get_run(run_id).data.metrics) == 3
 
 
 def test_one_tag_vocabulary():

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -53,15 +54,25 @@ def metrics_of(tree: Any, prefix: str) -> dict[str, float]:
     }
 
 
+# characters MLflow refuses in metric names (it allows letters, digits, _ - . space : /)
+_NOT_IN_METRIC_NAMES = re.compile(r"[^\w\-. :/]")
+
+
+def metric_name_part(text: str) -> str:
+    """``text`` usable inside an MLflow metric name: other characters become ``_``."""
+    return _NOT_IN_METRIC_NAMES.sub("_", text)
+
+
 def record_metrics(records: Sequence[Mapping[str, Any]], prefix: str) -> dict[str, float]:
     """Benchmark-style records as ``{prefix/<string fields>/b<batch>/<numeric field>}``.
 
-    A record's string values (and its ``batch``) identify it; its other finite numbers
-    are the metrics (booleans left out).
+    A record's string values (and its ``batch``) identify it, with characters MLflow
+    refuses replaced (``metric_name_part``); its other finite numbers are the metrics
+    (booleans left out).
     """
     out: dict[str, float] = {}
     for record in records:
-        ids = [str(v) for v in record.values() if isinstance(v, str)]
+        ids = [metric_name_part(v) for v in record.values() if isinstance(v, str)]
         if "batch" in record:
             ids.append(f"b{record['batch']}")
         head = "/".join([prefix, *ids])
