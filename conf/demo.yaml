@@ -14,5 +14,7 @@ configurations_mm:
   - [0.0, 0.0, 14.0, 0.0]
   - [0.0, 0.0, 0.0, 8.0]
   - [8.0, 4.0, -2.0, 3.0]
+# compute threads of the solve (null: torch's default, all cores)
+threads: null
 figure: ${paths.reports_dir}/robot_demo.png
 summary: ${paths.reports_dir}/robot_demo.json

@@ -11,9 +11,9 @@ defaults:
   - data: default
 
 progress: true          # tqdm progress bars
-# torch intra-op threads for the rod solver (null: torch's default, all cores). One thread is
-# 2-3x faster here: the solver's batches are small enough that thread hand-offs dominate,
-# and the machine is shared.
+# compute threads (torch and BLAS) for the rod solver (null: the defaults, all cores). One
+# thread is 2-3x faster here: the solver's batches are small enough that thread hand-offs
+# dominate, and the machine is shared.
 threads: 1
 figure:
   split: test           # which split's configuration is drawn

@@ -1,4 +1,8 @@
 # Tiny data set for tests and smoke runs: seconds on one core.
+defaults:
+  - schema
+  - _self_
+
 name: nano
 grid_points: 3          # per tendon over the displacement box -> 81 candidates
 n_configs: 8            # targets kept (train + test)

@@ -1,4 +1,8 @@
 # The seed paper's sizes: 2,277 training and 253 test configurations, 10 starts each.
+defaults:
+  - schema
+  - _self_
+
 name: paper
 grid_points: 8          # per tendon -> 4,096 candidate targets
 n_configs: 2530         # 2,277 train + 253 test

@@ -1,27 +1,31 @@
 # Reference robot: single-segment tendon-driven continuum robot with four tendons
-# (the seed paper's / Utah lab's design, see DESIGN.md section 3). SI units unless a key
-# says otherwise. Schema and validation: tdcr_mdn.robot.config.RobotConfig.
+# (the seed paper's / Utah lab's design). SI units unless a key says otherwise.
+# Schema: tdcr_mdn.robot.config.RobotSpec; validation: tdcr_mdn.robot.config.RobotConfig.
+defaults:
+  - schema
+  - _self_
+
 name: tdcr_4tendon
 
-length: 0.2              # m, backbone length (DESIGN.md: 0.2 m)
-backbone_radius: 0.003   # m, solid circular backbone, radius 3 mm (DESIGN.md)
-youngs_modulus: 91.0e6   # Pa, fitted effective modulus of the reference robot (DESIGN.md:
-                         # "about 91 MPa (fitted; keep it a parameter)")
-poisson_ratio: 0.3       # DESIGN.md; G = E / (2 (1 + nu)) = 35 MPa
+length: 0.2              # m, backbone length
+backbone_radius: 0.003   # m, solid circular backbone, radius 3 mm
+youngs_modulus: 91.0e6   # Pa, effective modulus fitted to the reference robot (about 91 MPa;
+                         # a fitted value, so it stays a parameter)
+poisson_ratio: 0.3       # G = E / (2 (1 + nu)) = 35 MPa
 density: 1100.0          # kg/m^3, ASSUMPTION: polymer / elastomer backbone (the soft fitted
                          # modulus points to one): rho A = 31 g/m, 6.2 g over the length,
                          # about as heavy as the nine disks together (6.3 g)
 
 disks:                   # separator disks, rigidly fixed to the backbone
-  count: 9               # DESIGN.md: nine disks, evenly spaced s_k = k L / 9 (last at the tip)
-  radius: 0.010          # m, DESIGN.md: about 10 mm
+  count: 9               # nine disks, evenly spaced s_k = k L / 9 (the last at the tip)
+  radius: 0.010          # m, about 10 mm
   thickness: 0.002       # m, ASSUMPTION: 2 mm thick printed disks
   mass: 7.0e-4           # kg, ASSUMPTION: PLA (1240 kg/m^3) annulus 10 mm / 3 mm radius,
                          # 2 mm thick = 0.71 g; applied as a point load at the disk centre
 
 # Tendon i runs at offset (cos theta, sin theta, 0) in the backbone frame with
-# theta(s) = angle + 2 pi turns s / L. DESIGN.md: offset 8 mm, three straight tendons
-# 120 degrees apart and one helical tendon of about 1.5 turns over the length.
+# theta(s) = angle + 2 pi turns s / L: offset 8 mm, three straight tendons 120 degrees
+# apart and one helical tendon of about 1.5 turns over the length.
 tendons:
   - {offset: 0.008, angle_deg: 0.0, turns: 0.0}
   - {offset: 0.008, angle_deg: 120.0, turns: 0.0}
@@ -30,7 +34,7 @@ tendons:
   # sits between the straight tendons' holes; counter-clockwise about +z going distally.
   - {offset: 0.008, angle_deg: 90.0, turns: 1.5}
 
-displacement_limits: [-0.010, 0.040]  # m per tendon, positive = pulled (DESIGN.md)
+displacement_limits: [-0.010, 0.040]  # m per tendon, positive = pulled
 tension_limit: 100.0     # N, ASSUMPTION: working load of a braided polymer tendon / actuator.
                          # Displacement solutions needing more are solved but flagged
                          # (RodSolution.within_limits False: ~18 % of the displacement box,

@@ -4,6 +4,10 @@
 # axis with its 87 deg axis horizontal, so even the nearest part of a strongly bent robot
 # (0.25 m away) is in view: +-0.24 m sideways, z in about [-0.05, 0.23] m.
 # Lengths in metres, angles in degrees, sizes in pixels.
+defaults:
+  - schema
+  - _self_
+
 cameras:
   - name: left
     position: [0.4, 0.0, 0.09]

@@ -1,4 +1,8 @@
 # Deterministic robot: the backbone feels exactly the commanded displacements, whatever the path.
+defaults:
+  - schema
+  - _self_
+
 name: none
 play_half_widths: []
 play_weights: []

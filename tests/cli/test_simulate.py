@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mlflow
 import pytest
 from hydra import compose, initialize_config_dir
 
@@ -37,8 +38,6 @@ def test_composed_defaults() -> None:
 
 
 def test_run_nano_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import mlflow
-
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     cfg = _cfg(tmp_path)
     summary = simulate.run(cfg)
@@ -55,7 +54,8 @@ def test_run_nano_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     runs = mlflow.search_runs(experiment_names=[cfg.tracking.experiment])
     assert len(runs) == 1
     row = runs.iloc[0]
-    assert row["tags.data_sha256"] == summary["data_sha256"]
+    assert row["tags.tdcr.data_sha256"] == summary["data_sha256"]  # the tdcr.* vocabulary
+    assert row["tags.tdcr.stage"] == "simulate"
     assert row["params.data.n_starts"] == "4"
     assert row["params.sensor.cameras.0.name"] == "left"
     assert row["metrics.simulate/configs"] == 8

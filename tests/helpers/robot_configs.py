@@ -21,8 +21,11 @@ EA = E * AREA
 
 
 def robot_cfg(**overrides):
-    """The reference robot's config with dotted-key overrides, e.g. ``gravity=None``."""
+    """The reference robot's YAML values (``conf/robot/tdcr_4tendon.yaml`` without its
+    defaults list, not checked by the schema yet) with dotted-key overrides, e.g.
+    ``gravity=None``: a bad value fails where the robot is built."""
     cfg = OmegaConf.load(ROBOT_YAML)
+    cfg.pop("defaults")
     for key, value in overrides.items():
         OmegaConf.update(cfg, key, value, merge=False)
     return cfg

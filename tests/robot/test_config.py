@@ -7,9 +7,13 @@ import math
 
 import pytest
 import torch
+from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+from tdcr_mdn.config import build
 from tdcr_mdn.robot import RobotConfig, Tendon, TendonRobot
+from tdcr_mdn.robot.config import RobotSpec, robot_config
+from tests.helpers.configs import compose_config
 from tests.helpers.robot_configs import ROBOT_YAML, robot_cfg
 
 
@@ -109,3 +113,49 @@ def test_bad_tendon_raises(tendon, match):
     cfg.tendons[0] = tendon
     with pytest.raises((ValueError, TypeError), match=match):
         TendonRobot.from_config(cfg)
+
+
+def test_composed_robot_is_the_yaml_robot():
+    composed = compose_config("demo").robot
+    assert TendonRobot.from_config(composed).config == RobotConfig.from_mapping(robot_cfg())
+    # the schema fills in the keys the file leaves out
+    assert composed.disks.arc_lengths is None and composed.tendons[0].angle is None
+    spec = build(RobotSpec, composed, field="robot")
+    assert isinstance(spec.tendons, tuple) and spec.to_config() == robot_config(composed)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("n_nodes", "many", r"robot\.n_nodes: .*'many'"),
+        ("solver.max_iterations", 2.5, r"robot\.solver\.max_iterations: .*2\.5"),
+        ("gravity", [0.0, "down", -9.81], r"robot\.gravity\[1\]: .*'down'"),
+        ("disks.colour", "red", r"robot\.disks: unknown keys \['colour'\]"),
+        ("base.origin", [0, 0, 0], r"robot\.base: unknown keys \['origin'\]"),
+        ("mesh.rings", 3, r"robot\.mesh: unknown keys \['rings'\]"),
+    ],
+)
+def test_schema_names_the_key_and_the_field(key, value, match):
+    with pytest.raises(ValueError, match=match):
+        TendonRobot.from_config(robot_cfg(**{key: value}))
+
+
+def test_schema_names_a_misspelt_tendon_key():
+    cfg = robot_cfg()
+    cfg.tendons[2] = {"offset": 0.008, "angle_degree": 240.0}
+    with pytest.raises(ValueError, match=r"robot\.tendons\[2\]: unknown keys \['angle_degree'\]"):
+        TendonRobot.from_config(cfg)
+
+
+def test_composing_a_misspelt_key_fails_naming_it():
+    with pytest.raises(ConfigCompositionException, match=r"robot\.youngs_modulus"):
+        compose_config("demo", "robot.youngs_modulus=stiff")
+    with pytest.raises(ConfigCompositionException, match=r"robot\.lenght"):
+        compose_config("demo", "robot.lenght=0.3")
+
+
+def test_group_file_read_without_composing():
+    """A file loaded with OmegaConf.load still holds its defaults list: it is ignored."""
+    raw = OmegaConf.load(ROBOT_YAML)
+    assert "defaults" in raw
+    assert robot_config(raw) == RobotConfig.from_mapping(robot_cfg())

@@ -6,15 +6,16 @@ import dataclasses
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
+from hydra.errors import ConfigCompositionException
 
+from tdcr_mdn.config import build
 from tdcr_mdn.sim.hysteresis import (
     HysteresisConfig,
     TendonHysteresis,
     effective_displacements,
     straight_path,
 )
-from tests.helpers.paths import CONF_DIR
+from tests.helpers.configs import compose_config
 
 PLAY = HysteresisConfig(
     name="test",
@@ -23,6 +24,12 @@ PLAY = HysteresisConfig(
     direct_weight=0.2,
     initial_state="centred",
 )
+
+
+def _shipped(name: str) -> HysteresisConfig:
+    """``conf/uncertainty/<name>.yaml`` as composed by the command lines."""
+    cfg = compose_config("simulate", f"uncertainty={name}")
+    return build(HysteresisConfig, cfg.uncertainty, field="uncertainty")
 
 
 def test_single_play_operator_follows_backlash() -> None:
@@ -82,7 +89,7 @@ def test_short_move_keeps_random_initial_state() -> None:
 
 
 def test_none_is_deterministic_and_noise_has_its_std() -> None:
-    none = HysteresisConfig.from_config(OmegaConf.load(CONF_DIR / "uncertainty" / "none.yaml"))
+    none = _shipped("none")
     assert none.deterministic
     rng = np.random.default_rng(0)
     target = rng.uniform(-0.01, 0.04, (10, 4))
@@ -99,7 +106,7 @@ def test_none_is_deterministic_and_noise_has_its_std() -> None:
 
 
 def test_shipped_hysteresis_config() -> None:
-    cfg = HysteresisConfig.from_config(OmegaConf.load(CONF_DIR / "uncertainty" / "hysteresis.yaml"))
+    cfg = _shipped("hysteresis")
     assert not cfg.deterministic
     gap = cfg.direction_gap(4)
     assert gap.shape == (4,) and np.all((gap > 1e-4) & (gap < 1e-3))  # tenths of a millimetre
@@ -122,9 +129,9 @@ def test_config_validation(kwargs: dict, match: str) -> None:
         HysteresisConfig(**kwargs)
 
 
-def test_from_config_rejects_unknown_key_and_bad_shapes() -> None:
+def test_schema_rejects_unknown_key_and_bad_shapes() -> None:
     with pytest.raises(ValueError, match=r"unknown keys \['play_width'\]"):
-        HysteresisConfig.from_config({"play_width": 1e-4})
+        build(HysteresisConfig, {"play_width": 1e-4}, field="uncertainty")
     hyst = TendonHysteresis(PLAY, 4)
     with pytest.raises(ValueError, match="before reset"):
         hyst.drive(np.zeros((1, 2, 4)))
@@ -133,3 +140,19 @@ def test_from_config_rejects_unknown_key_and_bad_shapes() -> None:
     hyst.reset(np.zeros((2, 4)))
     with pytest.raises(ValueError, match="NaN"):
         hyst.drive(np.full((2, 3, 4), np.nan))
+
+
+def test_schema_names_the_field_of_a_wrong_type() -> None:
+    with pytest.raises(ValueError, match=r"uncertainty\.trial_noise_std: .*'loud'"):
+        build(HysteresisConfig, {"trial_noise_std": "loud"}, field="uncertainty")
+    with pytest.raises(ValueError, match=r"uncertainty\.play_weights\[1\]: .*'x'"):
+        build(HysteresisConfig, {"play_weights": [0.5, "x"]}, field="uncertainty")
+    # the deprecated parser is the same builder
+    assert HysteresisConfig.from_config({"name": "none"}) == HysteresisConfig()
+
+
+def test_composing_a_misspelt_key_fails_naming_it() -> None:
+    with pytest.raises(ConfigCompositionException, match=r"uncertainty\.play_width"):
+        compose_config("simulate", "uncertainty.play_width=1e-4")
+    with pytest.raises(ConfigCompositionException, match=r"uncertainty\.direct_weight"):
+        compose_config("simulate", "uncertainty.direct_weight=heavy")

@@ -8,14 +8,17 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import pytest
+from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+from tdcr_mdn.config import build
+from tdcr_mdn.data import load_split
 from tdcr_mdn.io import sha256_file
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tdcr_mdn.sim.protocol import Lab, ProtocolConfig, generate_dataset, simulate_trials
 from tdcr_mdn.sim.sensor import SensorConfig
-from tests.helpers.paths import CONF_DIR
+from tests.helpers.configs import compose_config
 
 SMALL = ProtocolConfig(
     name="small", grid_points=3, n_configs=4, n_test=1, n_starts=3, shard_size=2,
@@ -24,7 +27,9 @@ SMALL = ProtocolConfig(
 
 
 def _plain(group: str, name: str) -> dict:
-    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / group / f"{name}.yaml"), resolve=True)
+    """The group option ``conf/<group>/<name>.yaml`` as tdcr-simulate composes it."""
+    cfg = compose_config("simulate", f"{group}={name}")
+    return OmegaConf.to_container(cfg[group], resolve=True)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +39,7 @@ def robot() -> TendonRobot:
 
 @pytest.fixture(scope="module")
 def sensor() -> SensorConfig:
-    return SensorConfig.from_config(_plain("sensor", "d405_pair"))
+    return build(SensorConfig, _plain("sensor", "d405_pair"), field="sensor")
 
 
 def _generate(robot, sensor, tmp: Path, protocol=SMALL, uncertainty="hysteresis", **kwargs):
@@ -44,7 +49,7 @@ def _generate(robot, sensor, tmp: Path, protocol=SMALL, uncertainty="hysteresis"
     }
     return generate_dataset(
         robot,
-        hysteresis=HysteresisConfig.from_config(plain["uncertainty"]),
+        hysteresis=build(HysteresisConfig, plain["uncertainty"], field="uncertainty"),
         sensor=sensor,
         protocol=protocol,
         out_dir=tmp / "data",
@@ -69,8 +74,6 @@ def reference(robot, sensor, tmp_path_factory) -> Path:
 
 
 def test_layout_and_contents(reference: Path) -> None:
-    from tdcr_mdn.data import load_split
-
     train = load_split(reference / "train")
     assert train.backbones.shape[:2] == (3, 3) and train.backbones.shape[3] == 3
     assert train.meta["source"] == "simulated" and train.meta["split"] == "train"
@@ -138,7 +141,8 @@ def test_spread_is_sensor_noise_without_hysteresis_and_clusters_with_it(robot, s
     starts = np.stack([target + pattern] * 3 + [target - pattern] * 3)[None]
     tips, spreads = {}, {}
     for name in ("none", "hysteresis"):
-        lab = Lab(robot, HysteresisConfig.from_config(_plain("uncertainty", name)), sensor)
+        hysteresis = build(HysteresisConfig, _plain("uncertainty", name), field="uncertainty")
+        lab = Lab(robot, hysteresis, sensor)
         out = simulate_trials(lab, target[None], starts, [np.random.default_rng(0)], 1e-4)
         assert out["ok"].all()
         tips[name] = out["tip"][0]
@@ -161,16 +165,29 @@ def test_spread_is_sensor_noise_without_hysteresis_and_clusters_with_it(robot, s
 
 
 def test_protocol_config_validation() -> None:
-    nano = ProtocolConfig.from_config(_plain("data", "nano"))
+    nano = build(ProtocolConfig, _plain("data", "nano"), field="data")
     assert nano.name == "nano"
     for name in ("default", "paper"):
-        preset = ProtocolConfig.from_config(_plain("data", name))
+        preset = build(ProtocolConfig, _plain("data", name), field="data")
         assert preset.name == name and preset.grid_points**4 > preset.n_configs
-    paper = ProtocolConfig.from_config(_plain("data", "paper"))
+    paper = build(ProtocolConfig, _plain("data", "paper"), field="data")
     assert (paper.n_configs - paper.n_test, paper.n_test, paper.n_starts) == (2277, 253, 10)
     with pytest.raises(
         ValueError, match=r"data.n_test=5: must be an integer in \[0, n_configs=5\)"
     ):
         dataclasses.replace(SMALL, n_configs=5, n_test=5)
     with pytest.raises(ValueError, match=r"unknown keys \['starts'\]"):
-        ProtocolConfig.from_config({"name": "x", "starts": 3})
+        build(ProtocolConfig, {"name": "x", "starts": 3}, field="data")
+
+
+def test_data_schema_names_the_field_and_the_key() -> None:
+    with pytest.raises(ValueError, match=r"data\.n_starts: .*'many'"):
+        build(ProtocolConfig, {"name": "x", "n_starts": "many"}, field="data")
+    with pytest.raises(ValueError, match=r"data\.name: missing value"):
+        build(ProtocolConfig, {"n_starts": 3}, field="data")
+    with pytest.raises(ConfigCompositionException, match=r"data\.starts"):
+        compose_config("simulate", "data=nano", "data.starts=3")
+    # the deprecated parser is the same builder
+    assert ProtocolConfig.from_config(_plain("data", "nano")) == build(
+        ProtocolConfig, _plain("data", "nano"), field="data"
+    )

@@ -5,12 +5,15 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import open3d as o3d
 import pytest
 import trimesh
-from omegaconf import OmegaConf
+from hydra.errors import ConfigCompositionException
 
+from tdcr_mdn.config import build
+from tdcr_mdn.data.cleaning import clean_points
 from tdcr_mdn.sim.sensor import CameraConfig, DepthCamera, DepthSensor, SensorConfig
-from tests.helpers.paths import CONF_DIR
+from tests.helpers.configs import compose_config
 
 CAM = CameraConfig(name="c", position=(0.3, 0.0, 0.1), look_at=(0.0, 0.0, 0.1), up=(0, 1, 0))
 OPPOSITE = dataclasses.replace(CAM, name="o", position=(-0.3, 0.0, 0.1))
@@ -98,8 +101,6 @@ def test_window_casting_equals_full_image_and_range_gate() -> None:
     mesh.apply_transform(trimesh.transformations.rotation_matrix(0.6, [1, 0, 0]))
     mesh.apply_translation([0.02, 0.0, 0.1])
     sensor = _sensor(noise_k=0.0)
-    import open3d as o3d
-
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
         o3d.core.Tensor(mesh.vertices.astype(np.float32)),
@@ -140,17 +141,49 @@ def test_clean_up_crops_voxelises_and_drops_flying_pixels() -> None:
 
 
 def test_shipped_config_and_validation() -> None:
-    config = SensorConfig.from_config(OmegaConf.load(CONF_DIR / "sensor" / "d405_pair.yaml"))
+    config = build(SensorConfig, compose_config("simulate").sensor, field="sensor")
     assert len(config.cameras) == 2 and config.cameras[0].fov_deg == (87.0, 58.0)
     cam = DepthCamera(config.cameras[0])
     assert np.isclose(cam.rotation[:, 2] @ [-1, 0, 0], 1.0)  # looks at the robot's axis
     with pytest.raises(ValueError, match="parallel to the view axis"):
         DepthCamera(dataclasses.replace(CAM, up=(1.0, 0.0, 0.0)))
     with pytest.raises(ValueError, match=r"unknown keys \['fov'\]"):
-        SensorConfig.from_config({"cameras": [{"name": "x", "position": [0, 0, 0], "fov": 1}]})
+        build(
+            SensorConfig,
+            {"cameras": [{"name": "x", "position": [0, 0, 0], "fov": 1}]},
+            field="sensor",
+        )
     with pytest.raises(ValueError, match="min_range < max_range"):
         dataclasses.replace(CAM, min_range=0.6)
     with pytest.raises(ValueError, match="flying_pixel_prob"):
         SensorConfig(cameras=(CAM,), flying_pixel_prob=2.0)
     with pytest.raises(ValueError, match="faces index vertices"):
         _sensor().raw_capture(np.zeros((3, 3)), np.array([[0, 1, 5]]), np.random.default_rng(0))
+
+
+def test_schema_names_the_key_and_the_field() -> None:
+    camera = {"name": "x", "position": [0.3, 0, 0], "look_at": [0, 0, 0]}
+    with pytest.raises(ValueError, match=r"sensor\.cameras\[0\]: unknown keys \['fov'\]"):
+        build(SensorConfig, {"cameras": [{**camera, "fov": 1}]}, field="sensor")
+    with pytest.raises(ValueError, match=r"sensor\.cameras\[0\]\.width: .*'wide'"):
+        build(SensorConfig, {"cameras": [{**camera, "width": "wide"}]}, field="sensor")
+    with pytest.raises(ValueError, match=r"sensor\.voxel_size: .*'fine'"):
+        build(SensorConfig, {"cameras": [camera], "voxel_size": "fine"}, field="sensor")
+    with pytest.raises(ValueError, match=r"sensor\.cameras: missing value"):
+        build(SensorConfig, {}, field="sensor")
+    with pytest.raises(ConfigCompositionException, match=r"sensor\.voxel"):
+        compose_config("simulate", "sensor.voxel=0.01")
+    config = build(SensorConfig, {"cameras": [camera]}, field="sensor")
+    assert isinstance(config.cameras, tuple) and config.cameras[0].position == (0.3, 0.0, 0.0)
+    assert SensorConfig.from_config({"cameras": [camera]}) == config  # deprecated, same builder
+
+
+def test_sensor_clean_up_is_the_data_layers() -> None:
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.4, 0.4, (3000, 3))
+    config = SensorConfig(cameras=(CAM,), voxel_size=0.05, outlier_neighbors=8)
+    np.testing.assert_array_equal(
+        DepthSensor(config).clean(points), clean_points(points, **config.cleanup)
+    )
+    inside = clean_points(points, **{**config.cleanup, "voxel_size": 0.0, "outlier_neighbors": 0})
+    assert np.all(np.abs(inside) <= 0.3)

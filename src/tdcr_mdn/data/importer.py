@@ -1,9 +1,10 @@
-"""``tdcr-import``: real captures (PLY/PCD files plus a CSV) into the split format.
+"""Real captures (PLY/PCD files plus a CSV) into the split format (the library of
+``tdcr-import``, ``tdcr_mdn.cli.import_captures``).
 
 The CSV has a header row. One column names the capture file (``capture``, relative to the
 capture folder), an optional ``trial`` column gives the start-configuration index of the
 capture, and every other column is one tendon's commanded displacement, in tendon order
-(metres, or millimetres with ``--units mm``)::
+(metres, or millimetres with ``units="mm"``)::
 
     capture,d1,d2,d3,d4,trial
     c000.ply,0.0,12.5,0.0,3.0,0
@@ -12,33 +13,30 @@ capture, and every other column is one tendon's commanded displacement, in tendo
 Rows with the same displacements form one configuration (order of first appearance); its
 captures' union is that configuration's cloud. Without a ``trial`` column the captures of a
 configuration are numbered in row order. The captures must be in the robot base frame, or
-``--transform`` gives a 4x4 base-from-capture matrix (text file). Each capture gets the
-simulated sensor's clean-up (crop, voxel down-sampling, statistical outlier removal), with
-the settings of ``--sensor-config`` (default ``conf/sensor/d405_pair.yaml``).
+``transform`` is a 4x4 base-from-capture matrix. Each capture can get the simulated sensor's
+clean-up (``tdcr_mdn.data.cleaning``: crop, voxel down-sampling, statistical outlier removal).
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import os
-import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import open3d as o3d
 
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.data.cleaning import CLEANUP_KEYS, clean_points
 from tdcr_mdn.data.split import DataSplit, load_split, write_split
 
 UNITS = {"m": 1.0, "mm": 1e-3}
 CAPTURE_COLUMN = "capture"
 TRIAL_COLUMN = "trial"
 SUFFIXES = (".ply", ".pcd")
-CLEANUP_KEYS = ("crop_min", "crop_max", "voxel_size", "outlier_neighbors", "outlier_std_ratio")
-DEFAULT_SENSOR_CONFIG = CONF_DIR / "sensor" / "d405_pair.yaml"
+Row = tuple[int, str, tuple[float, ...], int | None]  # CSV line, capture file, displacements, trial
 
 
 class CaptureImportError(ValueError):
@@ -47,8 +45,6 @@ class CaptureImportError(ValueError):
 
 def read_capture(path: str | os.PathLike[str]) -> np.ndarray:
     """Points ``[n, 3]`` float64 of a PLY/PCD file (open3d); empty or unreadable raises."""
-    import open3d as o3d
-
     path = Path(path)
     if path.suffix.lower() not in SUFFIXES:
         raise ValueError(f"{path.name}: unsupported capture type, allowed {SUFFIXES}")
@@ -64,9 +60,8 @@ def read_capture(path: str | os.PathLike[str]) -> np.ndarray:
     return points
 
 
-def _parse_rows(
-    csv_path: Path, scale: float
-) -> tuple[list[str], list[tuple[int, str, tuple[float, ...], int | None]]]:
+def _parse_rows(csv_path: Path, scale: float) -> tuple[list[str], list[Row]]:
+    """The tendon column names and the data rows of the CSV (displacements in m)."""
     with open(csv_path, newline="", encoding="utf-8") as f:
         rows = list(csv.reader(f))
     if not rows:
@@ -118,6 +113,36 @@ def _parse_rows(
     return tendons, parsed
 
 
+def _group_rows(rows: list[Row]) -> dict[tuple[float, ...], list[tuple[int, str, int | None]]]:
+    """The rows by displacements (one configuration each, in order of first appearance):
+    ``{displacements: [(CSV line, capture file, trial or None), ...]}``."""
+    groups: dict[tuple[float, ...], list[tuple[int, str, int | None]]] = {}
+    for line, name, displacements, trial in rows:
+        groups.setdefault(displacements, []).append((line, name, trial))
+    return groups
+
+
+def _read_configuration(
+    capture_dir: Path, csv_path: Path, captures: list[tuple[int, str, int | None]]
+) -> Iterator[tuple[int, np.ndarray]]:
+    """``(trial, points [n, 3])`` of each capture of one configuration, in row order; a
+    capture without a trial column takes its position. A repeated trial or an unusable
+    capture file raises CaptureImportError naming the row."""
+    seen: dict[int, int] = {}
+    for k, (line, name, trial) in enumerate(captures):
+        trial = k if trial is None else trial
+        if trial in seen:
+            raise CaptureImportError(
+                f"{csv_path.name} row {line}: trial {trial} repeats row {seen[trial]} "
+                "for the same displacements"
+            )
+        seen[trial] = line
+        try:
+            yield trial, read_capture(capture_dir / name)
+        except ValueError as err:
+            raise CaptureImportError(f"{csv_path.name} row {line}: {err}") from None
+
+
 def import_captures(
     capture_dir: str | os.PathLike[str],
     csv_path: str | os.PathLike[str],
@@ -136,15 +161,14 @@ def import_captures(
         out_dir: split folder to write (replaced if present).
         units: unit of the displacement columns, ``m`` or ``mm``.
         cleanup: ``crop_min``, ``crop_max`` (m), ``voxel_size`` (m), ``outlier_neighbors``,
-            ``outlier_std_ratio`` as in ``SensorConfig``; ``None`` keeps the points as read.
+            ``outlier_std_ratio`` (the keyword arguments of ``clean_points``; the sensor
+            config's ``cleanup``); ``None`` keeps the points as read.
         transform: ``[4, 4]`` base-from-capture homogeneous transform (m), or ``None``.
         meta: extra JSON-able fields for ``meta.json`` (e.g. the robot config).
 
     Raises:
         CaptureImportError: a bad row, named by its CSV row number, or a bad capture file.
     """
-    from tdcr_mdn.sim.sensor import clean_points
-
     if units not in UNITS:
         raise ValueError(f"units={units!r}: allowed {sorted(UNITS)}")
     capture_dir, csv_path = Path(capture_dir), Path(csv_path)
@@ -153,28 +177,16 @@ def import_captures(
         if transform.shape != (4, 4) or not np.isfinite(transform).all():
             raise ValueError(f"transform has shape {transform.shape}: expected a finite [4, 4]")
     if cleanup is not None:
+        missing = [k for k in CLEANUP_KEYS if k not in cleanup]
+        if missing:
+            raise ValueError(f"cleanup lacks {missing}; needed: {list(CLEANUP_KEYS)}")
         cleanup = {k: cleanup[k] for k in CLEANUP_KEYS}
     tendons, rows = _parse_rows(csv_path, UNITS[units])
 
-    groups: dict[tuple[float, ...], list[tuple[int, str, int | None]]] = {}
-    for line, name, displacements, trial in rows:
-        groups.setdefault(displacements, []).append((line, name, trial))
     configs, offsets, chunks, trials = [], [0], [], []
-    for displacements, captures in groups.items():
-        seen: dict[int, int] = {}
+    for displacements, captures in _group_rows(rows).items():
         n_points = 0
-        for k, (line, name, trial) in enumerate(captures):
-            trial = k if trial is None else trial
-            if trial in seen:
-                raise CaptureImportError(
-                    f"{csv_path.name} row {line}: trial {trial} repeats row {seen[trial]} "
-                    "for the same displacements"
-                )
-            seen[trial] = line
-            try:
-                points = read_capture(capture_dir / name)
-            except ValueError as err:
-                raise CaptureImportError(f"{csv_path.name} row {line}: {err}") from None
+        for trial, points in _read_configuration(capture_dir, csv_path, captures):
             if transform is not None:
                 points = points @ transform[:3, :3].T + transform[:3, 3]
             if cleanup is not None:
@@ -184,75 +196,20 @@ def import_captures(
             n_points += len(points)
         configs.append(displacements)
         offsets.append(offsets[-1] + n_points)
-    full_meta = {
-        **dict(meta or {}),
-        "source": "imported",
-        "tendon_columns": tendons,
-        "csv": csv_path.name,
-        "units_in_csv": units,
-        "cleanup": cleanup,
-        "transform": None if transform is None else transform.tolist(),
-    }
     write_split(
         out_dir,
         configs=np.asarray(configs, dtype=np.float64),
         offsets=np.asarray(offsets, dtype=np.int64),
         points=np.concatenate(chunks, axis=0),
         trial=np.concatenate(trials),
-        meta=full_meta,
+        meta={
+            **dict(meta or {}),
+            "source": "imported",
+            "tendon_columns": tendons,
+            "csv": csv_path.name,
+            "units_in_csv": units,
+            "cleanup": cleanup,
+            "transform": None if transform is None else transform.tolist(),
+        },
     )
     return load_split(out_dir)
-
-
-def _cleanup_from_yaml(path: Path) -> dict[str, Any]:
-    from omegaconf import OmegaConf
-
-    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    missing = [k for k in CLEANUP_KEYS if k not in cfg]
-    if missing:
-        raise ValueError(f"{path.name}: sensor config lacks clean-up keys {missing}")
-    return {k: cfg[k] for k in CLEANUP_KEYS}
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``tdcr-import CAPTURE_DIR CSV OUT_DIR [--units mm] [...]``."""
-    parser = argparse.ArgumentParser(
-        prog="tdcr-import",
-        description="Import PLY/PCD captures plus a CSV of tendon displacements as a data split.",
-    )
-    parser.add_argument("capture_dir", type=Path, help="folder of PLY/PCD captures")
-    parser.add_argument("csv", type=Path, help="CSV: capture, one column per tendon, [trial]")
-    parser.add_argument("out_dir", type=Path, help="split folder to write (e.g. data/lab/train)")
-    parser.add_argument("--units", choices=sorted(UNITS), default="m", help="displacement unit")
-    parser.add_argument(
-        "--sensor-config",
-        type=Path,
-        default=DEFAULT_SENSOR_CONFIG,
-        help="sensor YAML whose crop/voxel/outlier settings clean each capture",
-    )
-    parser.add_argument("--no-clean", action="store_true", help="keep the points as read")
-    parser.add_argument("--transform", type=Path, help="text file with a 4x4 base-from-capture")
-    args = parser.parse_args(argv)
-    try:
-        cleanup = None if args.no_clean else _cleanup_from_yaml(args.sensor_config)
-        transform = None if args.transform is None else np.loadtxt(args.transform)
-        split = import_captures(
-            args.capture_dir,
-            args.csv,
-            args.out_dir,
-            units=args.units,
-            cleanup=cleanup,
-            transform=transform,
-        )
-    except (ValueError, OSError) as err:
-        print(f"tdcr-import: error: {err}", file=sys.stderr)
-        return 2
-    print(
-        f"tdcr-import: wrote {split.path} ({split.n_configs} configurations, "
-        f"{split.n_points} points, {split.n_tendons} tendons)"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """On-disk point-cloud data set: one folder per split, memory-mapped and validated.
 
-Layout of a split folder (DESIGN.md section 5)::
+Layout of a split folder::
 
     configs.npy    float32 [N, T]        commanded tendon displacements (m, positive = pulled)
     offsets.npy    int64   [N+1]         points of configuration n are rows offsets[n]:offsets[n+1]
@@ -16,6 +16,7 @@ with sorted keys and holds no timestamps), so content hashes (DVC, MLflow tags) 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -131,6 +132,15 @@ class DataSplit:
         )
 
 
+def dataset_sha256(*splits: DataSplit) -> str:
+    """sha256 (hex) over the splits' ``meta.json`` files, which hold the sha256 of every
+    array: one content hash of a data set (MLflow tags, summaries)."""
+    h = hashlib.sha256()
+    for split in splits:
+        h.update((Path(split.path) / META_FILE).read_bytes())
+    return h.hexdigest()
+
+
 def _jsonable(obj: Any, where: str = "meta") -> Any:
     """Plain JSON types from numpy scalars/arrays, tuples and mappings (keys made str)."""
     if isinstance(obj, Mapping):
@@ -212,6 +222,44 @@ def _check_arrays(arrays: dict[str, np.ndarray], n_trials: int | None, where: st
     return n_trials
 
 
+def _typed_arrays(**arrays: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The given arrays (None left out) as contiguous arrays of the format's dtypes.
+
+    Raises:
+        DataFormatError: an integer array holds non-integers, or a real one non-numbers.
+    """
+    out: dict[str, np.ndarray] = {}
+    for name, value in arrays.items():
+        if value is None:
+            continue
+        value = np.asarray(value)
+        kind = _DTYPES[name].kind
+        if kind == "i" and value.dtype.kind not in "iu":
+            raise DataFormatError(f"{name}: dtype {value.dtype}, expected integers")
+        if kind == "f" and value.dtype.kind not in "fiu":
+            raise DataFormatError(f"{name}: dtype {value.dtype}, expected real numbers")
+        out[name] = np.ascontiguousarray(value.astype(_DTYPES[name], copy=False))
+    return out
+
+
+def _split_meta(
+    meta: Mapping[str, Any], given_counts: Any, arrays: Mapping[str, np.ndarray], n_trials: int
+) -> dict[str, Any]:
+    """``meta.json`` without ``arrays``: the given fields (JSON-checked), the format version
+    and the counts (the given extra ones plus those of the arrays)."""
+    full_meta = {k: v for k, v in _jsonable(dict(meta)).items() if k not in _DERIVED_META}
+    extra_counts = {k: v for k, v in _jsonable(given_counts).items() if k != "n_trials"}
+    full_meta["format_version"] = FORMAT_VERSION
+    full_meta["counts"] = {
+        **extra_counts,
+        "n_configs": int(arrays["configs"].shape[0]),
+        "n_tendons": int(arrays["configs"].shape[1]),
+        "n_points": int(arrays["points"].shape[0]),
+        "n_trials": int(n_trials),
+    }
+    return full_meta
+
+
 def write_split(
     path: str | os.PathLike[str],
     *,
@@ -246,35 +294,11 @@ def write_split(
         raise ValueError(f"meta['source']={source!r}: allowed are {SOURCES}")
     given_counts = meta.get("counts") or {}
     n_trials = given_counts.get("n_trials") if isinstance(given_counts, Mapping) else None
-    arrays: dict[str, np.ndarray] = {}
-    for name, value in (
-        ("configs", configs),
-        ("offsets", offsets),
-        ("points", points),
-        ("trial", trial),
-        ("backbones", backbones),
-    ):
-        if value is None:
-            continue
-        value = np.asarray(value)
-        kind = _DTYPES[name].kind
-        if kind == "i" and value.dtype.kind not in "iu":
-            raise DataFormatError(f"{name}: dtype {value.dtype}, expected integers")
-        if kind == "f" and value.dtype.kind not in "fiu":
-            raise DataFormatError(f"{name}: dtype {value.dtype}, expected real numbers")
-        arrays[name] = np.ascontiguousarray(value.astype(_DTYPES[name], copy=False))
+    arrays = _typed_arrays(
+        configs=configs, offsets=offsets, points=points, trial=trial, backbones=backbones
+    )
     n_trials = _check_arrays(arrays, None if n_trials is None else int(n_trials), str(path))
-
-    full_meta = {k: v for k, v in _jsonable(dict(meta)).items() if k not in _DERIVED_META}
-    extra_counts = {k: v for k, v in _jsonable(given_counts).items() if k != "n_trials"}
-    full_meta["format_version"] = FORMAT_VERSION
-    full_meta["counts"] = {
-        **extra_counts,
-        "n_configs": int(arrays["configs"].shape[0]),
-        "n_tendons": int(arrays["configs"].shape[1]),
-        "n_points": int(arrays["points"].shape[0]),
-        "n_trials": int(n_trials),
-    }
+    full_meta = _split_meta(meta, given_counts, arrays, n_trials)
 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))

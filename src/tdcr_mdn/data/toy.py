@@ -17,29 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from tdcr_mdn.data import write_split
+from tdcr_mdn.data.split import write_split
+from tdcr_mdn.robot.constant_curvature import bending_arcs
 
 
 def arc_points(
     angles: np.ndarray, directions: np.ndarray, s: np.ndarray, length: float
 ) -> np.ndarray:
-    """Points at arc length ``s [B, S]`` of arcs bent by ``angles [B]`` towards ``directions [B]``.
-
-    Returns ``[B, S, 3]`` m, base at the origin, straight backbone along +z.
-    """
-    theta = angles[:, None] * s / length  # tangent angle at s
-    safe = np.where(np.abs(angles) < 1e-9, 1.0, angles)[:, None]
-    radius = length / safe
-    lateral = np.where(np.abs(angles)[:, None] < 1e-9, 0.0, radius * (1 - np.cos(theta)))
-    axial = np.where(np.abs(angles)[:, None] < 1e-9, s, radius * np.sin(theta))
-    return np.stack(
-        (
-            lateral * np.cos(directions)[:, None],
-            lateral * np.sin(directions)[:, None],
-            axial,
-        ),
-        axis=-1,
-    )
+    """Points at arc length ``s [B, S]`` m of arcs bent by ``angles [B]`` rad towards
+    ``directions [B]`` rad: ``[B, S, 3]`` m, base at the origin, straight backbone along +z
+    (the positions of :func:`tdcr_mdn.robot.constant_curvature.bending_arcs`)."""
+    return bending_arcs(angles, directions, s, length)[0]
 
 
 def toy_split_arrays(

@@ -1,19 +1,23 @@
-"""Typed, validated robot parameters (the schema of ``conf/robot/*.yaml``).
+"""Typed, validated robot parameters and their YAML form (``conf/robot/*.yaml``).
 
-Every value is SI (m, kg, N, Pa, rad) except where a key says otherwise (``angle_deg``,
-``turns`` in the YAML file). Invalid values raise ``ValueError``/``TypeError`` naming the
-field, the value and the allowed range.
+:class:`RobotConfig` holds the physics parameters in SI units (m, kg, N, Pa, rad);
+:class:`RobotSpec` is the schema of the YAML files (``angle_deg``/``turns`` per tendon,
+``base: {position, rotation}``, ``mesh:``, ``solver:``), registered in Hydra's ConfigStore,
+and :func:`robot_config` the one conversion from that form. Invalid values raise
+``ValueError``/``TypeError`` naming the field, the value and the allowed range.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from omegaconf import MISSING, DictConfig, OmegaConf
 
+from tdcr_mdn.config import build
 from tdcr_mdn.robot.routing import Tendon
 
 
@@ -252,85 +256,9 @@ class RobotConfig:
     # ------------------------------------------------------------- conversion
     @classmethod
     def from_mapping(cls, cfg: Mapping[str, Any]) -> RobotConfig:
-        """Build from a YAML-style mapping (``conf/robot/*.yaml``, DictConfig or dict).
-
-        Tendons are given as ``{offset, angle_deg, turns}`` (``turns``: helix turns over the
-        length) or in SI as ``{offset, angle, twist}`` (rad, rad/m); the base as
-        ``base: {position, rotation}``; the solver settings under ``solver``.
-        """
-        try:
-            from omegaconf import DictConfig, ListConfig, OmegaConf
-
-            if isinstance(cfg, DictConfig | ListConfig):
-                cfg = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
-        except ImportError:  # pragma: no cover - omegaconf is a dependency
-            pass
-        if not isinstance(cfg, Mapping):
-            raise TypeError(f"robot config={cfg!r}: expected a mapping")
-        cfg = dict(cfg)
-        cfg.pop("name", None)
-        cfg.pop("description", None)
-        known = {
-            "length",
-            "backbone_radius",
-            "youngs_modulus",
-            "poisson_ratio",
-            "tendons",
-            "density",
-            "disks",
-            "gravity",
-            "base",
-            "displacement_limits",
-            "tension_limit",
-            "n_nodes",
-            "solver",
-            "mesh",
-        }
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ValueError(f"robot config: unknown keys {unknown}; allowed: {sorted(known)}")
-        for key in ("length", "backbone_radius", "youngs_modulus", "poisson_ratio", "tendons"):
-            if key not in cfg:
-                raise ValueError(f"robot config: missing required key {key!r}")
-        length = _positive("length", cfg["length"], "m")
-        if not isinstance(cfg["tendons"], Sequence) or isinstance(cfg["tendons"], str):
-            raise TypeError(f"tendons={cfg['tendons']!r}: expected a list of tendon mappings")
-        cfg["tendons"] = tuple(
-            _tendon_from_mapping(i, t, length) for i, t in enumerate(cfg["tendons"])
-        )
-        if cfg.get("disks") is not None:
-            d = dict(cfg["disks"])
-            bad = sorted(set(d) - {"count", "radius", "thickness", "mass", "arc_lengths"})
-            if bad:
-                raise ValueError(f"disks: unknown keys {bad}")
-            if d.get("arc_lengths") is not None:
-                d["arc_lengths"] = tuple(d["arc_lengths"])
-            cfg["disks"] = Disks(**d)
-        base = cfg.pop("base", None) or {}
-        bad = sorted(set(base) - {"position", "rotation"})
-        if bad:
-            raise ValueError(f"base: unknown keys {bad}; allowed: ['position', 'rotation']")
-        if base.get("position") is not None:
-            cfg["base_position"] = tuple(base["position"])
-        if base.get("rotation") is not None:
-            cfg["base_rotation"] = tuple(tuple(row) for row in base["rotation"])
-        if cfg.get("gravity") is not None:
-            cfg["gravity"] = tuple(cfg["gravity"])
-        if "displacement_limits" in cfg:
-            cfg["displacement_limits"] = _nested_tuple(cfg["displacement_limits"])
-        mesh = dict(cfg.pop("mesh", None) or {})
-        bad = sorted(set(mesh) - {"circle_vertices", "rings_per_segment"})
-        if bad:
-            raise ValueError(f"mesh: unknown keys {bad}")
-        for key in ("circle_vertices", "rings_per_segment"):
-            if key in mesh:
-                cfg[f"mesh_{key}"] = mesh[key]
-        solver = cfg.pop("solver", None) or {}
-        bad = sorted(set(solver) - {"tolerance", "max_iterations", "chunk_size"})
-        if bad:
-            raise ValueError(f"solver: unknown keys {bad}")
-        cfg["solver"] = SolverSettings(**solver)
-        return cls(**cfg)
+        """Build from the YAML form (``conf/robot/*.yaml``, a DictConfig or dict): see
+        :class:`RobotSpec` (the dict of :meth:`to_dict` is of that form too)."""
+        return robot_config(cfg)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain, JSON-serialisable dict in SI units (tendons as ``offset/angle/twist``)."""
@@ -344,43 +272,171 @@ class RobotConfig:
         return _lists(d)
 
 
-def _tendon_from_mapping(i: int, t: Any, length: float) -> Tendon:
-    if isinstance(t, Tendon):
-        return t
-    if not isinstance(t, Mapping):
-        raise TypeError(f"tendons[{i}]={t!r}: expected a mapping")
-    t = dict(t)
-    bad = sorted(set(t) - {"offset", "angle", "angle_deg", "twist", "turns"})
-    if bad:
-        raise ValueError(f"tendons[{i}]: unknown keys {bad}")
-    if "offset" not in t:
-        raise ValueError(f"tendons[{i}]: missing 'offset' (m)")
-    if "angle" in t and "angle_deg" in t:
-        raise ValueError(f"tendons[{i}]: give either 'angle' (rad) or 'angle_deg', not both")
-    if "twist" in t and "turns" in t:
-        raise ValueError(f"tendons[{i}]: give either 'twist' (rad/m) or 'turns', not both")
-    angle = (
-        math.radians(_real(f"tendons[{i}].angle_deg", t["angle_deg"]))
-        if "angle_deg" in t
-        else t.get("angle", 0.0)
-    )
-    twist = (
-        2.0 * math.pi * _real(f"tendons[{i}].turns", t["turns"]) / length
-        if "turns" in t
-        else t.get("twist", 0.0)
-    )
-    return Tendon(offset=t["offset"], angle=angle, twist=twist)
-
-
-def _nested_tuple(x: Any) -> Any:
-    if isinstance(x, Sequence) and not isinstance(x, str):
-        return tuple(_nested_tuple(y) for y in x)
-    return x
-
-
 def _lists(x: Any) -> Any:
     if isinstance(x, dict):
         return {k: _lists(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
         return [_lists(y) for y in x]
     return x
+
+
+# ---------------------------------------------------------------------- the YAML form
+@dataclass
+class TendonSpec:
+    """One tendon as ``conf/robot/*.yaml`` writes it.
+
+    Attributes:
+        offset: distance from the backbone axis, m (required).
+        angle_deg: angle of the tendon at the base, degrees (or ``angle``, rad).
+        turns: helix turns over the length (or ``twist``, rad/m); unset: straight.
+        angle: angle at the base, rad (the SI form of :meth:`RobotConfig.to_dict`).
+        twist: helix rate, rad/m (the SI form).
+    """
+
+    offset: float | None = None
+    angle_deg: float | None = None
+    turns: float | None = None
+    angle: float | None = None
+    twist: float | None = None
+
+    def to_tendon(self, index: int, length: float) -> Tendon:
+        """The routing of tendon ``index`` of a robot of ``length`` m."""
+        where = f"tendons[{index}]"
+        if self.offset is None:
+            raise ValueError(f"{where}: missing 'offset' (m)")
+        if self.angle is not None and self.angle_deg is not None:
+            raise ValueError(f"{where}: give either 'angle' (rad) or 'angle_deg', not both")
+        if self.twist is not None and self.turns is not None:
+            raise ValueError(f"{where}: give either 'twist' (rad/m) or 'turns', not both")
+        angle = math.radians(self.angle_deg) if self.angle_deg is not None else self.angle
+        twist = 2.0 * math.pi * self.turns / length if self.turns is not None else self.twist
+        return Tendon(offset=self.offset, angle=angle or 0.0, twist=twist or 0.0)
+
+
+@dataclass
+class DisksSpec:
+    """The ``disks:`` block; the fields of :class:`Disks`."""
+
+    count: int = Disks.count
+    radius: float = Disks.radius
+    thickness: float = Disks.thickness
+    mass: float = Disks.mass
+    arc_lengths: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.arc_lengths is not None:
+            self.arc_lengths = tuple(self.arc_lengths)
+
+
+@dataclass
+class SolverSpec:
+    """The ``solver:`` block; the fields of :class:`SolverSettings`."""
+
+    tolerance: float = SolverSettings.tolerance
+    max_iterations: int = SolverSettings.max_iterations
+    chunk_size: int = SolverSettings.chunk_size
+
+
+def _identity() -> list[list[float]]:
+    return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+
+
+@dataclass
+class BaseSpec:
+    """The ``base:`` block: the base frame in the world.
+
+    Attributes:
+        position: base origin, m (three numbers).
+        rotation: 3x3 rotation, rows of three numbers (columns = base axes).
+    """
+
+    position: tuple[float, ...] = (0.0, 0.0, 0.0)
+    rotation: Any = field(default_factory=_identity)  # a 3x3 nested list, checked by RobotConfig
+
+    def __post_init__(self) -> None:
+        self.position = tuple(self.position)
+
+
+@dataclass
+class MeshSpec:
+    """The ``mesh:`` block: resolution of the body mesh."""
+
+    circle_vertices: int = RobotConfig.mesh_circle_vertices
+    rings_per_segment: int = RobotConfig.mesh_rings_per_segment
+
+
+@dataclass
+class RobotSpec:
+    """The schema of ``conf/robot/*.yaml`` (registered as ``robot/schema``).
+
+    The YAML form of :class:`RobotConfig`: tendons as :class:`TendonSpec` (``angle_deg`` and
+    ``turns`` or their SI forms), the base as ``base: {position, rotation}``, the mesh
+    resolution under ``mesh:``, the solver settings under ``solver:``. :meth:`to_config`
+    turns it into the validated :class:`RobotConfig`.
+
+    Attributes:
+        name: label of the robot (recorded with data sets and models).
+        description: free text.
+        displacement_limits: ``[low, high]`` m for every tendon, or one such pair per tendon.
+        The other fields are those of :class:`RobotConfig`.
+    """
+
+    name: str | None = None
+    description: str | None = None
+    length: float = MISSING
+    backbone_radius: float = MISSING
+    youngs_modulus: float = MISSING
+    poisson_ratio: float = MISSING
+    density: float = RobotConfig.density
+    disks: DisksSpec | None = None
+    tendons: tuple[TendonSpec, ...] = MISSING
+    displacement_limits: Any = RobotConfig.displacement_limits  # a pair or T pairs
+    tension_limit: float = RobotConfig.tension_limit
+    base: BaseSpec = field(default_factory=BaseSpec)
+    gravity: tuple[float, ...] | None = None
+    n_nodes: int = RobotConfig.n_nodes
+    solver: SolverSpec = field(default_factory=SolverSpec)
+    mesh: MeshSpec = field(default_factory=MeshSpec)
+
+    def __post_init__(self) -> None:
+        self.tendons = tuple(self.tendons)
+        if self.gravity is not None:
+            self.gravity = tuple(self.gravity)
+
+    def to_config(self) -> RobotConfig:
+        """The validated physics parameters (SI units)."""
+        length = _positive("length", self.length, "m")
+        disks = self.disks
+        return RobotConfig(
+            length=length,
+            backbone_radius=self.backbone_radius,
+            youngs_modulus=self.youngs_modulus,
+            poisson_ratio=self.poisson_ratio,
+            tendons=tuple(t.to_tendon(i, length) for i, t in enumerate(self.tendons)),
+            density=self.density,
+            disks=None if disks is None else Disks(**asdict(disks)),
+            gravity=self.gravity,
+            base_position=self.base.position,
+            base_rotation=self.base.rotation,
+            displacement_limits=self.displacement_limits,
+            tension_limit=self.tension_limit,
+            n_nodes=self.n_nodes,
+            solver=SolverSettings(**asdict(self.solver)),
+            mesh_circle_vertices=self.mesh.circle_vertices,
+            mesh_rings_per_segment=self.mesh.rings_per_segment,
+        )
+
+
+def robot_config(values: Any) -> RobotConfig:
+    """The :class:`RobotConfig` of a robot mapping in the YAML form (DictConfig or dict).
+
+    Unknown keys and values of the wrong type raise ValueError naming ``robot.<key>``;
+    non-physical values raise naming the field, the value and the allowed range.
+    """
+    if isinstance(values, DictConfig):
+        values = OmegaConf.to_container(values, resolve=True)
+    if isinstance(values, Mapping) and "defaults" in values:
+        # a group file read with OmegaConf.load, not composed: its defaults list names the
+        # schema and is no robot parameter
+        values = {k: v for k, v in values.items() if k != "defaults"}
+    return build(RobotSpec, values, field="robot").to_config()

@@ -86,11 +86,12 @@ def bending_arcs(
     Returns:
         ``(positions [B, S, 3] m, unit tangents [B, S, 3])`` as float64 numpy arrays.
     """
-    angle = torch.as_tensor(np.asarray(bending_angle, dtype=np.float64))
-    phi = torch.as_tensor(np.asarray(direction, dtype=np.float64))
+    # copies: read-only views (np.broadcast_to) cannot back a torch tensor
+    angle = torch.from_numpy(np.array(bending_angle, dtype=np.float64))
+    phi = torch.from_numpy(np.array(direction, dtype=np.float64))
     kappa = angle / length
     curvature = torch.stack((-kappa * torch.sin(phi), kappa * torch.cos(phi)), -1)
-    R, p = arc_poses(curvature, torch.as_tensor(np.asarray(arc_length, dtype=np.float64)))
+    R, p = arc_poses(curvature, torch.from_numpy(np.array(arc_length, dtype=np.float64)))
     return p.numpy(), R[..., :, 2].numpy()
 
 

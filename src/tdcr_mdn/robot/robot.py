@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 import torch
+import trimesh
 
-from tdcr_mdn.robot.config import Disks, RobotConfig, SolverSettings
+from tdcr_mdn.robot.config import Disks, RobotConfig, SolverSettings, robot_config
 from tdcr_mdn.robot.constant_curvature import ConstantCurvatureSolution, solve_constant_curvature
 from tdcr_mdn.robot.geometry import BodyMesh
 from tdcr_mdn.robot.routing import Tendon
@@ -198,7 +199,7 @@ class TendonRobot:
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> TendonRobot:
         """Robot from ``conf/robot/*.yaml`` (a DictConfig or plain mapping)."""
-        return cls.from_robot_config(RobotConfig.from_mapping(cfg))
+        return cls.from_robot_config(robot_config(cfg))
 
     @classmethod
     def from_robot_config(cls, config: RobotConfig) -> TendonRobot:
@@ -481,10 +482,8 @@ class TendonRobot:
             solution.positions, solution.rotations, solution.strains, solution.arc_length
         )
 
-    def body_mesh(self, solution: RodSolution, index: int = 0):
+    def body_mesh(self, solution: RodSolution, index: int = 0) -> trimesh.Trimesh:
         """``trimesh.Trimesh`` of configuration ``index`` (tube and disks, base frame)."""
-        import trimesh
-
         if not -solution.batch_size <= index < solution.batch_size:
             raise IndexError(f"index={index!r}: solution holds {solution.batch_size} shapes")
         vertices = self.body_vertices(solution[index])[0]

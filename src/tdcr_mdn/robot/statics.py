@@ -22,7 +22,7 @@ frame this is, at every ``s``, the 6-equation system
 whose Jacobian ``K + sum_i tau_i/|q_i| a_i^T (I - q^_i q^_i^T) a_i`` (``a_i = [I, -[r_i]x]``) is
 symmetric positive definite for non-negative tensions: the strains are the minimiser of a
 convex local energy. Differentiating ``N, M`` in ``s`` gives back Rucker and Webster's ODE
-(:mod:`tests.oracles.shooting` integrates that ODE independently, as the reference).
+(``tests/oracles/shooting.py`` integrates that ODE independently, as the reference).
 
 Without distributed load or tip force, ``N = M = 0`` and the strains at every arc length are
 a purely local problem, solved by Newton in parallel over all configurations and nodes (the

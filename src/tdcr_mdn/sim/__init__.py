@@ -1,1 +1,1 @@
-"""tdcr_mdn.sim"""
+"""The simulated lab: tendon hysteresis, depth cameras and the data-collection protocol."""

@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
-
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
 from tdcr_mdn.data import DataSplit
 from tdcr_mdn.plotting import equal_axes_3d
-
-
-def _equal_axes(ax: Any, points: np.ndarray) -> None:
-    equal_axes_3d(ax, points, margin=5.0)
 
 
 def capture_figure(split: DataSplit, index: int, trial: int = 0) -> Figure:
@@ -21,8 +16,6 @@ def capture_figure(split: DataSplit, index: int, trial: int = 0) -> Figure:
     Points in mm, base frame; the union is coloured by trial. The true backbones are drawn
     when the split stores them.
     """
-    import matplotlib
-
     cloud = np.asarray(split.cloud(index), dtype=np.float64) * 1e3
     trials = np.asarray(split.cloud_trials(index))
     if not len(cloud):
@@ -48,7 +41,7 @@ def capture_figure(split: DataSplit, index: int, trial: int = 0) -> Figure:
         for b in backbones:
             right.plot(*b.T, color="k", lw=0.5, alpha=0.6)
     for ax in (left, right):
-        _equal_axes(ax, cloud)
+        equal_axes_3d(ax, cloud, margin=5.0)
     fig.suptitle(f"{split.meta.get('source', '')} captures at d = ({d_mm}) mm")
     fig.tight_layout()
     return fig

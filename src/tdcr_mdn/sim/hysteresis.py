@@ -22,17 +22,20 @@ only the effective displacement at arrival goes to the rod solver.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from tdcr_mdn.config import build
+
 INITIAL_STATES = ("random", "centred")
 
 
-@dataclass(frozen=True)
+@dataclass
 class HysteresisConfig:
-    """Tendon hysteresis magnitudes (all lengths in metres).
+    """Tendon hysteresis magnitudes (all lengths in metres); the schema of
+    ``conf/uncertainty/*.yaml`` (registered as ``uncertainty/schema``).
 
     Attributes:
         name: label of the model (``none``, ``hysteresis``).
@@ -54,11 +57,12 @@ class HysteresisConfig:
     tendon_scale: tuple[float, ...] = ()
     trial_noise_std: float = 0.0
     initial_state: str = "centred"
-    _thresholds: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        r = np.asarray(self.play_half_widths, dtype=np.float64).reshape(-1)
-        w = np.asarray(self.play_weights, dtype=np.float64).reshape(-1)
+        for key in ("play_half_widths", "play_weights", "tendon_scale"):
+            setattr(self, key, tuple(float(v) for v in getattr(self, key)))
+        r = self.thresholds
+        w = np.asarray(self.play_weights, dtype=np.float64)
         if r.shape != w.shape:
             raise ValueError(
                 f"uncertainty.play_weights has {w.size} entries, play_half_widths has {r.size}: "
@@ -77,7 +81,7 @@ class HysteresisConfig:
                 f"uncertainty: direct_weight + sum(play_weights) = {total:.6g}, must be 1 "
                 "(a different sum is a gain error, not hysteresis)"
             )
-        scale = np.asarray(self.tendon_scale, dtype=np.float64).reshape(-1)
+        scale = np.asarray(self.tendon_scale, dtype=np.float64)
         if (scale < 0).any() or not np.isfinite(scale).all():
             raise ValueError(f"uncertainty.tendon_scale={scale.tolist()}: must be finite, >= 0")
         if not np.isfinite(self.trial_noise_std) or self.trial_noise_std < 0:
@@ -88,27 +92,23 @@ class HysteresisConfig:
             raise ValueError(
                 f"uncertainty.initial_state={self.initial_state!r}: allowed {INITIAL_STATES}"
             )
-        object.__setattr__(self, "_thresholds", r)
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> HysteresisConfig:
-        """Build from a DictConfig/dict (``conf/uncertainty/*.yaml``); unknown keys raise."""
-        items = dict(cfg.items())
-        known = {f for f in cls.__dataclass_fields__ if not f.startswith("_")}
-        unknown = set(items) - known
-        if unknown:
-            raise ValueError(
-                f"uncertainty: unknown keys {sorted(unknown)}; allowed {sorted(known)}"
-            )
-        for key in ("play_half_widths", "play_weights", "tendon_scale"):
-            if key in items:
-                items[key] = tuple(float(v) for v in items[key])
-        return cls(**items)
+        """Deprecated: ``build(HysteresisConfig, cfg, field="uncertainty")``."""
+        # until every caller uses tdcr_mdn.config.build; a group file read with
+        # OmegaConf.load (not composed) still holds its defaults list
+        return build(cls, {k: v for k, v in cfg.items() if k != "defaults"}, field="uncertainty")
+
+    @property
+    def thresholds(self) -> np.ndarray:
+        """The play half-widths ``r_j`` as an array ``[J]`` m."""
+        return np.asarray(self.play_half_widths, dtype=np.float64).reshape(-1)
 
     @property
     def deterministic(self) -> bool:
         """True when the effective displacement equals the commanded one, whatever the path."""
-        no_play = not self._thresholds.size or not (np.asarray(self.play_weights) > 0).any()
+        no_play = not self.thresholds.size or not (np.asarray(self.play_weights) > 0).any()
         return no_play and self.trial_noise_std == 0.0
 
     def half_widths(self, n_tendons: int) -> np.ndarray:
@@ -119,7 +119,7 @@ class HysteresisConfig:
                 f"{n_tendons} tendons"
             )
         scale = np.asarray(self.tendon_scale or (1.0,) * n_tendons, dtype=np.float64)
-        return scale[:, None] * self._thresholds[None, :]
+        return scale[:, None] * self.thresholds[None, :]
 
     def direction_gap(self, n_tendons: int) -> np.ndarray:
         """``[T]`` m: effective-displacement difference between approaching from above and below."""

@@ -1,6 +1,6 @@
 """The data-collection protocol of the simulated lab, sharded, cached and resumable.
 
-Following the seed paper (DESIGN.md section 4):
+Following the seed paper:
 
 1. *Feasibility.* Target configurations lie on a grid over the displacement box. Each grid
    point is solved once with the nominal (commanded) displacements; points where the rod
@@ -36,8 +36,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from tdcr_mdn.config import build
 from tdcr_mdn.data import FORMAT_VERSION, DataFormatError, DataSplit, load_split, write_split
+from tdcr_mdn.data.split import dataset_sha256
 from tdcr_mdn.io import atomic_open
 from tdcr_mdn.sim.hysteresis import HysteresisConfig, effective_displacements
 from tdcr_mdn.sim.sensor import DepthSensor, SensorConfig
@@ -46,9 +49,10 @@ _STREAM_ORDER, _STREAM_TRIALS, _STREAM_SPLIT = 1, 2, 3
 CACHE_VERSION = 1  # bump when shard contents change meaning
 
 
-@dataclass(frozen=True)
+@dataclass
 class ProtocolConfig:
-    """Sizes and seeds of one data-set preset (``conf/data/*.yaml``).
+    """Sizes and seeds of one data-set preset: the schema of ``conf/data/*.yaml``
+    (registered as ``data/schema``).
 
     Attributes:
         name: preset name; the data set is written to ``<data_dir>/<name>/{train,test}``.
@@ -91,16 +95,10 @@ class ProtocolConfig:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> ProtocolConfig:
-        """Build from a DictConfig/dict; unknown keys raise."""
-        items = dict(cfg.items())
-        unknown = set(items) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(
-                f"data: unknown keys {sorted(unknown)}; allowed {sorted(cls.__dataclass_fields__)}"
-            )
-        if "path_step" in items:
-            items["path_step"] = float(items["path_step"])
-        return cls(**items)
+        """Deprecated: ``build(ProtocolConfig, cfg, field="data")``."""
+        # until every caller uses tdcr_mdn.config.build; a group file read with
+        # OmegaConf.load (not composed) still holds its defaults list
+        return build(cls, {k: v for k, v in cfg.items() if k != "defaults"}, field="data")
 
 
 @dataclass
@@ -113,6 +111,34 @@ class GenerationResult:
     timings: dict[str, float]
     cache_key: str
     reused: bool
+
+
+def generation_summary(
+    result: GenerationResult, protocol: ProtocolConfig, seconds: float
+) -> dict[str, Any]:
+    """The record of one ``generate_dataset`` call that took ``seconds``: the data set's name
+    and content hash, whether it was reused, its cache key, counts and timings (s)."""
+    n_points = result.train.n_points + result.test.n_points
+    n_configs = result.train.n_configs + result.test.n_configs
+    captures = n_configs * protocol.n_starts
+    summary = {
+        "data": protocol.name,
+        "data_sha256": dataset_sha256(result.train, result.test),
+        "reused": result.reused,
+        "cache_key": result.cache_key,
+        "counts": {
+            **result.counts,
+            "train_configs": result.train.n_configs,
+            "test_configs": result.test.n_configs,
+            "points": n_points,
+            "points_per_capture": n_points / max(captures, 1),
+        },
+        "timings": {**result.timings, "total_s": seconds},
+    }
+    if not result.reused:
+        summary["timings"]["configs_per_s"] = n_configs / seconds
+        summary["timings"]["points_per_s"] = n_points / seconds
+    return summary
 
 
 def _seed(protocol: ProtocolConfig, stream: int, index: int) -> np.random.Generator:
@@ -296,8 +322,6 @@ def generate_dataset(
     Returns:
         The loaded splits, counts, timings (s), cache key and whether the splits were reused.
     """
-    from tqdm.auto import tqdm
-
     out_dir = Path(out_dir)
     key = cache_key(dict(meta), asdict(protocol), asdict(hysteresis), asdict(sensor))
     reused = _existing(out_dir, key)
@@ -328,6 +352,39 @@ def generate_dataset(
     order = feasible[_seed(protocol, _STREAM_ORDER, 0).permutation(len(feasible))]
 
     t0 = time.perf_counter()
+    kept, counts = _run_trials(lab, grid, feasible, order, protocol, cache, progress, after_shard)
+    timings["trials_s"] = time.perf_counter() - t0
+    counts = {
+        "grid_points": len(grid),
+        "feasible": len(feasible),
+        "dropped_unconverged": int((~converged).sum()),
+        "dropped_tension_limit": int((converged & ~within).sum()),
+        **counts,
+        "configs": protocol.n_configs,
+        "trials": protocol.n_configs * protocol.n_starts,
+    }
+
+    t0 = time.perf_counter()
+    train, test = _assemble(out_dir, kept, grid, meta, protocol, counts, key)
+    timings["assembly_s"] = time.perf_counter() - t0
+    return GenerationResult(train, test, counts, timings, key, False)
+
+
+def _run_trials(
+    lab: Lab,
+    grid: np.ndarray,
+    feasible: np.ndarray,
+    order: np.ndarray,
+    protocol: ProtocolConfig,
+    cache: Path,
+    progress: bool,
+    after_shard: Callable[[str, int], None] | None,
+) -> tuple[list[tuple[int, dict[str, Any]]], dict[str, int]]:
+    """Visit the targets in ``order`` shard by shard until ``n_configs`` have succeeded.
+
+    Returns the first ``n_configs`` successful targets as ``(grid index, clouds and
+    backbones)`` and the counts ``dropped_trials`` and ``visited``.
+    """
     kept: list[tuple[int, dict[str, Any]]] = []
     dropped_trials = 0
     n_done = 0
@@ -350,25 +407,24 @@ def generate_dataset(
             kept.extend(_unpack_shard(stored, indices))
             dropped_trials += len(indices) - (len(kept) - before)
             bar.update(min(len(kept), protocol.n_configs) - min(before, protocol.n_configs))
-    timings["trials_s"] = time.perf_counter() - t0
     if len(kept) < protocol.n_configs:
         raise ValueError(
             f"data.n_configs={protocol.n_configs}: only {len(kept)} feasible targets had all "
             f"{protocol.n_starts} trials converge; raise data.grid_points"
         )
-    kept = kept[: protocol.n_configs]
-    counts = {
-        "grid_points": len(grid),
-        "feasible": len(feasible),
-        "dropped_unconverged": int((~converged).sum()),
-        "dropped_tension_limit": int((converged & ~within).sum()),
-        "dropped_trials": dropped_trials,
-        "visited": n_done,
-        "configs": protocol.n_configs,
-        "trials": protocol.n_configs * protocol.n_starts,
-    }
+    return kept[: protocol.n_configs], {"dropped_trials": dropped_trials, "visited": n_done}
 
-    t0 = time.perf_counter()
+
+def _assemble(
+    out_dir: Path,
+    kept: list[tuple[int, dict[str, Any]]],
+    grid: np.ndarray,
+    meta: Mapping[str, Any],
+    protocol: ProtocolConfig,
+    counts: Mapping[str, int],
+    key: str,
+) -> tuple[DataSplit, DataSplit]:
+    """Split the kept targets (seeded) into test and train and write both, in grid order."""
     test_pick = _seed(protocol, _STREAM_SPLIT, 0).permutation(protocol.n_configs)[: protocol.n_test]
     is_test = np.zeros(protocol.n_configs, dtype=bool)
     is_test[test_pick] = True
@@ -376,8 +432,7 @@ def generate_dataset(
     for name, mask in (("train", ~is_test), ("test", is_test)):
         chosen = sorted((kept[i] for i in np.flatnonzero(mask)), key=lambda item: item[0])
         splits[name] = _write(out_dir / name, name, chosen, grid, meta, protocol, counts, key)
-    timings["assembly_s"] = time.perf_counter() - t0
-    return GenerationResult(splits["train"], splits["test"], counts, timings, key, False)
+    return splits["train"], splits["test"]
 
 
 def _trial_shard(

@@ -5,8 +5,9 @@ base frame. A pixel measures the depth ``z`` (along the optical axis) of the fir
 ray hits, so self-occlusion is exact. Stereo depth noise grows with the square of range,
 ``sigma(z) = k z^2`` (k in 1/m), applied along the ray. Optional flying pixels: at depth edges a
 fraction of pixels report a depth part-way towards the background, as real stereo matchers do.
-Clean-up follows the usual pipeline: crop to the workspace box, voxel down-sampling, statistical
-outlier removal. Everything is in metres, base frame.
+Clean-up follows the usual pipeline (``tdcr_mdn.data.cleaning``, shared with the capture
+importer): crop to the workspace box, voxel down-sampling, statistical outlier removal.
+Everything is in metres, base frame.
 """
 
 from __future__ import annotations
@@ -18,15 +19,18 @@ from typing import Any
 import numpy as np
 import open3d as o3d
 
+from tdcr_mdn.config import build
+from tdcr_mdn.data.cleaning import CLEANUP_KEYS, clean_points
 
-def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
+
+def _vec3(name: str, value: Sequence[float]) -> tuple[float, ...]:
     v = tuple(float(x) for x in value)
     if len(v) != 3 or not np.isfinite(v).all():
         raise ValueError(f"{name}={list(value)}: expected three finite numbers (m)")
-    return v  # type: ignore[return-value]
+    return v
 
 
-@dataclass(frozen=True)
+@dataclass
 class CameraConfig:
     """One depth camera (lengths in m, angles in degrees, sizes in pixels).
 
@@ -42,12 +46,12 @@ class CameraConfig:
     """
 
     name: str
-    position: tuple[float, float, float]
-    look_at: tuple[float, float, float]
-    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    position: tuple[float, ...]
+    look_at: tuple[float, ...]
+    up: tuple[float, ...] = (0.0, 0.0, 1.0)
     width: int = 424
     height: int = 240
-    fov_deg: tuple[float, float] = (87.0, 58.0)
+    fov_deg: tuple[float, ...] = (87.0, 58.0)
     intrinsics: tuple[float, ...] = ()
     min_range: float = 0.07
     max_range: float = 0.5
@@ -72,9 +76,10 @@ class CameraConfig:
             )
 
 
-@dataclass(frozen=True)
+@dataclass
 class SensorConfig:
-    """A set of depth cameras and the point-cloud clean-up (lengths in m).
+    """A set of depth cameras and the point-cloud clean-up (lengths in m); the schema of
+    ``conf/sensor/*.yaml`` (registered as ``sensor/schema``).
 
     Attributes:
         cameras: the cameras.
@@ -93,13 +98,14 @@ class SensorConfig:
     flying_pixel_prob: float = 0.0
     flying_pixel_edge: float = 0.01
     flying_pixel_max_jump: float = 0.03
-    crop_min: tuple[float, float, float] = (-0.3, -0.3, -0.3)
-    crop_max: tuple[float, float, float] = (0.3, 0.3, 0.3)
+    crop_min: tuple[float, ...] = (-0.3, -0.3, -0.3)
+    crop_max: tuple[float, ...] = (0.3, 0.3, 0.3)
     voxel_size: float = 0.002
     outlier_neighbors: int = 16
     outlier_std_ratio: float = 2.5
 
     def __post_init__(self) -> None:
+        self.cameras = tuple(self.cameras)
         if not self.cameras:
             raise ValueError("sensor.cameras is empty: give at least one camera")
         for key in ("crop_min", "crop_max"):
@@ -124,24 +130,15 @@ class SensorConfig:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> SensorConfig:
-        """Build from a DictConfig/dict (``conf/sensor/*.yaml``); unknown keys raise."""
-        items = dict(cfg.items())
-        unknown = set(items) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(
-                f"sensor: unknown keys {sorted(unknown)}; "
-                f"allowed {sorted(cls.__dataclass_fields__)}"
-            )
-        cams = items.pop("cameras", None) or ()
-        camera_keys = set(CameraConfig.__dataclass_fields__)
-        cameras = []
-        for i, cam in enumerate(cams):
-            cam = dict(cam.items())
-            bad = set(cam) - camera_keys
-            if bad:
-                raise ValueError(f"sensor.cameras[{i}]: unknown keys {sorted(bad)}")
-            cameras.append(CameraConfig(**cam))
-        return cls(cameras=tuple(cameras), **items)
+        """Deprecated: ``build(SensorConfig, cfg, field="sensor")``."""
+        # until every caller uses tdcr_mdn.config.build; a group file read with
+        # OmegaConf.load (not composed) still holds its defaults list
+        return build(cls, {k: v for k, v in cfg.items() if k != "defaults"}, field="sensor")
+
+    @property
+    def cleanup(self) -> dict[str, Any]:
+        """The clean-up settings as keyword arguments of ``tdcr_mdn.data.cleaning.clean_points``."""
+        return {key: getattr(self, key) for key in CLEANUP_KEYS}
 
 
 class DepthCamera:
@@ -246,31 +243,6 @@ def _flying_pixels(depth: np.ndarray, config: SensorConfig, rng: np.random.Gener
     return out
 
 
-def clean_points(
-    points: np.ndarray,
-    *,
-    crop_min: Sequence[float],
-    crop_max: Sequence[float],
-    voxel_size: float,
-    outlier_neighbors: int,
-    outlier_std_ratio: float,
-) -> np.ndarray:
-    """The usual clean-up of a cloud ``[n, 3]`` m with open3d; returns ``[m, 3]`` float64 m.
-
-    Crop to the box [crop_min, crop_max] m, voxel down-sampling (each occupied voxel of edge
-    ``voxel_size`` m becomes the mean of its points; 0 = off), then statistical outlier
-    removal (``outlier_neighbors`` neighbours, 0 = off; ``outlier_std_ratio`` std multiple).
-    """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    inside = np.all((points >= np.asarray(crop_min)) & (points <= np.asarray(crop_max)), axis=1)
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[inside]))
-    if voxel_size > 0 and len(pcd.points):
-        pcd = pcd.voxel_down_sample(float(voxel_size))
-    if outlier_neighbors > 0 and len(pcd.points) > outlier_neighbors:
-        pcd, _ = pcd.remove_statistical_outlier(int(outlier_neighbors), float(outlier_std_ratio))
-    return np.asarray(pcd.points, dtype=np.float64).reshape(-1, 3)
-
-
 class DepthSensor:
     """The camera rig of ``SensorConfig``: capture a mesh, return a cleaned base-frame cloud."""
 
@@ -323,15 +295,7 @@ class DepthSensor:
 
     def clean(self, points: np.ndarray) -> np.ndarray:
         """Crop to the workspace, voxel down-sample, remove statistical outliers: ``[n, 3]`` m."""
-        cfg = self.config
-        return clean_points(
-            points,
-            crop_min=cfg.crop_min,
-            crop_max=cfg.crop_max,
-            voxel_size=cfg.voxel_size,
-            outlier_neighbors=cfg.outlier_neighbors,
-            outlier_std_ratio=cfg.outlier_std_ratio,
-        )
+        return clean_points(points, **self.config.cleanup)
 
     def capture(
         self, vertices: np.ndarray, faces: np.ndarray, rng: np.random.Generator

@@ -1,0 +1,18 @@
+# tdcr-import: real captures (PLY/PCD files plus a CSV of tendon displacements) -> one split
+# folder (format: tdcr_mdn.data.importer). The three leading arguments are short for
+# `capture_dir=... csv=... out_dir=...`:
+#   tdcr-import captures/ captures.csv data/lab/test units=mm
+#   tdcr-import captures/ captures.csv data/lab/test clean=false transform=base_T_cam.txt
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - sensor: d405_pair    # its crop / voxel / outlier settings clean each capture
+
+capture_dir: ???         # folder of the PLY/PCD captures the CSV names
+csv: ???                 # CSV: capture, one column per tendon, [trial]
+out_dir: ???             # split folder to write (replaced if present), e.g. data/lab/test
+units: m                 # unit of the displacement columns: m or mm
+clean: true              # false: keep the points as read
+transform: null          # text file with a 4x4 base-from-capture matrix (m); null: identity
+threads: null            # compute threads (null: as they are)
