@@ -1,4 +1,5 @@
-# tdcr-bench <target>: conf/bench/<target>.yaml names the benchmark function and its knobs.
+# tdcr-bench <target>: conf/bench/<target>.yaml names the benchmark function in its `run`
+# block (`_target_`) with its knobs and the context it needs (e.g. `robot: ${robot}`).
 defaults:
   - _self_
   - paths: default
@@ -10,6 +11,7 @@ defaults:
   - data: default
   - bench: robot
 
-# torch intra-op threads: 1 by default (the figures are per core; on a busy 2-core machine
-# two threads wait on each other); null = torch's default, all cores.
+# compute threads (torch intra-op and BLAS) of every benchmark: 1 by default (the figures
+# are per core; the solver's, the MDN's and the bound's kernels are small, and on a busy
+# 2-core machine two threads spin-wait on each other); null = the libraries' default.
 threads: 1

@@ -2,16 +2,19 @@
 # K = 5 against a ~6,000-triangle mesh on one core), on synthetic body-shaped mixtures.
 # Environments whose mesh file is absent (../shared/data) are reported as skipped.
 defaults:
-  - /env@envs.cavity: cavity
-  - /env@envs.collapse: collapse
-  - /env@envs.effusion: effusion
+  - /env@run.envs.cavity: cavity
+  - /env@run.envs.collapse: collapse
+  - /env@run.envs.effusion: effusion
   - _self_
 
 name: plan
-target: "tdcr_mdn.bench.plan:run_benchmark"
-n_configs: 256
-n_components: [1, 5, 10]
-repeats: 3
-seed: 0
-sigma_along: 0.012   # m, component spread along the body
-sigma_across: 0.002  # m, across it
+run:
+  _target_: tdcr_mdn.bench.plan.run_benchmark
+  _recursive_: false   # the environments are built one by one inside (absent meshes skip)
+  _convert_: all
+  n_configs: 256
+  n_components: [1, 5, 10]
+  repeats: 3
+  seed: 0
+  sigma_along: 0.012   # m, component spread along the body
+  sigma_across: 0.002  # m, across it

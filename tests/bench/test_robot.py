@@ -3,20 +3,17 @@
 from __future__ import annotations
 
 import pytest
-from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
 
-from tdcr_mdn.bench.robot import run_benchmark
-from tests.helpers.paths import CONF_DIR as CONF
+from tests.helpers.configs import compose_config
 
 
 def test_benchmark_records():
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(
-            config_name="bench",
-            overrides=["bench=robot", "bench.batch_sizes=[1,3]", "bench.repeats=1"],
-        )
-    assert cfg.bench.target == "tdcr_mdn.bench.robot:run_benchmark"
-    records = run_benchmark(cfg)
+    cfg = compose_config(
+        "bench", "bench=robot", "bench.run.batch_sizes=[1,3]", "bench.run.repeats=1"
+    )
+    assert cfg.bench.run._target_ == "tdcr_mdn.bench.robot.run_benchmark"
+    records = instantiate(cfg.bench.run)
     assert [(r["case"], r["batch"]) for r in records] == [
         (c, b)
         for c in ("tension_noload", "tension_gravity", "displacement_gravity")
@@ -29,7 +26,6 @@ def test_benchmark_records():
 
 
 def test_benchmark_rejects_unknown_case():
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="bench", overrides=["bench=robot", "bench.cases=[warp]"])
-    with pytest.raises(ValueError, match=r"bench\.cases: unknown \['warp'\]"):
-        run_benchmark(cfg)
+    cfg = compose_config("bench", "bench=robot", "bench.run.cases=[warp]")
+    with pytest.raises(ValueError, match=r"bench\.run\.cases: unknown \['warp'\]"):
+        instantiate(cfg.bench.run, _partial_=True)()  # unwrapped by Hydra, as tdcr-bench does

@@ -3,28 +3,30 @@
 from __future__ import annotations
 
 import pytest
-from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
 
-from tdcr_mdn.bench.sim import run_benchmark
-from tests.helpers.paths import CONF_DIR
+from tests.helpers.configs import compose_config
 
 
 def _cfg(*overrides: str):
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(config_name="bench", overrides=["bench=simulate", *overrides])
+    return compose_config("bench", "bench=simulate", *overrides)
 
 
 def test_shipped_bench_config() -> None:
     cfg = _cfg()
-    assert cfg.bench.target == "tdcr_mdn.bench.sim:run_benchmark"
-    assert list(cfg.bench.presets) == ["nano", "default", "paper"]
-    assert list(cfg.bench.extrapolate) == ["paper"]
+    assert cfg.bench.run._target_ == "tdcr_mdn.bench.sim.run_benchmark"
+    assert list(cfg.bench.run.presets) == ["nano", "default", "paper"]
+    assert list(cfg.bench.run.extrapolate) == ["paper"]
+    # the presets are the data group's files, composed by Hydra
+    assert set(cfg.bench.run.datasets) == {"nano", "default", "paper"}
+    assert cfg.bench.run.datasets.nano == compose_config("bench", "data=nano").data
 
 
 def test_extrapolated_record_on_nano() -> None:
-    (record,) = run_benchmark(
-        _cfg("bench.presets=[nano]", "bench.extrapolate=[nano]", "bench.trial_shards=1")
+    cfg = _cfg(
+        "bench.run.presets=[nano]", "bench.run.extrapolate=[nano]", "bench.run.trial_shards=1"
     )
+    (record,) = instantiate(cfg.bench.run)
     assert record["preset"] == "nano" and record["method"] == "extrapolated"
     assert record["timed_fraction_of_trials"] == 0.5  # 1 of 2 shards of 4 targets
     assert record["configs"] == 8 and record["trials"] == 32
@@ -35,4 +37,4 @@ def test_extrapolated_record_on_nano() -> None:
 
 def test_unknown_preset_is_named() -> None:
     with pytest.raises(ValueError, match="no data preset 'huge'"):
-        run_benchmark(_cfg("bench.presets=[huge]"))
+        instantiate(_cfg("bench.run.presets=[huge]").bench.run, _partial_=True)()

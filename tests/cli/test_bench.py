@@ -1,16 +1,39 @@
 import json
 
 import pytest
+from hydra.errors import InstantiationException
+from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
+from tdcr_mdn.bench.measure import format_table
 from tdcr_mdn.cli import bench
+from tdcr_mdn.tracking import tags as T
+from tdcr_mdn.tracking.runs import record_metrics
+from tests.helpers.configs import compose_config
 
 
-def fake_benchmark(cfg):
+def fake_benchmark(scale=1.0, client="absent"):
     return [
-        {"case": "a", "batch": 1, "configs_per_s": 10.0, "seconds_per_config": 0.1},
+        {"case": "a", "batch": 1, "configs_per_s": 10.0 * scale, "seconds_per_config": 0.1},
         {"case": "a", "batch": 100, "configs_per_s": 1.5e5, "seconds_per_config": 6.7e-6},
+        {"case": "client", "given": client is not None and client != "absent"},
     ]
+
+
+def _cfg(tmp_path, run, *, tracking=True):
+    return OmegaConf.create(
+        {
+            "threads": None,
+            "bench": {"name": "fake", "run": run},
+            "paths": {"reports_dir": str(tmp_path / "reports")},
+            "tracking": {
+                "enabled": tracking,
+                "uri": f"sqlite:///{tmp_path}/m.db",
+                "experiment": "bench-test",
+                "artifact_location": str(tmp_path / "art"),
+            },
+        }
+    )
 
 
 def test_shorthand_argv():
@@ -24,41 +47,65 @@ def test_shorthand_argv():
 
 
 def test_table_and_metrics():
-    records = fake_benchmark(None)
-    table = bench.format_table(records).splitlines()
+    records = fake_benchmark()[:2]
+    table = format_table(records).splitlines()
     assert table[0].split() == ["case", "batch", "configs_per_s", "seconds_per_config"]
     assert len(table) == 4
-    metrics = bench.metric_items(records)
+    metrics = record_metrics(records, "bench")
     assert metrics["bench/a/b100/configs_per_s"] == 1.5e5
     assert "bench/a/b1/batch" not in metrics
 
 
-def test_load_target_rejects_bad_spec():
-    with pytest.raises(ValueError, match=r"package\.module:function"):
-        bench.load_target("no_colon")
+def test_unknown_target_is_named(tmp_path):
+    cfg = _cfg(tmp_path, {"_target_": "tdcr_mdn.bench.nowhere.run_benchmark"}, tracking=False)
+    with pytest.raises(InstantiationException, match=r"tdcr_mdn\.bench\.nowhere"):
+        bench.run(cfg)
 
 
 def test_run_writes_report_and_logs(tmp_path, monkeypatch):
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
-    cfg = OmegaConf.create(
-        {
-            "threads": None,
-            "bench": {"name": "fake", "target": f"{__name__}:fake_benchmark"},
-            "paths": {"reports_dir": str(tmp_path / "reports")},
-            "tracking": {
-                "enabled": True,
-                "uri": f"sqlite:///{tmp_path}/m.db",
-                "experiment": "bench-test",
-                "artifact_location": str(tmp_path / "art"),
-            },
-        }
-    )
-    bench.run(cfg)
-    report = json.loads((tmp_path / "reports" / "bench" / "fake.json").read_text())
-    assert report["records"] == fake_benchmark(None)
+    run = {"_target_": f"{__name__}.fake_benchmark", "scale": 1.0, "client": None}
+    report = bench.run(_cfg(tmp_path, run))
+    written = json.loads((tmp_path / "reports" / "bench" / "fake.json").read_text())
+    assert written == report and report["target"] == "fake"
+    assert report["records"][:2] == fake_benchmark()[:2]
+    assert report["records"][2]["given"]  # the tracker's client reached the benchmark
     assert report["machine"]["cpu_count"] >= 1
-    import mlflow
 
-    runs = mlflow.search_runs(experiment_names=["bench-test"])
-    assert len(runs) == 1
-    assert runs["metrics.bench/a/b1/configs_per_s"].iloc[0] == 10.0
+    client = MlflowClient(f"sqlite:///{tmp_path}/m.db")
+    (experiment,) = [e for e in client.search_experiments() if e.name == "bench-test"]
+    (logged,) = client.search_runs([experiment.experiment_id])
+    assert logged.info.run_name == "bench-fake"
+    assert logged.data.tags[T.STAGE] == "bench" and logged.data.tags[T.BENCH] == "fake"
+    assert logged.data.metrics["bench/a/b1/configs_per_s"] == 10.0
+    assert logged.data.metrics["bench/a/b100/seconds_per_config"] == 6.7e-6
+    assert "bench/a/b1/batch" not in logged.data.metrics
+    assert logged.data.params["bench"] == "fake"
+    assert logged.data.params["bench.run.scale"] == "1.0"
+    assert "bench.run.client" not in logged.data.params
+    assert "machine.cpu_count" in logged.data.params
+    artifacts = [a.path for a in client.list_artifacts(logged.info.run_id)]
+    assert artifacts == ["fake.json"]
+
+
+def test_run_without_client_key_or_tracking(tmp_path):
+    report = bench.run(_cfg(tmp_path, {"_target_": f"{__name__}.fake_benchmark"}, tracking=False))
+    assert report["records"][2]["given"] is False
+    assert not (tmp_path / "m.db").exists()
+
+
+def test_robot_target_runs_through_the_command_line(tmp_path):
+    cfg = compose_config(
+        "bench",
+        *bench.shorthand_argv(["tdcr-bench", "robot"])[1:],
+        "bench.run.batch_sizes=[2]",
+        "bench.run.cases=[tension_noload]",
+        "bench.run.repeats=1",
+        f"paths.root_dir={tmp_path}",
+        "tracking.enabled=false",
+    )
+    report = bench.run(cfg)
+    (record,) = report["records"]
+    assert record["case"] == "tension_noload" and record["batch"] == 2
+    assert record["threads"] == cfg.threads == 1
+    assert json.loads((tmp_path / "reports" / "bench" / "robot.json").read_text()) == report

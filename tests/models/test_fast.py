@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
 
-from tdcr_mdn.bench.mdn import run_benchmark
 from tdcr_mdn.models import MixtureDensityNetwork
 from tdcr_mdn.models.fast import FusedMDN, FusedTorchMDN, max_relative_error
-from tests.helpers.paths import CONF_DIR as CONF
+from tdcr_mdn.tracking.runs import record_metrics
+from tests.helpers.configs import compose_config
 
 
 @pytest.mark.parametrize("activation", ["tanh", "silu", "relu", "gelu", "elu", "leaky_relu"])
@@ -46,24 +47,26 @@ def test_fused_paths_match_predict(activation: str) -> None:
 
 
 def test_benchmark_records(tmp_path: Path) -> None:
-    overrides = [
+    cfg = compose_config(
+        "bench",
         "bench=mdn",
         f"paths.root_dir={tmp_path}",
-        "bench.batches=[1,16]",
-        "bench.cosserat_batches=[1,2]",
-        "bench.cosserat_repeats=1",
-        "bench.min_seconds=0.005",
-        "bench.repeats=1",
-        "bench.gemm_size=128",
-        "bench.architecture.width=16",
-    ]
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose("bench", overrides=overrides)
-    records = run_benchmark(cfg)
+        "bench.run.batches=[1,16]",
+        "bench.run.cosserat_batches=[1,2]",
+        "bench.run.cosserat_repeats=1",
+        "bench.run.min_seconds=0.005",
+        "bench.run.repeats=1",
+        "bench.run.gemm_size=128",
+        "bench.run.architecture.width=16",
+    )
+    assert cfg.bench.run._target_ == "tdcr_mdn.bench.mdn.run_benchmark"
+    records = instantiate(cfg.bench.run)
     cases = [r["case"] for r in records]
     assert cases.count("mdn") == 2 * 4 and "cosserat" in cases and "matmul_peak" in cases
     model = records[0]
     assert model["source"].startswith("random-init")
+    # every metric name tdcr-bench logs is one MLflow accepts
+    assert all(re.fullmatch(r"[\w\-. :/]+", name) for name in record_metrics(records, "bench"))
     assert model["numpy_fused_max_rel_error"] < 1e-5
     summary = records[-1]
     assert summary["case"] == "summary" and summary["single_speedup"] > 0

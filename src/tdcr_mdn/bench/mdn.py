@@ -5,7 +5,7 @@ Records (one dict each):
 * ``case=model``: which network was timed (the sweep's selected model, a given file or
   URI, or a randomly initialised network of the configured architecture).
 * ``case=matmul_peak``: this machine's measured fp32 matrix-multiply rate (square GEMM,
-  numpy and torch, best of both) on the configured number of threads.
+  numpy and torch, best of both) on the threads set for the run.
 * ``case=mdn``, ``path`` in ``torch_autograd`` (plain forward, autograd on),
   ``torch_predict`` (``predict``: checked input, inference mode, mixture in metres) and
   ``numpy_fused`` (``FusedMDN``, lowest overhead for one configuration) and
@@ -17,41 +17,30 @@ Records (one dict each):
 * ``case=summary``: Cosserat time per configuration over the MDN's (one configuration
   against one, a batch against a batch), the best batched share of the peak, and whether
   the targets (<= 10 us single, >= 60 % of peak batched, >= 100x) are met.
+
+:func:`measure_latency` is the quick in-process timing of ``predict`` that an evaluation
+reports when no benchmark report is given.
 """
 
 from __future__ import annotations
 
-import json
+import os
 import time
-from collections.abc import Callable
-from pathlib import Path
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
 
+from tdcr_mdn.bench.measure import time_per_call
+from tdcr_mdn.config import to_plain
 from tdcr_mdn.models.fast import FusedMDN, FusedTorchMDN, max_relative_error
 from tdcr_mdn.models.network import MixtureDensityNetwork
-from tdcr_mdn.threads import torch_threads
+from tdcr_mdn.robot.robot import TendonRobot
+from tdcr_mdn.tracking.artifacts import resolve_model
+from tdcr_mdn.tracking.registry import load_network
 
-
-def time_per_call(fn: Callable[[], Any], *, min_seconds: float, repeats: int) -> float:
-    """Best over ``repeats`` of the mean time of ``fn`` (seconds), each run >= min_seconds."""
-    fn()
-    start = time.perf_counter()
-    n = 0
-    while time.perf_counter() - start < min_seconds / 4 or n < 1:
-        fn()
-        n += 1
-    calls = max(1, int(n * 4 * min_seconds / max(time.perf_counter() - start, 1e-9) / 4))
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - start) / calls)
-    return best
+SOURCES = {"given": "given", "sweep": "sweep-selected", "registry": "registry"}
 
 
 def matmul_peak(size: int, *, min_seconds: float, repeats: int) -> dict[str, float]:
@@ -69,103 +58,164 @@ def matmul_peak(size: int, *, min_seconds: float, repeats: int) -> dict[str, flo
     return {"numpy_gflops": flops / t_np / 1e9, "torch_gflops": flops / t_torch / 1e9}
 
 
-def load_benchmark_network(cfg: DictConfig) -> tuple[MixtureDensityNetwork, str]:
-    """The network to time and a description of where it came from."""
-    bench = cfg.bench
-    if bench.get("model"):
-        from tdcr_mdn.tracking.registry import load_network
+def benchmark_network(
+    checkpoint: Mapping[str, Any],
+    sweep_summary: str | os.PathLike[str],
+    architecture: Mapping[str, Any],
+    robot: TendonRobot,
+    *,
+    seed: int = 0,
+    client: Any = None,
+) -> tuple[MixtureDensityNetwork, str]:
+    """The network to time and a description of where it came from.
 
-        return load_network(str(bench.model)), f"given: {bench.model}"
-    sweep = Path(cfg.paths.reports_dir) / "sweep.json"
-    if sweep.is_file():
-        report = json.loads(sweep.read_text(encoding="utf-8"))
-        job = report.get("selection", {}).get("job")
-        path = Path(report["jobs"][job]["model_dir"]) / "mdn.pt" if job else None
-        if path is not None and path.is_file():
-            return MixtureDensityNetwork.load(path), f"sweep-selected: {job}"
-    arch = bench.architecture
-    torch.manual_seed(int(bench.seed))
-    lo, hi = (float(v) for v in cfg.robot.displacement_limits)
-    n_tendons = len(cfg.robot.tendons)
+    The model of ``checkpoint`` (``resolve_model``: a given file or URI, else the sweep's);
+    without one (no sweep yet), a network of ``architecture`` (``n_components``, ``width``,
+    ``depth``, ``activation``) initialised from ``seed``, scaled to ``robot``'s
+    displacement box and a 0.2 m body.
+    """
+    try:
+        ref = resolve_model(checkpoint, sweep_summary, client=client)
+    except FileNotFoundError:
+        ref = None
+    if ref is not None:
+        which = ref.job if ref.source == "sweep" else ref.uri
+        return load_network(ref.uri), f"{SOURCES.get(ref.source, ref.source)}: {which}"
+    torch.manual_seed(int(seed))
+    lo, hi = (limit.numpy() for limit in robot.displacement_limits)
     net = MixtureDensityNetwork(
-        n_tendons=n_tendons,
-        n_components=int(arch.n_components),
-        width=int(arch.width),
-        depth=int(arch.depth),
-        activation=str(arch.activation),
-        input_mean=[(lo + hi) / 2] * n_tendons,
-        input_scale=[(hi - lo) / np.sqrt(12)] * n_tendons,
+        n_tendons=robot.n_tendons,
+        n_components=int(architecture["n_components"]),
+        width=int(architecture["width"]),
+        depth=int(architecture["depth"]),
+        activation=str(architecture["activation"]),
+        input_mean=((lo + hi) / 2).tolist(),
+        input_scale=((hi - lo) / np.sqrt(12)).tolist(),
         output_mean=[0.0, 0.0, 0.1],
         output_scale=[0.02, 0.02, 0.05],
     )
-    return net.eval(), "random-init (no trained model found)"
+    # (no brackets: the record's strings become part of MLflow metric names)
+    return net.eval(), "random-init: no trained model found"
 
 
-def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
-    """Time the MDN paths, the GEMM peak and the Cosserat solve; return the records."""
-    from threadpoolctl import threadpool_limits
+def run_benchmark(
+    robot: Mapping[str, Any],
+    architecture: Mapping[str, Any],
+    checkpoint: Mapping[str, Any],
+    sweep_summary: str,
+    *,
+    client: Any = None,
+    batches: Sequence[int] = (1, 64, 1024, 16384),
+    gemm_size: int = 1024,
+    cosserat_batches: Sequence[int] = (1, 16),
+    cosserat_repeats: int = 2,
+    min_seconds: float = 0.2,
+    repeats: int = 5,
+    seed: int = 0,
+    chunk: int = 1024,
+) -> list[dict[str, Any]]:
+    """Time the MDN paths, the GEMM peak and the Cosserat solve; return the records.
 
-    bench = cfg.bench
-    threads = int(bench.threads)
-    with torch_threads(threads, "bench.threads"), threadpool_limits(limits=threads):
-        return _run(cfg, bench, threads)
-
-
-def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any]]:
-    min_s, reps = float(bench.min_seconds), int(bench.repeats)
-    net, source = load_benchmark_network(cfg)
+    Args:
+        robot: the robot config (``conf/robot/``): displacement box and the Cosserat solve.
+        architecture: the MDN config (``conf/model/``) of the fallback network.
+        checkpoint: ``{uri, k, registry}`` (``CheckpointConfig``): which trained model.
+        sweep_summary: the sweep summary (``paths.sweep_summary``).
+        client: the MLflow client when tracking is on (finds MLflow-held models).
+        batches: configurations per call of the MDN paths.
+        gemm_size: side of the square matrices of the matmul peak.
+        cosserat_batches: configurations per Cosserat solve.
+        cosserat_repeats: Cosserat solves per batch (mean time counts).
+        min_seconds: length of one timing run, s.
+        repeats: timing runs (the fastest counts).
+        seed: seed of the inputs and of a randomly initialised network.
+        chunk: rows per block of the torch fused path (fits L2).
+    """
+    solver = TendonRobot.from_config(to_plain(robot))
+    net, source = benchmark_network(
+        checkpoint, sweep_summary, architecture, solver, seed=seed, client=client
+    )
     fused = FusedMDN(net)
-    fused_torch = FusedTorchMDN(net, chunk=int(bench.chunk))
-    rng = np.random.default_rng(int(bench.seed))
-    lo, hi = (float(v) for v in cfg.robot.displacement_limits)
-    records: list[dict[str, Any]] = []
-    d_check = rng.uniform(lo, hi, size=(256, net.n_tendons)).astype(np.float32)
+    fused_torch = FusedTorchMDN(net, chunk=int(chunk))
+    rng = np.random.default_rng(int(seed))
+    lo, hi = (limit.numpy() for limit in solver.displacement_limits)
+
+    def draw(batch: int) -> np.ndarray:
+        """``[batch, T]`` float64 displacements, m, uniform in the box."""
+        return rng.uniform(lo, hi, size=(batch, net.n_tendons))
+
+    timing = {"min_seconds": float(min_seconds), "repeats": int(repeats)}
+    model = _model_record(net, source, fused, fused_torch, draw(256).astype(np.float32))
+    peak = _matmul_record(int(gemm_size), **timing)
+    paths = {
+        "torch_autograd": net.mixture,
+        "torch_predict": net.predict,
+        "numpy_fused": fused,
+        "torch_fused": fused_torch,
+    }
+    mdn = _mdn_records(net, paths, [int(b) for b in batches], draw, peak["gflops"], **timing)
+    cosserat = _cosserat_records(
+        solver, [int(b) for b in cosserat_batches], int(cosserat_repeats), draw
+    )
+    return [model, peak, *mdn, *cosserat, _summary_record(mdn, cosserat)]
+
+
+def _model_record(
+    net: MixtureDensityNetwork,
+    source: str,
+    fused: FusedMDN,
+    fused_torch: FusedTorchMDN,
+    d_check: np.ndarray,
+) -> dict[str, Any]:
+    """``case=model``: the timed network, and the fused paths' errors on ``d_check``."""
+    return {
+        "case": "model",
+        "source": source,
+        "n_components": net.n_components,
+        "width": net.width,
+        "depth": net.depth,
+        "activation": net.activation,
+        "parameters": net.n_parameters(),
+        "flops_per_config": net.flops_per_config(),
+        "numpy_fused_max_rel_error": max_relative_error(net, fused, d_check),
+        "torch_fused_max_rel_error": max_relative_error(net, fused_torch, d_check),
+        "threads": torch.get_num_threads(),
+    }
+
+
+def _matmul_record(size: int, *, min_seconds: float, repeats: int) -> dict[str, Any]:
+    """``case=matmul_peak``: the best of numpy's and torch's GEMM rate, GFLOP/s."""
+    peak = matmul_peak(size, min_seconds=min_seconds, repeats=repeats)
+    return {
+        "case": "matmul_peak",
+        "size": size,
+        **peak,
+        "gflops": max(peak.values()),
+        "threads": torch.get_num_threads(),
+    }
+
+
+def _mdn_records(
+    net: MixtureDensityNetwork,
+    paths: Mapping[str, Callable[[Any], Any]],
+    batches: list[int],
+    draw: Callable[[int], np.ndarray],
+    peak_gflops: float,
+    *,
+    min_seconds: float,
+    repeats: int,
+) -> list[dict[str, Any]]:
+    """``case=mdn``: each path at each batch size; numpy paths get arrays, torch tensors."""
     flops = net.flops_per_config()
-    records.append(
-        {
-            "case": "model",
-            "source": source,
-            "n_components": net.n_components,
-            "width": net.width,
-            "depth": net.depth,
-            "activation": net.activation,
-            "parameters": net.n_parameters(),
-            "flops_per_config": flops,
-            "numpy_fused_max_rel_error": max_relative_error(net, fused, d_check),
-            "torch_fused_max_rel_error": max_relative_error(net, fused_torch, d_check),
-            "threads": threads,
-        }
-    )
-    peak = matmul_peak(int(bench.gemm_size), min_seconds=min_s, repeats=reps)
-    peak_gflops = max(peak.values())
-    records.append(
-        {
-            "case": "matmul_peak",
-            "size": int(bench.gemm_size),
-            **peak,
-            "gflops": peak_gflops,
-            "threads": threads,
-        }
-    )
-
-    best_single = best_batched = float("inf")
-    best_pct = 0.0
-    for batch in bench.batches:
-        batch = int(batch)
-        d = np.ascontiguousarray(rng.uniform(lo, hi, size=(batch, net.n_tendons)), dtype=np.float32)
+    records = []
+    for batch in batches:
+        d = np.ascontiguousarray(draw(batch), dtype=np.float32)
         dt = torch.from_numpy(d)
-
-        def autograd(dt: torch.Tensor = dt) -> Any:
-            return net.mixture(dt)
-
-        paths = {
-            "torch_autograd": autograd,
-            "torch_predict": lambda dt=dt: net.predict(dt),
-            "numpy_fused": lambda d=d: fused(d),
-            "torch_fused": lambda dt=dt: fused_torch(dt),
-        }
-        for name, fn in paths.items():
-            seconds = time_per_call(fn, min_seconds=min_s, repeats=reps)
+        for name, path in paths.items():
+            x = d if name.startswith("numpy") else dt
+            seconds = time_per_call(
+                lambda path=path, x=x: path(x), min_seconds=min_seconds, repeats=repeats
+            )
             per = seconds / batch
             gflops = flops / per / 1e9
             records.append(
@@ -179,28 +229,21 @@ def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any
                     "pct_of_peak": 100.0 * gflops / peak_gflops,
                 }
             )
-            if batch == 1:
-                best_single = min(best_single, per)
-            else:
-                best_batched = min(best_batched, per)
-                best_pct = max(best_pct, 100.0 * gflops / peak_gflops)
+    return records
 
-    from tdcr_mdn.robot import TendonRobot
 
-    robot = TendonRobot.from_config(cfg.robot)
-    cosserat_single = cosserat_batched = float("inf")
-    for batch in bench.cosserat_batches:
-        batch = int(batch)
-        d = rng.uniform(lo, hi, size=(batch, net.n_tendons))
+def _cosserat_records(
+    robot: TendonRobot, batches: list[int], repeats: int, draw: Callable[[int], np.ndarray]
+) -> list[dict[str, Any]]:
+    """``case=cosserat``: mean time of ``repeats`` cold displacement solves per batch."""
+    records = []
+    for batch in batches:
+        d = draw(batch)
         start = time.perf_counter()
         sol = None
-        for _ in range(int(bench.cosserat_repeats)):
+        for _ in range(repeats):
             sol = robot.solve_displacements(d)
-        per = (time.perf_counter() - start) / int(bench.cosserat_repeats) / batch
-        if batch == 1:
-            cosserat_single = per
-        else:
-            cosserat_batched = min(cosserat_batched, per)
+        per = (time.perf_counter() - start) / repeats / batch
         records.append(
             {
                 "case": "cosserat",
@@ -210,22 +253,71 @@ def _run(cfg: DictConfig, bench: DictConfig, threads: int) -> list[dict[str, Any
                 "converged_fraction": float(sol.converged.double().mean()) if sol else 0.0,
             }
         )
-    # like with like: one configuration against one, a batch against a batch
+    return records
+
+
+def _summary_record(
+    mdn: Sequence[Mapping[str, Any]], cosserat: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    """``case=summary``: speed-ups like with like (one configuration against one, a batch
+    against a batch) and whether the targets are met."""
+    inf = float("inf")
+    best_single = min((r["us_per_config"] for r in mdn if r["batch"] == 1), default=inf)
+    best_batched = min((r["us_per_config"] for r in mdn if r["batch"] != 1), default=inf)
+    best_pct = max((r["pct_of_peak"] for r in mdn if r["batch"] != 1), default=0.0)
+    singles = [r["us_per_config"] for r in cosserat if r["batch"] == 1]
+    cosserat_single = singles[-1] if singles else inf
+    cosserat_batched = min((r["us_per_config"] for r in cosserat if r["batch"] != 1), default=inf)
     single_ratio = cosserat_single / best_single
     batched_ratio = cosserat_batched / best_batched
-    records.append(
-        {
-            "case": "summary",
-            "mdn_single_us": best_single * 1e6,
-            "mdn_batched_us": best_batched * 1e6,
-            "cosserat_single_us": cosserat_single * 1e6,
-            "cosserat_batched_us": cosserat_batched * 1e6,
-            "single_speedup": single_ratio,
-            "batched_speedup": batched_ratio,
-            "batched_pct_of_peak": best_pct,
-            "single_le_10us": bool(best_single <= 10e-6),
-            "batched_ge_60pct_peak": bool(best_pct >= 60.0),
-            "speedup_ge_100x": bool(min(single_ratio, batched_ratio) >= 100.0),
-        }
-    )
+    return {
+        "case": "summary",
+        "mdn_single_us": best_single,
+        "mdn_batched_us": best_batched,
+        "cosserat_single_us": cosserat_single,
+        "cosserat_batched_us": cosserat_batched,
+        "single_speedup": single_ratio,
+        "batched_speedup": batched_ratio,
+        "batched_pct_of_peak": best_pct,
+        "single_le_10us": bool(best_single <= 10.0),
+        "batched_ge_60pct_peak": bool(best_pct >= 60.0),
+        "speedup_ge_100x": bool(min(single_ratio, batched_ratio) >= 100.0),
+    }
+
+
+def measure_latency(
+    network: MixtureDensityNetwork,
+    displacements: np.ndarray,
+    *,
+    batch_sizes: Sequence[int] = (1, 64),
+    repeats: int = 20,
+) -> list[dict[str, Any]]:
+    """Median wall time of ``network.predict`` per batch size (CPU, this process).
+
+    Returns one record per batch size, with the field names of ``tdcr-bench mdn``:
+    ``case`` (``inline_latency``: measured here, not by the benchmark), ``path``
+    (``predict``), ``batch``, ``us_per_config``, ``configs_per_s``, ``threads``.
+    """
+    d = np.asarray(displacements, dtype=np.float32)
+    records = []
+    for size in batch_sizes:
+        rows = np.resize(np.arange(len(d)), int(size))
+        batch = torch.from_numpy(d[rows])
+        network.predict(batch)  # warm-up
+        times = []
+        for _ in range(int(repeats)):
+            t0 = time.perf_counter()
+            network.predict(batch)
+            times.append(time.perf_counter() - t0)
+        per = float(np.median(times)) / int(size)
+        records.append(
+            {
+                "case": "inline_latency",
+                "path": "predict",
+                "batch": int(size),
+                "us_per_config": per * 1e6,
+                "configs_per_s": 1.0 / per,
+                "threads": torch.get_num_threads(),
+            }
+        )
     return records

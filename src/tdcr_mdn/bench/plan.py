@@ -9,18 +9,19 @@ one core) and wall seconds, best of ``repeats``.
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import torch
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
-from omegaconf import DictConfig
 
+from tdcr_mdn.bench.measure import best_of
 from tdcr_mdn.models import GaussianMixture
 from tdcr_mdn.planning.bound import collision_bound, component_bounds
 from tdcr_mdn.planning.environment import Environment
+from tdcr_mdn.robot.constant_curvature import bending_arcs
 
 
 def synthetic_mixtures(
@@ -48,16 +49,9 @@ def synthetic_mixtures(
     """
     rng = np.random.default_rng(seed)
     s = (np.arange(n_components) + 0.5) / n_components * length
-    kappa = rng.uniform(0.0, max_curvature, n_configs)[:, None]
-    phi = rng.uniform(0.0, 2 * np.pi, n_configs)[:, None]
-    theta = kappa * s[None]
-    safe = np.where(kappa > 1e-9, kappa, 1.0)
-    radial = np.where(kappa > 1e-9, (1 - np.cos(theta)) / safe, 0.0)
-    axial = np.where(kappa > 1e-9, np.sin(theta) / safe, s[None])
-    means = np.stack([radial * np.cos(phi), radial * np.sin(phi), axial], axis=-1)
-    tangent = np.stack(
-        [np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1
-    )
+    kappa = rng.uniform(0.0, max_curvature, n_configs)
+    phi = rng.uniform(0.0, 2 * np.pi, n_configs)
+    means, tangent = bending_arcs(kappa * length, phi, s, length)  # [B, K, 3] m, [B, K, 3]
     outer = tangent[..., :, None] * tangent[..., None, :]
     cov = sigma_across**2 * np.eye(3) + (sigma_along**2 - sigma_across**2) * outer
     # Precision = L L^T (Cholesky, L lower) = U^T U with U = L^T upper triangular.
@@ -75,47 +69,63 @@ def time_collision_bound(
 ) -> dict[str, float]:
     """Best-of-``repeats`` CPU and wall time of :func:`collision_bound`, per configuration."""
     collision_bound(gmm[:2], env, prefilter=prefilter)  # build the cached triangle index
-    cpu, wall = [], []
-    for _ in range(max(int(repeats), 1)):
-        c0, w0 = time.process_time(), time.perf_counter()
-        bound = collision_bound(gmm, env, prefilter=prefilter)
-        cpu.append(time.process_time() - c0)
-        wall.append(time.perf_counter() - w0)
+    wall, cpu, bound = best_of(lambda: collision_bound(gmm, env, prefilter=prefilter), repeats)
     n = gmm.batch_size
     return {
-        "ms_per_config_cpu": 1e3 * min(cpu) / n,
-        "ms_per_config_wall": 1e3 * min(wall) / n,
+        "ms_per_config_cpu": 1e3 * cpu / n,
+        "ms_per_config_wall": 1e3 * wall / n,
         "mean_bound": float(np.mean(bound)),
     }
 
 
-def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
+def _environment(name: str, env_cfg: Mapping[str, Any]) -> Environment | dict[str, Any]:
+    """The environment of ``env_cfg``, or a ``skipped`` record when its mesh file is absent."""
+    try:
+        return instantiate(env_cfg, _convert_="all")
+    except (FileNotFoundError, InstantiationException) as err:
+        # A real mesh outside the repository is absent (Hydra wraps the error).
+        cause = err if isinstance(err, FileNotFoundError) else err.__cause__
+        if not isinstance(cause, FileNotFoundError):
+            raise
+        return {"env": name, "skipped": str(cause)}
+
+
+def run_benchmark(
+    envs: Mapping[str, Mapping[str, Any]],
+    *,
+    n_configs: int = 256,
+    n_components: Sequence[int] = (1, 5, 10),
+    repeats: int = 3,
+    seed: int = 0,
+    sigma_along: float = 0.012,
+    sigma_across: float = 0.002,
+) -> list[dict[str, Any]]:
     """Records per environment and K: bound time per configuration and half-space counts.
 
-    Knobs (``cfg.bench``): ``envs`` (mapping name -> env config), ``n_configs``,
-    ``n_components`` (list), ``repeats``, ``seed``, ``sigma_along``, ``sigma_across``.
+    Args:
+        envs: environment configs by name (``conf/env/``, with ``_target_``); built here one
+            by one, so an absent mesh file is reported as ``skipped``.
+        n_configs: configurations ``B`` per mixture batch.
+        n_components: the ``K`` values timed.
+        repeats: timed runs per environment and K (the fastest counts).
+        seed: seed of the synthetic mixtures.
+        sigma_along, sigma_across: component spread along and across the body, m.
     """
-    bench = cfg.bench
     records: list[dict[str, Any]] = []
-    for env_name, env_cfg in bench.envs.items():
-        try:
-            env = instantiate(env_cfg, _convert_="all")
-        except (FileNotFoundError, InstantiationException) as err:
-            # A real mesh outside the repository is absent (Hydra wraps the error).
-            cause = err if isinstance(err, FileNotFoundError) else err.__cause__
-            if not isinstance(cause, FileNotFoundError):
-                raise
-            records.append({"env": str(env_name), "skipped": str(cause)})
+    for env_name, env_cfg in envs.items():
+        env = _environment(str(env_name), env_cfg)
+        if isinstance(env, dict):
+            records.append(env)
             continue
-        for k in bench.n_components:
+        for k in n_components:
             gmm = synthetic_mixtures(
-                int(bench.n_configs),
+                int(n_configs),
                 int(k),
-                seed=int(bench.seed),
-                sigma_along=float(bench.sigma_along),
-                sigma_across=float(bench.sigma_across),
+                seed=int(seed),
+                sigma_along=float(sigma_along),
+                sigma_across=float(sigma_across),
             )
-            timing = time_collision_bound(gmm, env, repeats=int(bench.repeats))
+            timing = time_collision_bound(gmm, env, repeats=int(repeats))
             _, counts = component_bounds(gmm, env)
             records.append(
                 {

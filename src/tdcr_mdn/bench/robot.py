@@ -3,26 +3,28 @@
 Cases: ``tension_noload`` (tensions in, no gravity: the fast path), ``tension_gravity``
 (tensions in, gravity as configured) and ``displacement_gravity`` (displacements in,
 gravity as configured: what data collection runs). Inputs are drawn uniformly from a seed
-within the robot's limits (tensions up to ``bench.max_tension``). Each case and batch size
-is solved once to warm up and then ``bench.repeats`` times; the fastest run counts.
-``bench.threads`` sets torch's intra-op threads for the run (null: leave as is).
+within the robot's limits (tensions up to ``max_tension``). Each case and batch size is
+solved once to warm up and then ``repeats`` times; the fastest run counts.
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.bench.measure import best_of
+from tdcr_mdn.config import to_plain
 from tdcr_mdn.robot.robot import TendonRobot
-from tdcr_mdn.threads import torch_threads
 
 CASES = ("tension_noload", "tension_gravity", "displacement_gravity")
 
 
-def _inputs(robot: TendonRobot, case: str, batch: int, max_tension: float, seed: int):
+def _inputs(
+    robot: TendonRobot, case: str, batch: int, max_tension: float, seed: int
+) -> torch.Tensor:
+    """``[batch, T]`` tensions (N) or displacements (m), uniform within the limits."""
     g = torch.Generator().manual_seed(seed)
     u = torch.rand(batch, robot.n_tendons, generator=g, dtype=torch.float64)
     if case.startswith("tension"):
@@ -31,68 +33,82 @@ def _inputs(robot: TendonRobot, case: str, batch: int, max_tension: float, seed:
     return lo + (hi - lo) * u
 
 
-def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
-    """One record per case and batch size: configs/s, s/config, converged fraction."""
-    bench = cfg.bench
-    cases = list(bench.get("cases", CASES))
+def run_benchmark(
+    robot: Mapping[str, Any],
+    *,
+    batch_sizes: Sequence[int],
+    cases: Sequence[str] = CASES,
+    repeats: int = 3,
+    seed: int = 0,
+    max_tension: float | None = None,
+) -> list[dict[str, Any]]:
+    """One record per case and batch size: configs/s, s/config, converged fraction.
+
+    Args:
+        robot: the robot config (``conf/robot/``).
+        batch_sizes: configurations per solve.
+        cases: a subset of :data:`CASES`.
+        repeats: timed solves per case and batch (the fastest counts).
+        seed: seed of the inputs.
+        max_tension: upper end of the drawn tensions, N (None: the robot's tension_limit).
+    """
+    cases = list(cases)
     unknown = sorted(set(cases) - set(CASES))
     if unknown:
-        raise ValueError(f"bench.cases: unknown {unknown}; allowed: {list(CASES)}")
-    batches = [int(b) for b in bench.batch_sizes]
+        raise ValueError(f"bench.run.cases: unknown {unknown}; allowed: {list(CASES)}")
+    batches = [int(b) for b in batch_sizes]
     if not batches or min(batches) < 1:
-        raise ValueError(f"bench.batch_sizes={batches!r}: need positive batch sizes")
-    repeats = int(bench.get("repeats", 3))
-    if repeats < 1:
-        raise ValueError(f"bench.repeats={repeats!r}: must be >= 1")
-    seed = int(bench.get("seed", 0))
-    robot_cfg = OmegaConf.to_container(cfg.robot, resolve=True)
-    robot = TendonRobot.from_config(robot_cfg)
+        raise ValueError(f"bench.run.batch_sizes={batches!r}: need positive batch sizes")
+    if int(repeats) < 1:
+        raise ValueError(f"bench.run.repeats={repeats!r}: must be >= 1")
+    robot_cfg = to_plain(robot)
+    solver = TendonRobot.from_config(robot_cfg)
     weightless = TendonRobot.from_config({**robot_cfg, "gravity": None})
-    max_tension = bench.get("max_tension")
-    max_tension = robot.tension_limit if max_tension is None else float(max_tension)
-    if not 0.0 < max_tension <= robot.tension_limit:
+    max_tension = solver.tension_limit if max_tension is None else float(max_tension)
+    if not 0.0 < max_tension <= solver.tension_limit:
         raise ValueError(
-            f"bench.max_tension={max_tension!r} N: must be in (0, {robot.tension_limit}] N"
+            f"bench.run.max_tension={max_tension!r} N: must be in (0, {solver.tension_limit}] N"
         )
-    with torch_threads(bench.get("threads"), "bench.threads"):
-        return _run_cases(robot, weightless, cases, batches, repeats, seed, max_tension)
+    return [
+        record
+        for case in cases
+        for record in _time_case(
+            weightless if case == "tension_noload" else solver,
+            case,
+            batches,
+            int(repeats),
+            int(seed),
+            max_tension,
+        )
+    ]
 
 
-def _run_cases(
-    robot: TendonRobot,
-    weightless: TendonRobot,
-    cases: list[str],
+def _time_case(
+    solver: TendonRobot,
+    case: str,
     batches: list[int],
     repeats: int,
     seed: int,
     max_tension: float,
 ) -> list[dict[str, Any]]:
+    """The records of one case, one per batch size (after one warm-up solve)."""
+    solve = solver.solve_displacements if case.startswith("displacement") else solver.solve_tensions
+    solve(_inputs(solver, case, 8, max_tension, seed + 1))  # warm-up
     records = []
-    for case in cases:
-        solver = weightless if case == "tension_noload" else robot
-        solve = (
-            solver.solve_displacements if case.startswith("displacement") else solver.solve_tensions
+    for batch in batches:
+        x = _inputs(solver, case, batch, max_tension, seed)
+        wall, cpu, sol = best_of(lambda x=x: solve(x), repeats)
+        records.append(
+            {
+                "case": case,
+                "batch": batch,
+                "configs_per_s": batch / wall,
+                "seconds_per_config": wall / batch,
+                "cpu_seconds_per_config": cpu / batch,
+                "converged": float(sol.converged.double().mean()),
+                "within_limits": float(sol.within_limits.double().mean()),
+                "n_nodes": solver.n_nodes,
+                "threads": torch.get_num_threads(),
+            }
         )
-        solve(_inputs(solver, case, 8, max_tension, seed + 1))  # warm-up
-        for batch in batches:
-            x = _inputs(solver, case, batch, max_tension, seed)
-            best_wall = best_cpu = float("inf")
-            for _ in range(repeats):
-                cpu, wall = time.process_time(), time.perf_counter()
-                sol = solve(x)
-                best_wall = min(best_wall, time.perf_counter() - wall)
-                best_cpu = min(best_cpu, time.process_time() - cpu)
-            records.append(
-                {
-                    "case": case,
-                    "batch": batch,
-                    "configs_per_s": batch / best_wall,
-                    "seconds_per_config": best_wall / batch,
-                    "cpu_seconds_per_config": best_cpu / batch,
-                    "converged": float(sol.converged.double().mean()),
-                    "within_limits": float(sol.within_limits.double().mean()),
-                    "n_nodes": solver.n_nodes,
-                    "threads": torch.get_num_threads(),
-                }
-            )
     return records

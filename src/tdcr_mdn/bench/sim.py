@@ -1,8 +1,8 @@
 """``tdcr-bench simulate``: configurations/s and points/s of the data-set presets.
 
 Each preset is generated from scratch into a temporary folder (fresh cache, no progress bar).
-Presets listed in ``bench.extrapolate`` are timed on a fraction: the feasibility phase runs in
-full, the trial phase for ``bench.trial_shards`` shards, and the trial time is scaled by the
+Presets listed in ``extrapolate`` are timed on a fraction: the feasibility phase runs in
+full, the trial phase for ``trial_shards`` shards, and the trial time is scaled by the
 number of shards the full run visits (its ``n_configs`` / ``shard_size``, as nearly every
 feasible target succeeds); the record says so (``method: extrapolated``).
 
@@ -16,40 +16,37 @@ from __future__ import annotations
 import math
 import tempfile
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
 
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.config import build, to_plain
+from tdcr_mdn.robot.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tdcr_mdn.sim.protocol import ProtocolConfig, generate_dataset
 from tdcr_mdn.sim.sensor import SensorConfig
-from tdcr_mdn.threads import torch_threads
 
 
 class _Enough(Exception):
     """Raised from the shard hook once the timed fraction is done."""
 
 
-def _preset(name: str) -> dict[str, Any]:
-    path = CONF_DIR / "data" / f"{name}.yaml"
-    if not path.is_file():
-        raise ValueError(f"bench.presets: no data preset {name!r} ({path.name} not in conf/data)")
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-
-
 def time_preset(
-    robot: Any, plain: dict[str, Any], preset: dict[str, Any], trial_shards: int | None
+    robot: TendonRobot,
+    hysteresis: HysteresisConfig,
+    sensor: SensorConfig,
+    protocol: ProtocolConfig,
+    meta: dict[str, Any],
+    trial_shards: int | None,
 ) -> dict[str, Any]:
-    """Generate ``preset`` (or its first ``trial_shards`` trial shards); return one record."""
-    protocol = ProtocolConfig.from_config(preset)
+    """Generate ``protocol``'s data set (or its first ``trial_shards`` trial shards); return
+    one record. ``meta`` is stored with the splits (the plain configs)."""
     stamps: dict[str, list[float]] = {"feasibility": [], "trials": []}
-    points_seen: list[int] = []
-
     cpu_stamps: dict[str, float] = {}
+    points_seen: list[int] = []
 
     def hook(phase: str, shard: int) -> None:
         stamps[phase].append(time.perf_counter())
@@ -62,12 +59,12 @@ def time_preset(
         try:
             result = generate_dataset(
                 robot,
-                hysteresis=HysteresisConfig.from_config(plain["uncertainty"]),
-                sensor=SensorConfig.from_config(plain["sensor"]),
+                hysteresis=hysteresis,
+                sensor=sensor,
                 protocol=protocol,
                 out_dir=Path(tmp) / "data",
                 cache_dir=Path(tmp) / "cache",
-                meta={**plain, "data": preset},
+                meta=meta,
                 progress=False,
                 after_shard=hook,
             )
@@ -79,6 +76,7 @@ def time_preset(
     if result is not None:
         points = result.train.n_points + result.test.n_points
         return _record(protocol, "measured", 1.0, seconds, cpu, points, result.timings)
+    assert trial_shards is not None  # only a partial run stops early
     feasibility = stamps["feasibility"][-1] - t0
     trial_time = stamps["trials"][-1] - stamps["feasibility"][-1]
     done = trial_shards * protocol.shard_size
@@ -131,21 +129,49 @@ def _record(
     }
 
 
-def run_benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
-    """One record per preset in ``cfg.bench.presets`` (see the module docstring)."""
-    from tdcr_mdn.robot import TendonRobot
+def run_benchmark(
+    robot: Mapping[str, Any],
+    uncertainty: Mapping[str, Any],
+    sensor: Mapping[str, Any],
+    datasets: Mapping[str, Mapping[str, Any]],
+    *,
+    presets: Sequence[str],
+    extrapolate: Sequence[str] | None = (),
+    trial_shards: int = 6,
+) -> list[dict[str, Any]]:
+    """One record per preset (see the module docstring).
 
-    with torch_threads(cfg.bench.get("threads"), "bench.threads"):
-        robot = TendonRobot.from_config(cfg.robot)
-        plain = {
-            group: OmegaConf.to_container(cfg[group], resolve=True)
-            for group in ("robot", "uncertainty", "sensor")
-        }
-        extrapolate = set(cfg.bench.get("extrapolate") or [])
-        shards = int(cfg.bench.trial_shards)
-        if shards < 1:
-            raise ValueError(f"bench.trial_shards={shards}: must be >= 1")
-        return [
-            time_preset(robot, plain, _preset(str(name)), shards if name in extrapolate else None)
-            for name in cfg.bench.presets
-        ]
+    Args:
+        robot, uncertainty, sensor: the lab's configs (``conf/robot/``, ``conf/uncertainty/``,
+            ``conf/sensor/``).
+        datasets: the data presets that may be timed, by name (``conf/data/`` files).
+        presets: names of ``datasets`` to time, in order.
+        extrapolate: presets timed on ``trial_shards`` trial shards and extrapolated.
+        trial_shards: trial shards timed of an extrapolated preset (>= 1).
+    """
+    unknown = [str(name) for name in presets if name not in datasets]
+    if unknown:
+        raise ValueError(
+            f"bench.run.presets: no data preset {unknown[0]!r} among bench.run.datasets "
+            f"{sorted(datasets)} (compose it there with `- /data@run.datasets.<name>: <name>`)"
+        )
+    shards = int(trial_shards)
+    if shards < 1:
+        raise ValueError(f"bench.run.trial_shards={shards}: must be >= 1")
+    plain = {
+        "robot": to_plain(robot),
+        "uncertainty": to_plain(uncertainty),
+        "sensor": to_plain(sensor),
+    }
+    solver = TendonRobot.from_config(plain["robot"])
+    hysteresis = build(HysteresisConfig, plain["uncertainty"], field="uncertainty")
+    sensor_config = build(SensorConfig, plain["sensor"], field="sensor")
+    extrapolated = set(extrapolate or ())
+    records = []
+    for name in presets:
+        preset = to_plain(datasets[name])
+        protocol = build(ProtocolConfig, preset, field="data")
+        meta = {**plain, "data": preset}
+        partial = shards if name in extrapolated else None
+        records.append(time_preset(solver, hysteresis, sensor_config, protocol, meta, partial))
+    return records
