@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import pytest
+from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
 from tdcr_mdn.cli import evaluate
@@ -20,7 +21,6 @@ from tdcr_mdn.data.importer import import_captures
 from tdcr_mdn.data.toy import write_toy_dataset
 from tdcr_mdn.models import MixtureDensityNetwork
 from tests.helpers.nano_project import EVAL_FAST, NanoProject, build_nano_project, compose_config
-from tests.helpers.paths import CONF_DIR
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +34,7 @@ def store(nano: NanoProject, monkeypatch: pytest.MonkeyPatch) -> str:
     return nano.tracking_uri
 
 
-def _client(uri: str):
-    from mlflow.tracking import MlflowClient
-
+def _client(uri: str) -> MlflowClient:
     return MlflowClient(uri)
 
 
@@ -52,7 +50,7 @@ def _eval_runs(client) -> list:
 def test_composed_defaults() -> None:
     cfg = compose_config("evaluate")
     assert cfg.robot.name == "tdcr_4tendon" and cfg.data.name == "default"
-    assert cfg.model.uri is None and cfg.model.k is None
+    assert cfg.checkpoint.uri is None and cfg.checkpoint.k is None
     assert list(cfg.metrics.baselines) == ["constant_curvature", "cosserat"]
     assert len(cfg.metrics.levels) == 19 and cfg.metrics.levels[0] == 0.05
 
@@ -119,7 +117,7 @@ def test_selected_model_run_and_reports(nano: NanoProject, store: str) -> None:
 
 
 def test_model_k_and_registry_uri(nano: NanoProject, store: str) -> None:
-    result = evaluate.run(nano.compose("evaluate", "model.k=2", "metrics.baselines=[]"))
+    result = evaluate.run(nano.compose("evaluate", "checkpoint.k=2", "metrics.baselines=[]"))
     assert result["n_components"] == 2 and result["model"]["job"] == "k02"
     assert Path(result["files"]["metrics"]).name == "eval_k02.json"
     run = _client(store).get_run(result["run_id"])
@@ -129,7 +127,7 @@ def test_model_k_and_registry_uri(nano: NanoProject, store: str) -> None:
     result = evaluate.run(
         nano.compose(
             "evaluate",
-            f"model.uri=models:/tdcr-mdn-nano/{version}",
+            f"checkpoint.uri=models:/tdcr-mdn-nano/{version}",
             "outputs.name=eval_registry",
             "metrics.baselines=[]",
             "per_k=false",
@@ -170,7 +168,7 @@ def test_imported_capture_folder(nano: NanoProject, store: str, tmp_path: Path) 
     result = evaluate.run(
         nano.compose(
             "evaluate",
-            f"model.uri={checkpoint}",
+            f"checkpoint.uri={checkpoint}",
             f"split_path={lab}",
             "outputs.name=eval_lab",
             "tracking.enabled=false",
@@ -186,13 +184,13 @@ def test_imported_capture_folder(nano: NanoProject, store: str, tmp_path: Path) 
 
 
 def test_physics_baselines_need_the_models_robot(tmp_path: Path) -> None:
-    robot = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "robot" / "tdcr_4tendon.yaml"))
+    robot = OmegaConf.to_container(compose_config("evaluate").robot, resolve=True)  # as trained
     data = write_toy_dataset(tmp_path / "data" / "arcs", n_train=12, n_test=3, robot=robot)
     net = MixtureDensityNetwork(4, 2, width=8, depth=1, robot_config=robot)
     checkpoint = net.save(tmp_path / "mdn.pt")
     base = [
         f"paths.root_dir={tmp_path}",
-        f"model.uri={checkpoint}",
+        f"checkpoint.uri={checkpoint}",
         "data=nano",
         "data.name=arcs",
         "tracking.enabled=false",
@@ -204,7 +202,8 @@ def test_physics_baselines_need_the_models_robot(tmp_path: Path) -> None:
     bench = {"records": [{"case": "mdn", "path": "torch", "batch": 64, "us_per_config": 3.0}]}
     (tmp_path / "reports" / "bench").mkdir(parents=True)
     (tmp_path / "reports" / "bench" / "mdn.json").write_text(json.dumps(bench))
-    result = evaluate.run(compose_config("evaluate", *base))
+    bench_report = f"bench_report={tmp_path}/reports/bench/mdn.json"
+    result = evaluate.run(compose_config("evaluate", *base, bench_report))
     assert result["timing"] == {"mdn/torch/b64/us_per_config": 3.0}  # tdcr-bench's figures
     assert result["baselines"]["cosserat"]["sigma_mm"] > 0
     assert "nll" in result["baselines"]["cosserat"]
@@ -217,7 +216,9 @@ def test_physics_baselines_need_the_models_robot(tmp_path: Path) -> None:
     flat_file = flat.save(tmp_path / "flat.pt")
     with pytest.raises(ValueError, match="physics baselines need the robot"):
         evaluate.run(
-            compose_config("evaluate", *base, f"model.uri={flat_file}", f"split_path={other}/test")
+            compose_config(
+                "evaluate", *base, f"checkpoint.uri={flat_file}", f"split_path={other}/test"
+            )
         )
 
 
@@ -233,13 +234,17 @@ def bad_data(tmp_path: Path) -> Path:
     [
         (["split_path={bad}/three/test"], ValueError, r"n_tendons=3.*n_tendons=4"),
         (["split_path={bad}/other/test"], ValueError, "robot 'other_robot' differs"),
-        (["model.uri={bad}/missing.pt"], FileNotFoundError, "model.uri=.*missing.pt"),
-        (["model.uri=models:/no-such-model/1"], ValueError, "model.uri='models:/no-such-model/1'"),
-        (["model.uri=runs:/0123456789abcdef/mdn.pt"], ValueError, "model.uri='runs:/"),
+        (["checkpoint.uri={bad}/missing.pt"], FileNotFoundError, "checkpoint.uri=.*missing.pt"),
+        (
+            ["checkpoint.uri=models:/no-such-model/1"],
+            ValueError,
+            "checkpoint.uri='models:/no-such-model/1'",
+        ),
+        (["checkpoint.uri=runs:/0123456789abcdef/mdn.pt"], ValueError, "checkpoint.uri='runs:/"),
         (["metrics.levels=[0.0,0.5]"], ValueError, "levels"),
         (["metrics.levels=[0.5,1.5]"], ValueError, "levels"),
-        (["model.k=7"], ValueError, r"model.k=7.*K=\[1, 2\]"),
-        (["model.k=1", "model.uri=x.pt"], ValueError, "give one of them"),
+        (["checkpoint.k=7"], ValueError, r"checkpoint.k=7.*K=\[1, 2\]"),
+        (["checkpoint.k=1", "checkpoint.uri=x.pt"], ValueError, "give one of them"),
     ],
 )
 def test_bad_input_is_a_clear_error(
@@ -269,7 +274,7 @@ def test_cli_multirun_over_k(nano: NanoProject, store: str) -> None:
             "tdcr_mdn.cli.evaluate",
             "-m",
             f"paths.root_dir={nano.root}",
-            "model.k=1,2",
+            "checkpoint.k=1,2",
             "metrics.baselines=[]",
             "oracle=false",
             "outputs.dir=${paths.reports_dir}/cli",

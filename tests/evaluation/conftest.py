@@ -1,4 +1,5 @@
-"""Random mixtures at the scales of the robot: components millimetres wide, centimetres apart."""
+"""Random mixtures at the scales of the robot (components millimetres wide, centimetres apart),
+and one evaluation of a tiny MDN on synthetic arcs shared by the evaluation tests."""
 
 from __future__ import annotations
 
@@ -8,7 +9,11 @@ import numpy as np
 import pytest
 import torch
 
+from tdcr_mdn.bench.mdn import measure_latency
+from tdcr_mdn.data import load_split
+from tdcr_mdn.evaluation import EvaluationReport, SweepModel, evaluate_model, timing_records
 from tdcr_mdn.models import GaussianMixture
+from tests.evaluation.arcs import SETTINGS, ArcRobot, train_network, write_arc_split
 
 
 def _random_mixture(
@@ -48,3 +53,30 @@ def scaled() -> Callable[[GaussianMixture, float], GaussianMixture]:
 @pytest.fixture
 def generator() -> Callable[[int], torch.Generator]:
     return lambda seed: torch.Generator().manual_seed(seed)
+
+
+# ---------------------------------------------------------------------- arc data and a report
+@pytest.fixture(scope="package")
+def arc_data(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Train (40) and test (10) arc splits with backbones, and MDNs with K = 1, 2, 3."""
+    root = tmp_path_factory.mktemp("arcs")
+    train = load_split(write_arc_split(root / "train", 40, seed=1))
+    test = load_split(write_arc_split(root / "test", 10, seed=2))
+    nets = {k: train_network(train, k) for k in (1, 2, 3)}
+    return {"root": root, "train": train, "test": test, "nets": nets}
+
+
+@pytest.fixture(scope="package")
+def report(arc_data: dict) -> EvaluationReport:
+    """The K = 2 model's evaluation with both baselines, the sweep of all three and timing."""
+    nets, skipped = arc_data["nets"], {}
+    return evaluate_model(
+        nets[2],
+        arc_data["test"],
+        settings=SETTINGS,
+        train_split=arc_data["train"],
+        robot=ArcRobot(),
+        sweep_models=[SweepModel(f"k{k:02d}", n, {"val_nll": -1.0}) for k, n in nets.items()],
+        dead_weight=0.01,
+        timing=timing_records(None, measure_latency, nets[2], arc_data["test"], SETTINGS, skipped),
+    )

@@ -8,12 +8,14 @@ from matplotlib.figure import Figure
 
 from tdcr_mdn.evaluation import (
     DEFAULT_LEVELS,
+    EvaluationReport,
     baseline_comparison,
     displacement_slice,
     mixture_samples_figure,
     nll_histogram,
     oracle_gap_scatter,
     reliability_diagram,
+    report_figures,
     save_figure,
 )
 
@@ -76,3 +78,20 @@ def test_figure_bad_input():
         displacement_slice(np.zeros((3, 4)), {"nll": np.zeros(3)}, axes=(0, 4))
     with pytest.raises(ValueError, match="no value"):
         baseline_comparison({"a": {"nll": 1.0}, "b": {"tip": 1.0}}, metrics=["nll"])
+
+
+def test_every_figure(report: EvaluationReport) -> None:
+    figures = report_figures(report)
+    assert set(figures) == {
+        "reliability",
+        "reliability_per_k",
+        "nll_histogram",
+        "oracle_gap",
+        "displacement_slice",
+        "baselines",
+        "samples_best_median_worst",
+    }
+    picks = report.representative_configurations()
+    per_config = report.model.nll.per_configuration
+    assert per_config[picks["best"]] == per_config.min()
+    assert per_config[picks["worst"]] == per_config.max()

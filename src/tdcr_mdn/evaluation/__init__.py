@@ -1,10 +1,15 @@
 """How good the predicted shape distributions are: NLL, HDR calibration, oracle gap,
 shape accuracy, physics baselines as densities, mode collapse, and their figures.
 
-Library functions on mixtures (``tdcr_mdn.models.GaussianMixture``, metres) and
-arrays; no configuration, tracking or file paths except ``save_figure``. Clouds of
-captured points are a list of ``[n_i, 3]`` arrays or a padded ``[B, N, 3]`` array with
-a boolean ``mask [B, N]``. NLL is in nats per point with coordinates in metres.
+The metric modules (``nll``, ``calibration``, ``oracle``, ``shape``, ``baselines``,
+``mode_collapse``) are functions on mixtures (``tdcr_mdn.models.GaussianMixture``,
+metres) and arrays. One evaluation of a model on a split: ``settings``
+(``EvaluationSettings``, the ``metrics:`` schema), ``inputs`` (what it takes in, checked),
+``evaluate`` (``evaluate_model``, the computation), ``report`` (``EvaluationReport``:
+metrics, tables, headline, ``write_report``) and ``figures`` (``report_figures``).
+
+Clouds of captured points are a list of ``[n_i, 3]`` arrays or a padded ``[B, N, 3]``
+array with a boolean ``mask [B, N]``. NLL is in nats per point with coordinates in metres.
 """
 
 from tdcr_mdn.evaluation._arrays import CloudSet
@@ -24,6 +29,20 @@ from tdcr_mdn.evaluation.calibration import (
     hdr_inside_counts,
     hdr_thresholds,
 )
+from tdcr_mdn.evaluation.evaluate import (
+    EvaluatedConfigurations,
+    density_metrics,
+    evaluate_model,
+    evaluated_configurations,
+    oracle_comparison,
+    physics_backbones,
+    predict_mixtures,
+    split_clouds,
+    subsample_clouds,
+    sweep_rows,
+    training_subsample,
+    tube_baseline,
+)
 from tdcr_mdn.evaluation.figures import (
     baseline_comparison,
     displacement_slice,
@@ -31,7 +50,18 @@ from tdcr_mdn.evaluation.figures import (
     nll_histogram,
     oracle_gap_scatter,
     reliability_diagram,
+    report_figures,
     save_figure,
+)
+from tdcr_mdn.evaluation.inputs import (
+    SweepModel,
+    baseline_inputs,
+    baseline_robot,
+    bench_records,
+    check_model_matches_data,
+    configurations_with_points,
+    sweep_models,
+    timing_records,
 )
 from tdcr_mdn.evaluation.mode_collapse import mode_collapse_statistics, mode_collapse_table
 from tdcr_mdn.evaluation.nll import NLLSummary, nll_summary, point_nll, summarize_nll
@@ -43,6 +73,17 @@ from tdcr_mdn.evaluation.oracle import (
     oracle_gap,
     oracle_nll,
 )
+from tdcr_mdn.evaluation.report import (
+    BaselineResult,
+    DensityMetrics,
+    EvaluationReport,
+    OracleComparison,
+    Provenance,
+    artifact_files,
+    output_name,
+    write_report,
+)
+from tdcr_mdn.evaluation.settings import PHYSICS_BASELINES, EvaluationSettings
 from tdcr_mdn.evaluation.shape import (
     Centreline,
     ShapeAccuracy,
@@ -58,22 +99,40 @@ from tdcr_mdn.evaluation.shape import (
 
 __all__ = [
     "DEFAULT_LEVELS",
+    "PHYSICS_BASELINES",
+    "BaselineResult",
     "Centreline",
     "CloudSet",
+    "DensityMetrics",
+    "EvaluatedConfigurations",
+    "EvaluationReport",
+    "EvaluationSettings",
     "NLLSummary",
+    "OracleComparison",
     "OracleFit",
     "OracleGap",
     "OracleNLL",
+    "Provenance",
     "ShapeAccuracy",
     "ShapeError",
+    "SweepModel",
     "TubeFit",
+    "artifact_files",
     "baseline_comparison",
+    "baseline_inputs",
+    "baseline_robot",
+    "bench_records",
     "binned_centreline",
     "calibration_error",
     "chamfer_distance",
     "check_levels",
+    "check_model_matches_data",
+    "configurations_with_points",
+    "density_metrics",
     "displacement_slice",
     "energy_distance",
+    "evaluate_model",
+    "evaluated_configurations",
     "fit_oracle_mixture",
     "fit_tube_sigma",
     "hdr_coverage",
@@ -85,18 +144,31 @@ __all__ = [
     "mode_collapse_table",
     "nll_histogram",
     "nll_summary",
+    "oracle_comparison",
     "oracle_gap",
     "oracle_gap_scatter",
     "oracle_nll",
+    "output_name",
+    "physics_backbones",
     "point_at_arc_length",
     "point_nll",
+    "predict_mixtures",
     "project_onto_polyline",
     "reliability_diagram",
+    "report_figures",
     "resample_polyline",
     "save_figure",
     "shape_accuracy",
     "shape_error",
+    "split_clouds",
+    "subsample_clouds",
     "summarize_nll",
+    "sweep_models",
+    "sweep_rows",
+    "timing_records",
+    "training_subsample",
+    "tube_baseline",
     "tube_log_prob",
     "tube_mixture",
+    "write_report",
 ]

@@ -1,5 +1,6 @@
 """Evaluation figures. Each function returns a ``matplotlib.figure.Figure`` drawn with
-the Agg canvas (no pyplot state, nothing shown); ``save_figure`` writes one atomically.
+the Agg canvas (no pyplot state, nothing shown); ``save_figure`` writes one atomically,
+``report_figures`` draws every figure of an ``EvaluationReport``.
 
 Lengths are plotted in millimetres, NLL in nats per point (metres).
 """
@@ -24,6 +25,7 @@ from tdcr_mdn.evaluation._arrays import (
     make_generator,
 )
 from tdcr_mdn.evaluation.calibration import calibration_error, check_levels
+from tdcr_mdn.evaluation.report import EvaluationReport
 from tdcr_mdn.io import atomic_savefig
 from tdcr_mdn.models import GaussianMixture
 from tdcr_mdn.plotting import equal_axes_3d
@@ -234,3 +236,61 @@ def mixture_samples_figure(
         if n == 0:
             ax.legend(loc="upper left", fontsize=7, markerscale=6)
     return fig
+
+
+# ---------------------------------------------------------------------- the report's figures
+def report_figures(report: EvaluationReport) -> dict[str, Figure]:
+    """Name -> figure: reliability diagram(s), NLL histogram, oracle-gap scatter,
+    displacement slice, baseline comparison and the Fig. 5-style samples figure."""
+    s = report.settings
+    out: dict[str, Figure] = {}
+    out["reliability"] = reliability_diagram(
+        report.model.levels, report.coverage_curves(), title="HDR calibration (test split)"
+    )
+    if report.sweep_coverage:
+        labels = {r["job"]: f"K={r['n_components']} ({r['job']})" for r in report.sweep}
+        out["reliability_per_k"] = reliability_diagram(
+            report.model.levels,
+            {labels.get(job, job): cov for job, cov in report.sweep_coverage.items()},
+            title="HDR calibration per K",
+        )
+    series = {f"MDN K={report.n_components}": report.model.nll.per_configuration}
+    for name, base in report.baselines.items():
+        series[name] = base.metrics.nll.per_configuration
+    out["nll_histogram"] = nll_histogram(
+        series, xlabel="NLL per point of a configuration (nats, m)"
+    )
+    if report.oracle is not None:
+        out["oracle_gap"] = oracle_gap_scatter(
+            report.oracle.oracle.cross_fitted, report.oracle.model_nll
+        )
+    n_tendons = report.displacements.shape[1]
+    if n_tendons >= 2 and max(s.slice_axes) < n_tendons:
+        out["displacement_slice"] = displacement_slice(
+            report.displacements,
+            {
+                "NLL per point (nats)": report.model.nll.per_configuration,
+                "calibration error": report.model.calibration_error_per_configuration,
+            },
+            axes=(int(s.slice_axes[0]), int(s.slice_axes[1])),
+        )
+    table = {r["model"]: r for r in report.baseline_table() if "calibration_error" in r}
+    if len(table) > 1:
+        metrics = ["nll", "calibration_error"]
+        if all("tip_error_mm" in r for r in table.values()):
+            metrics += ["tip_error_mm", "chamfer_mm"]
+        out["baselines"] = baseline_comparison(table, metrics)
+    picks = report.representative_configurations()
+    out["samples_best_median_worst"] = mixture_samples_figure(
+        report.gmm,
+        report.clouds,
+        list(picks.values()),
+        n_samples=s.figure_samples,
+        titles=[
+            f"{label}: configuration {int(report.index[b])}, "
+            f"NLL {report.model.nll.per_configuration[b]:.2f}"
+            for label, b in picks.items()
+        ],
+        seed=s.seed,
+    )
+    return out

@@ -6,8 +6,8 @@
   the selection rule and the selected job.
 * :func:`resolve_model`: ``checkpoint.uri`` if given, else the sweep's job with
   ``checkpoint.k`` components (or the selected one), else the registry's latest version;
-  returns a :class:`ModelRef` with the runs it came from. Evaluate, plan and the MDN
-  benchmark all find their model through it.
+  returns a :class:`ModelRef` with the runs it came from, and :func:`load_model` loads it.
+  Evaluate, plan and the MDN benchmark all find their model through them.
 
 Every reader checks the file against the record's fields and names the file and the field
 that is wrong.
@@ -25,8 +25,9 @@ from typing import Any, TypeVar
 
 from tdcr_mdn.config import CheckpointConfig, build
 from tdcr_mdn.io import atomic_write_json, read_json
+from tdcr_mdn.models.network import MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
-from tdcr_mdn.tracking.registry import is_mlflow_uri, model_run_of_uri
+from tdcr_mdn.tracking.registry import is_mlflow_uri, load_network, model_run_of_uri
 
 log = logging.getLogger(__name__)
 
@@ -292,9 +293,27 @@ def resolve_model(
     )
 
 
+def load_model(uri: str, *, tracking_uri: str | None = None) -> MixtureDensityNetwork:
+    """The network of a :class:`ModelRef`'s ``uri`` (file or MLflow URI, read from the store
+    ``tracking_uri``); errors name ``checkpoint.uri`` and what went wrong."""
+    try:
+        return load_network(uri, tracking_uri=tracking_uri)
+    except FileNotFoundError as err:
+        raise FileNotFoundError(f"checkpoint.uri={uri!r}: {err}") from None
+    except ValueError as err:
+        raise ValueError(f"checkpoint.uri={uri!r}: cannot load a model ({err})") from None
+
+
 def _given_model(uri: str, summary: SweepSummary | None, client: Any) -> ModelRef:
     if is_mlflow_uri(uri):
-        run_id, parent = model_run_of_uri(client, uri) if client is not None else (None, None)
+        if client is None:
+            return ModelRef(uri)
+        try:
+            run_id, parent = model_run_of_uri(client, uri)
+        except Exception as err:  # MLflow raises several types for a missing model or run
+            raise ValueError(
+                f"checkpoint.uri={uri!r}: no such model or run in the tracking store ({err})"
+            ) from None
         return ModelRef(uri, None, run_id, parent)
     path = Path(uri)
     job_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent

@@ -25,6 +25,7 @@ from mlflow.pyfunc import PythonModel
 
 from tdcr_mdn.models.network import MLFLOW_SCHEMES, MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
+from tdcr_mdn.tracking.runs import resolve_tracking_uri
 
 NETWORK_ARTIFACT = "network"
 
@@ -113,15 +114,22 @@ def is_mlflow_uri(reference: str | os.PathLike[str]) -> bool:
 
 
 def load_network(
-    reference: str | os.PathLike[str], map_location: str | torch.device = "cpu"
+    reference: str | os.PathLike[str],
+    map_location: str | torch.device = "cpu",
+    *,
+    tracking_uri: str | None = None,
 ) -> MixtureDensityNetwork:
     """The network behind a checkpoint file or an MLflow URI (see the module docstring).
 
-    MLflow URIs need the tracking store set up first (``Tracker.connect``). The URI may
-    name a logged model (pyfunc directory) or a single checkpoint file.
+    An MLflow URI is read from the store ``tracking_uri`` (``MLFLOW_TRACKING_URI`` wins;
+    None: the store MLflow is set up for, e.g. by ``Tracker.connect``), also when tracking
+    is off for the stage. The URI may name a logged model (pyfunc directory) or a single
+    checkpoint file.
     """
     if not is_mlflow_uri(reference):
         return MixtureDensityNetwork.load(reference, map_location=map_location)
+    if tracking_uri is not None:
+        mlflow.set_tracking_uri(resolve_tracking_uri(tracking_uri))
     uri = str(reference)
     with tempfile.TemporaryDirectory() as tmp:
         try:
