@@ -2,9 +2,14 @@
 # (Monte Carlo, simulated robot) every task of a task set in one environment.
 #   tdcr-plan                                        # the sweep's selected model, env=cavity
 #   tdcr-plan env=collapse tasks.n_tasks=20          # a real chest mesh (../shared/data)
-#   tdcr-plan env=mesh env.path=my.stl env.scale=0.001 model.uri=models:/tdcr-mdn/3
+#   tdcr-plan env=mesh env.path=my.stl env.scale=0.001 checkpoint.uri=models:/tdcr-mdn/3
+#   tdcr-plan checkpoint.k=5                         # the sweep's model with K = 5
 #   tdcr-plan tasks.file=tasks.json                  # your own tasks (JSON or CSV)
 defaults:
+  - /schema/checkpoint@checkpoint
+  - /schema/validation@validation
+  - /schema/tasks@tasks
+  - /schema/figures@figures
   - _self_
   - paths: default
   - tracking: default
@@ -18,14 +23,14 @@ defaults:
 # extra threads on a busy machine spin-wait (measured: rollouts 3x, BO 4x slower with 2)
 threads: 1
 
-model:
-  uri: null          # checkpoint (.pt/.ckpt) or MLflow URI (models:/tdcr-mdn/3, runs:/...);
-                     # null: the sweep's selected model (sweep_summary), else the registry's latest
-  registry: tdcr-mdn # registered model name used when there is no sweep summary
-  fast: true         # fused numpy forward pass (tdcr_mdn.models.fast) for the many small queries
-sweep_summary: ${paths.reports_dir}/sweep.json   # written by `tdcr-train -m sweep=n_components`
+checkpoint:           # which trained MDN (tdcr_mdn.config.CheckpointConfig)
+  uri: null           # checkpoint (.pt/.ckpt) or MLflow URI (models:/tdcr-mdn/3, runs:/...);
+                      # null: a model of the sweep summary (paths.sweep_summary)
+  k: null             # with uri null: the sweep's model with k components (null: the selected)
+  registry: tdcr-mdn  # registered model whose latest version is used without a sweep summary
+fast_predictor: true  # fused numpy forward pass (tdcr_mdn.models.fast) for the many small queries
 
-tasks:
+tasks:               # tdcr_mdn.planning.tasks.TaskSetConfig (schema/tasks)
   file: null         # JSON or CSV task file (tdcr_mdn.planning.tasks); null: generate
   n_tasks: 6         # generated tasks (start and goal valid, straight line not); 6 keep `make
                      # run` within ~4 min on 2 cores; the study uses tasks.n_tasks=20
@@ -34,7 +39,7 @@ tasks:
   require_feasible: true   # start and goal reachable by the robot within its tension limit
   require_free_body: true  # the robot's nominal body mesh (no hysteresis) is free at start and goal
 
-validation:          # tdcr_mdn.planning.pipeline.ValidationSettings
+validation:          # tdcr_mdn.planning.validation.ValidationSettings (schema/validation)
   mc_samples: 10000        # Monte Carlo samples per waypoint
   mc_sigma: 3.0            # flag a waypoint whose bound is below MC by more standard errors
   n_rollouts: 50           # simulated-robot rollouts per trajectory
@@ -43,7 +48,7 @@ validation:          # tdcr_mdn.planning.pipeline.ValidationSettings
   body_clearance: 0.0      # m, margin of the body mesh from the surface
   seed: 0
 
-figures:
+figures:             # tdcr_mdn.planning.figures.FigureSettings (schema/figures)
   enabled: true
   n_std: 2.0               # ellipsoid size, standard deviations
   plotlyjs: cdn            # plotly.js in the HTML files: cdn (small files) or true (offline)

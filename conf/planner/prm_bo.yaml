@@ -1,6 +1,7 @@
-# Nominal trajectory (OMPL PRM in tendon-displacement space) and its optimisation
-# (DESIGN.md section 7). Both are partial functions: tdcr-plan supplies the task,
-# the limits, the validity rule and the bound.
+# Nominal trajectory (OMPL PRM in tendon-displacement space) and its optimisation (one
+# waypoint per iteration: Bayesian optimisation of the collision bound, or the random-search
+# baseline). Both are partial functions: tdcr-plan supplies the task, the limits, the
+# validity rule and the bound; the optimizer's seed is the base seed (task i uses seed + i).
 validity:
   clearance: 0.010     # m, every component mean keeps this from the surface (disk radius)
   resolution: 0.001    # m of displacement between configurations checked along a motion

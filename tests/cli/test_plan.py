@@ -5,15 +5,20 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import mlflow
 import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
 from tdcr_mdn.cli.plan import run
 from tdcr_mdn.models import MixtureDensityNetwork
 from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.tracking.artifacts import SweepJob, SweepSummary, resolve_model
+from tdcr_mdn.tracking.runs import Tracker
+from tests.helpers.configs import compose_config
 from tests.helpers.paths import CONF_DIR
 
 SMALL = [
@@ -45,7 +50,7 @@ def _compose(root: Path, overrides: list[str]):
 
 
 def _fit_tiny_model(file: Path) -> Path:
-    robot_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "robot" / "tdcr_4tendon.yaml"))
+    robot_cfg = OmegaConf.to_container(compose_config("plan").robot, resolve=True)
     robot = TendonRobot.from_config(robot_cfg)
     rng = np.random.default_rng(0)
     lo, hi = (t.numpy() for t in robot.displacement_limits)
@@ -87,12 +92,9 @@ def tiny_model(tmp_path_factory) -> Path:
 def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
     tiny_model, tmp_path, monkeypatch
 ):
-    import mlflow
-    from mlflow.tracking import MlflowClient
-
     # setup_mlflow exports the store's URI; monkeypatch takes it back after the test
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
-    cfg = _compose(tmp_path, [f"model.uri={tiny_model}", *SMALL])
+    cfg = _compose(tmp_path, [f"checkpoint.uri={tiny_model}", *SMALL])
     summary = run(cfg)
     report = json.loads((tmp_path / "reports" / "plan.json").read_text())
     assert report["n_tasks"] == 2 and report["tasks_solved"] >= 1
@@ -141,13 +143,13 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
 
 
 def test_model_for_another_robot_is_refused(tiny_model, tmp_path):
-    cfg = _compose(tmp_path, [f"model.uri={tiny_model}", "tracking.enabled=false",
+    cfg = _compose(tmp_path, [f"checkpoint.uri={tiny_model}", "tracking.enabled=false",
                               "robot.length=0.25"])  # fmt: skip
     with pytest.raises(ValueError, match=r"trained for another robot .*length"):
         run(cfg)
     three = _compose(
         tmp_path,
-        [f"model.uri={tiny_model}", "tracking.enabled=false",
+        [f"checkpoint.uri={tiny_model}", "tracking.enabled=false",
          "robot.tendons=[{offset: 0.008, angle_deg: 0.0}, {offset: 0.008, angle_deg: 120.0}, "
          "{offset: 0.008, angle_deg: 240.0}]"],
     )  # fmt: skip
@@ -161,7 +163,7 @@ def test_task_file_with_an_invalid_goal_is_refused(tiny_model, tmp_path):
     file.write_text(
         json.dumps([{"name": "home", "start": outside, "goal": [0.04, -0.01, -0.01, 0.04]}])
     )
-    cfg = _compose(tmp_path, [f"model.uri={tiny_model}", "tracking.enabled=false",
+    cfg = _compose(tmp_path, [f"checkpoint.uri={tiny_model}", "tracking.enabled=false",
                               f"tasks.file={file}"])  # fmt: skip
     with pytest.raises(ValueError, match=r"task 'home'"):
         run(cfg)
@@ -173,21 +175,29 @@ def test_missing_model_is_a_clear_error(tmp_path):
         run(cfg)
 
 
-def test_model_source_sweep_summary_then_registry(tiny_model, tmp_path):
-    from tdcr_mdn.cli.plan import resolve_model_uri
+def _sweep_summary(file: Path, model_dir: Path) -> None:
+    """A sweep summary whose selected job k03 is ``model_dir``."""
+    job = SweepJob(
+        n_components=3, val_nll=0.0, test_nll=0.0, collapsed=False, epochs=1, best_epoch=0,
+        mode={}, val_mode={}, mean_weights=[1 / 3] * 3, model_dir=str(model_dir), run_id=None,
+        selected=True,
+    )  # fmt: skip
+    selection = {"job": "k03", "n_components": 3, "dead_weight": 0.01}
+    SweepSummary("n_components", "key", None, selection, {"k03": job}).write(file)
+
+
+def test_model_source_sweep_summary_then_registry(tiny_model, tmp_path, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+
+    def resolve_model_uri(cfg, tracking: bool = False) -> str:
+        tracker = Tracker.from_config(cfg.tracking) if tracking else None
+        client = tracker.client if tracker is not None else None
+        return resolve_model(cfg.checkpoint, cfg.paths.sweep_summary, client=client).uri
 
     summary = tmp_path / "reports" / "sweep.json"
-    summary.parent.mkdir(parents=True)
-    summary.write_text(
-        json.dumps(
-            {
-                "selection": {"job": "k03"},
-                "jobs": {"k03": {"model_dir": str(tiny_model.parent), "n_components": 3}},
-            }
-        )
-    )
+    _sweep_summary(summary, tiny_model.parent)
     assert resolve_model_uri(_compose(tmp_path, [])) == str(tiny_model)
-    explicit = _compose(tmp_path, ["model.uri=models:/other/2"])
+    explicit = _compose(tmp_path, ["checkpoint.uri=models:/other/2"])
     assert resolve_model_uri(explicit) == "models:/other/2"
     summary.unlink()
-    assert resolve_model_uri(_compose(tmp_path, [])) == "models:/tdcr-mdn/latest"
+    assert resolve_model_uri(_compose(tmp_path, []), tracking=True) == "models:/tdcr-mdn/latest"

@@ -1,12 +1,23 @@
-"""Every planning config instantiates: env/, planner/, bench/plan.yaml."""
+"""Every planning config instantiates (env/, planner/); plan.yaml's blocks follow their schemas."""
 
 import numpy as np
-from hydra import compose, initialize_config_dir
+import pytest
+import torch
+import trimesh
+from hydra.errors import ConfigCompositionException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from tdcr_mdn.bench.plan import run_benchmark
-from tdcr_mdn.planning import StateValidity
+from tdcr_mdn.config import build
+from tdcr_mdn.models import MixtureDensityNetwork
+from tdcr_mdn.planning import Environment, StateValidity
+from tdcr_mdn.planning.figures import FigureSettings
+from tdcr_mdn.planning.pipeline import build_context
+from tdcr_mdn.planning.tasks import TaskSetConfig
+from tdcr_mdn.planning.validation import ValidationSettings
+from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.sim.hysteresis import HysteresisConfig
+from tests.helpers.configs import compose_config
 from tests.helpers.paths import REPO_ROOT as REPO
 
 
@@ -28,37 +39,68 @@ def test_planner_config_builds_partial_planner_and_optimizer():
     assert result.n_evaluations <= 2 and result.final_bound <= result.initial_bound
 
 
-def test_bench_plan_runs_on_a_small_problem():
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose(
-            config_name="bench",
-            overrides=[
-                "bench=plan",
-                "bench.n_configs=4",
-                "bench.n_components=[2]",
-                "bench.repeats=1",
-                f"paths.root_dir={REPO}",
-            ],
-        )
-    records = run_benchmark(cfg)
-    cavity = [r for r in records if r["env"] == "cavity"]
-    assert len(cavity) == 1 and cavity[0]["ms_per_config_cpu"] > 0
-    assert {r["env"] for r in records} == {"cavity", "collapse", "effusion"}
+def test_plan_config_blocks_build_their_schemas():
+    cfg = compose_config("plan", "checkpoint.uri=m.pt", "validation.rollout_trajectories=[bo]")
+    assert (cfg.checkpoint.uri, cfg.checkpoint.k, cfg.checkpoint.registry) == (
+        "m.pt",
+        None,
+        "tdcr-mdn",
+    )
+    assert cfg.paths.sweep_summary.endswith("sweep.json") and cfg.fast_predictor is True
+    validation = build(ValidationSettings, cfg.validation, field="validation")
+    assert validation.rollout_trajectories == ("bo",) and validation.mc_samples == 10_000
+    tasks = build(TaskSetConfig, cfg.tasks, field="tasks")
+    assert tasks.file is None and tasks.n_tasks == 6 and tasks.require_free_body
+    assert build(FigureSettings, cfg.figures, field="figures").plotlyjs == "cdn"
 
 
-def test_bench_plan_reports_absent_real_meshes_as_skipped(tmp_path):
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose(
-            config_name="bench",
-            overrides=[
-                "bench=plan",
-                "bench.n_configs=2",
-                "bench.n_components=[1]",
-                "bench.repeats=1",
-                f"paths.root_dir={tmp_path}",  # ../shared/data is not beside it
-            ],
-        )
-    records = {r["env"]: r for r in run_benchmark(cfg)}
-    assert "not found" in records["collapse"]["skipped"]
-    assert "not found" in records["effusion"]["skipped"]
-    assert records["cavity"]["ms_per_config_cpu"] > 0
+@pytest.mark.parametrize(
+    "override", ["validation.mc_sample=1", "tasks.n_task=3", "figures.nstd=1", "checkpoint.url=x"]
+)
+def test_a_misspelt_plan_key_fails_when_hydra_composes(override):
+    with pytest.raises(ConfigCompositionException, match=override.split("=")[0]):
+        compose_config("plan", override)
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"mc_sample": 10}, r"validation: unknown keys \['mc_sample'\]"),
+        ({"mc_samples": "many"}, r"validation\.mc_samples: .*could not be converted"),
+        ({"mc_samples": 0}, r"validation\.mc_samples=0: must be >= 1"),
+        ({"n_rollouts": -1}, r"validation\.n_rollouts=-1: must be >= 0"),
+        ({"rollout_trajectories": ["best"]}, r"unknown \['best'\]; allowed"),
+        ({"path_step": 0.0}, r"validation\.path_step=0\.0: must be > 0"),
+        ({"body_clearance": -1.0}, r"validation\.body_clearance=-1\.0: must be >= 0"),
+    ],
+)
+def test_bad_validation_settings_name_the_field(values, message):
+    with pytest.raises(ValueError, match=message):
+        build(ValidationSettings, values, field="validation")
+
+
+def test_bad_task_and_figure_settings_name_the_field():
+    with pytest.raises(ValueError, match=r"tasks: unknown keys \['count'\]"):
+        build(TaskSetConfig, {"count": 3}, field="tasks")
+    with pytest.raises(ValueError, match=r"figures\.n_std=0\.0: must be > 0"):
+        build(FigureSettings, {"n_std": 0.0}, field="figures")
+    with pytest.raises(ValueError, match=r"figures\.plotlyjs=3: allowed cdn"):
+        build(FigureSettings, {"plotlyjs": 3}, field="figures")
+
+
+def test_plan_context_from_the_plan_config():
+    cfg = compose_config("plan", "planner.optimizer.seed=7", "validation.n_rollouts=2")
+    robot = TendonRobot.from_config(cfg.robot)
+    torch.manual_seed(0)
+    network = MixtureDensityNetwork(robot.n_tendons, 2, width=8, depth=1)
+    env = Environment(trimesh.creation.box(extents=[0.6] * 3), free_space="cavity")
+    planner = instantiate(cfg.planner, _convert_="all")
+    ctx = build_context(network, env, robot, planner, cfg.uncertainty, cfg.validation)
+    assert ctx.optimizer_seed == 7 and ctx.validation.n_rollouts == 2
+    assert ctx.hysteresis == build(HysteresisConfig, cfg.uncertainty, field="uncertainty")
+    assert ctx.validity.clearance == cfg.planner.validity.clearance
+    assert ctx.plan.func.__name__ == "plan_prm"
+    d = np.zeros((3, robot.n_tendons))
+    fast, slow = ctx.predict(d), network.predict(d)
+    assert torch.allclose(fast.means.double(), slow.means.double(), atol=1e-5)
+    assert build_context(network, env, robot, planner, None, {}).hysteresis is None

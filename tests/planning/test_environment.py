@@ -5,8 +5,10 @@ import logging
 import numpy as np
 import pytest
 import trimesh
+from omegaconf import OmegaConf
 
 from tdcr_mdn.planning import Environment, base_pose_matrix, make_cavity
+from tdcr_mdn.robot import TendonRobot
 from tests.helpers.paths import ROBOT_YAML
 
 HOME = np.column_stack([np.zeros(201), np.zeros(201), np.linspace(0.0, 0.2, 201)])
@@ -154,10 +156,6 @@ def test_robot_home_shape_and_body_are_free(
     config, file_name, env_from_config, require_shared_mesh
 ):
     """The simulated robot at zero displacements lies in free space, body included."""
-    from omegaconf import OmegaConf
-
-    from tdcr_mdn.robot import TendonRobot
-
     if file_name is not None:
         require_shared_mesh(file_name)
     env = env_from_config(config)

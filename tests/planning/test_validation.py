@@ -6,6 +6,7 @@ import torch
 import trimesh
 from omegaconf import OmegaConf
 
+from tdcr_mdn.config import build
 from tdcr_mdn.models import GaussianMixture
 from tdcr_mdn.planning import Environment
 from tdcr_mdn.planning.validation import (
@@ -16,6 +17,7 @@ from tdcr_mdn.planning.validation import (
 )
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
+from tests.helpers.configs import compose_config
 from tests.helpers.paths import CONF_DIR as CONF
 
 # Pulling tendon 0 bends the robot towards +x: with 20 mm the tip is near (0.13, 0, 0.11).
@@ -25,9 +27,8 @@ AWAY = np.array([[0.0, 0, 0, 0], [0.0, 0.01, 0.01, 0], [0.0, 0.02, 0.02, 0]])  #
 
 
 def _uncertainty(name: str) -> HysteresisConfig:
-    return HysteresisConfig.from_config(
-        OmegaConf.to_container(OmegaConf.load(CONF / "uncertainty" / f"{name}.yaml"))
-    )
+    cfg = compose_config("plan", f"uncertainty={name}")
+    return build(HysteresisConfig, cfg.uncertainty, field="uncertainty")
 
 
 @pytest.fixture(scope="module")

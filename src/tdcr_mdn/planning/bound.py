@@ -1,10 +1,10 @@
 """Upper bound on the probability that a point of a Gaussian mixture is not in free space.
 
 Patil et al. (2012) bound the collision probability of one Gaussian against polygonal
-obstacles with a convex free region; DESIGN.md section 7 extends it to mixtures. For
-component ``i`` (weight ``w_i``, mean ``mu_i``, precision factor ``U_i``) map the mesh
-by ``y = U_i (x - mu_i)``: the component becomes a standard normal and triangles stay
-triangles. Then, greedily,
+obstacles with a convex free region; this module extends it to mixtures by weighting
+each component's bound. For component ``i`` (weight ``w_i``, mean ``mu_i``, precision
+factor ``U_i``) map the mesh by ``y = U_i (x - mu_i)``: the component becomes a standard
+normal and triangles stay triangles. Then, greedily,
 
 1. take the closest point ``q`` of the remaining triangles to the origin (exact, see
    :mod:`tdcr_mdn.planning.geometry`), ``b = |q|``, ``a = q / b``;

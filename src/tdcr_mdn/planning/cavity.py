@@ -108,6 +108,38 @@ def place_obstacles(
     return np.reshape(centres, (-1, 3)), np.asarray(radii, dtype=np.float64)
 
 
+def obstacle_meshes(
+    centres: np.ndarray, radii: np.ndarray, *, subdivisions: int
+) -> list[trimesh.Trimesh]:
+    """Closed icospheres: centres ``[n, 3]`` m, radii ``[n]`` m."""
+    spheres = []
+    for c, r in zip(centres, radii, strict=True):
+        sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=r)
+        sphere.apply_translation(c)
+        spheres.append(sphere)
+    return spheres
+
+
+def _check_dimensions(
+    chamber_radius: float,
+    port_radius: float,
+    wall_gap: float,
+    robot_length: float,
+    n_obstacles: int,
+) -> None:
+    if not 0 < port_radius < chamber_radius:
+        raise ValueError(
+            f"port_radius={port_radius} must be positive and below chamber_radius={chamber_radius}"
+        )
+    if robot_length >= chamber_radius - wall_gap:
+        raise ValueError(
+            f"chamber_radius={chamber_radius} m leaves no room for a robot of "
+            f"robot_length={robot_length} m"
+        )
+    if n_obstacles < 0:
+        raise ValueError(f"n_obstacles={n_obstacles}: must be >= 0")
+
+
 def make_cavity(
     seed: int = 0,
     *,
@@ -147,17 +179,7 @@ def make_cavity(
     Returns:
         A watertight ``"cavity"`` :class:`Environment` with its base at the origin.
     """
-    if not 0 < port_radius < chamber_radius:
-        raise ValueError(
-            f"port_radius={port_radius} must be positive and below chamber_radius={chamber_radius}"
-        )
-    if robot_length >= chamber_radius - wall_gap:
-        raise ValueError(
-            f"chamber_radius={chamber_radius} m leaves no room for a robot of "
-            f"robot_length={robot_length} m"
-        )
-    if n_obstacles < 0:
-        raise ValueError(f"n_obstacles={n_obstacles}: must be >= 0")
+    _check_dimensions(chamber_radius, port_radius, wall_gap, robot_length, n_obstacles)
     rng = np.random.default_rng(seed)
     profile = chamber_profile(
         chamber_radius=chamber_radius,
@@ -179,10 +201,7 @@ def make_cavity(
         wall_gap=wall_gap,
         robot_length=robot_length,
     )
-    for c, r in zip(centres, radii, strict=True):
-        sphere = trimesh.creation.icosphere(subdivisions=obstacle_subdivisions, radius=r)
-        sphere.apply_translation(c)
-        parts.append(sphere)
+    parts += obstacle_meshes(centres, radii, subdivisions=obstacle_subdivisions)
     mesh = trimesh.util.concatenate(parts)
     mesh.merge_vertices()
     info = {"seed": seed, "obstacle_centres": centres, "obstacle_radii": radii}

@@ -5,15 +5,25 @@ a trajectory (the simulated robot without hysteresis), and the predicted mixture
 ellipsoids (``n_std`` standard deviations) at the waypoints. Matplotlib gives a PNG
 (mesh cropped to the region the robot uses, so the view is not a wall); plotly gives an
 interactive figure with the whole mesh, every trajectory toggled from the legend.
+:func:`task_figures` writes a solved task's figures, :func:`write_summary_figure` the
+task set's.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import matplotlib.pyplot as plt
 import numpy as np
+import plotly.graph_objects as go
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from scipy.spatial import cKDTree
 
+from tdcr_mdn.io import atomic_savefig, atomic_write_text
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.plotting import equal_axes_3d
 
@@ -23,8 +33,6 @@ LABELS = {"initial": "PRM (initial)", "bo": "Bayesian optimisation", "random": "
 
 def bound_history_figure(histories: Mapping[str, Sequence[float]], title: str = "") -> Any:
     """Trajectory bound after each iteration, one line per method. Returns a matplotlib Figure."""
-    import matplotlib.pyplot as plt
-
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     positive = True
     for name, history in histories.items():
@@ -77,8 +85,6 @@ def _mixture_numpy(gmm: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _crop_faces(env: Environment, points: np.ndarray, margin: float, max_faces: int) -> np.ndarray:
     """Indices of the faces whose centroid is within ``margin`` of a drawn point (the
     obstacles and the stretch of wall the robot comes near), at most ``max_faces``."""
-    from scipy.spatial import cKDTree
-
     centroids = env.triangles.mean(axis=1)
     near, _ = cKDTree(points).query(centroids, distance_upper_bound=margin)
     index = np.flatnonzero(np.isfinite(near))
@@ -112,9 +118,6 @@ def scene_figure(
         max_faces: at most this many mesh faces are drawn.
         title: figure title.
     """
-    import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
     fig = plt.figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(projection="3d")
     pts = [b.reshape(-1, 3) for b in backbones.values()]
@@ -186,58 +189,11 @@ def scene_plotly(
     Returns:
         a ``plotly.graph_objects.Figure`` (write it with ``to_html``).
     """
-    import plotly.graph_objects as go
-
-    v, f = env.vertices, env.faces
-    traces: list[Any] = [
-        go.Mesh3d(
-            x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
-            color="#d9b38c", opacity=0.2, name=f"environment ({env.name})", showlegend=True,
-            hoverinfo="skip",
-        )
-    ]  # fmt: skip
+    traces: list[Any] = [_mesh_trace(env)]
     for name, b in backbones.items():
-        color = COLORS.get(name, "black")
-        label = LABELS.get(name, name)
-        xs, ys, zs = [], [], []
-        for line in b:
-            xs += [*line[:, 0], None]
-            ys += [*line[:, 1], None]
-            zs += [*line[:, 2], None]
-        traces.append(
-            go.Scatter3d(
-                x=xs, y=ys, z=zs, mode="lines", line={"color": color, "width": 3},
-                name=f"{label}: backbones", legendgroup=name,
-            )
-        )  # fmt: skip
-        tip = b[:, -1]
-        traces.append(
-            go.Scatter3d(
-                x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="lines+markers",
-                line={"color": color, "width": 6, "dash": "dash"}, marker={"size": 3},
-                name=f"{label}: tip path", legendgroup=name,
-            )
-        )  # fmt: skip
+        traces += _backbone_traces(name, b)
     for name, gmm in (mixtures or {}).items():
-        w, mu, cov = _mixture_numpy(gmm)
-        first = True
-        for t in range(len(w)):
-            for k in range(w.shape[1]):
-                if w[t, k] < min_weight:
-                    continue
-                x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=10)
-                traces.append(
-                    go.Surface(
-                        x=x, y=y, z=z, opacity=0.3, showscale=False,
-                        surfacecolor=np.full_like(x, t / max(len(w) - 1, 1)),
-                        colorscale="Viridis", cmin=0.0, cmax=1.0,
-                        name=f"{LABELS.get(name, name)}: ellipsoids ({n_std:g} sd)",
-                        legendgroup=f"{name}-mixtures", showlegend=first,
-                        hovertext=f"waypoint {t}, component {k}, weight {w[t, k]:.2f}",
-                        hoverinfo="text",
-                    )
-                )  # fmt: skip
-                first = False
+        traces += _ellipsoid_traces(name, gmm, n_std, min_weight)
     fig = go.Figure(traces)
     fig.update_layout(
         title=title,
@@ -249,10 +205,63 @@ def scene_plotly(
     return fig
 
 
+def _mesh_trace(env: Environment) -> Any:
+    v, f = env.vertices, env.faces
+    return go.Mesh3d(
+        x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
+        color="#d9b38c", opacity=0.2, name=f"environment ({env.name})", showlegend=True,
+        hoverinfo="skip",
+    )  # fmt: skip
+
+
+def _backbone_traces(name: str, backbones: np.ndarray) -> list[Any]:
+    """The backbones ``[N, S, 3]`` m as one broken line, and the tip path."""
+    color = COLORS.get(name, "black")
+    label = LABELS.get(name, name)
+    xs, ys, zs = [], [], []
+    for line in backbones:
+        xs += [*line[:, 0], None]
+        ys += [*line[:, 1], None]
+        zs += [*line[:, 2], None]
+    tip = backbones[:, -1]
+    return [
+        go.Scatter3d(
+            x=xs, y=ys, z=zs, mode="lines", line={"color": color, "width": 3},
+            name=f"{label}: backbones", legendgroup=name,
+        ),
+        go.Scatter3d(
+            x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="lines+markers",
+            line={"color": color, "width": 6, "dash": "dash"}, marker={"size": 3},
+            name=f"{label}: tip path", legendgroup=name,
+        ),
+    ]  # fmt: skip
+
+
+def _ellipsoid_traces(name: str, gmm: Any, n_std: float, min_weight: float) -> list[Any]:
+    """One surface per component of weight ``>= min_weight`` at each waypoint."""
+    w, mu, cov = _mixture_numpy(gmm)
+    traces: list[Any] = []
+    for t in range(len(w)):
+        for k in range(w.shape[1]):
+            if w[t, k] < min_weight:
+                continue
+            x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=10)
+            traces.append(
+                go.Surface(
+                    x=x, y=y, z=z, opacity=0.3, showscale=False,
+                    surfacecolor=np.full_like(x, t / max(len(w) - 1, 1)),
+                    colorscale="Viridis", cmin=0.0, cmax=1.0,
+                    name=f"{LABELS.get(name, name)}: ellipsoids ({n_std:g} sd)",
+                    legendgroup=f"{name}-mixtures", showlegend=not traces,
+                    hovertext=f"waypoint {t}, component {k}, weight {w[t, k]:.2f}",
+                    hoverinfo="text",
+                )
+            )  # fmt: skip
+    return traces
+
+
 def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
     """Per solved task: trajectory bound before/after (BO, random) and collision rates."""
-    import matplotlib.pyplot as plt
-
     solved = [r for r in records if r.get("solved")]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     x = np.arange(len(solved))
@@ -288,3 +297,104 @@ def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+# ---------------------------------------------------------------------- files of a plan
+FIGURE_SUFFIXES = ("bound.png", "scene.png", "scene.html")
+
+
+@dataclass
+class FigureSettings:
+    """A plan's figures (``figures:`` of ``conf/plan.yaml``; registered as the structured
+    config ``schema/figures``).
+
+    Attributes:
+        enabled: draw the figures of every solved task and the summary figure.
+        n_std: ellipsoid size, standard deviations.
+        plotlyjs: plotly.js in the HTML files: ``cdn`` (a link, small files), ``true``
+            (embedded, offline), or another ``include_plotlyjs`` of plotly's ``to_html``.
+    """
+
+    enabled: bool = True
+    n_std: float = 2.0
+    plotlyjs: Any = "cdn"
+
+    def __post_init__(self) -> None:
+        if not self.n_std > 0:
+            raise ValueError(f"figures.n_std={self.n_std}: must be > 0 (standard deviations)")
+        if not isinstance(self.plotlyjs, str | bool):
+            raise ValueError(
+                f"figures.plotlyjs={self.plotlyjs!r}: allowed cdn, true, false, directory "
+                "or the URL of a plotly.js (see plotly's to_html include_plotlyjs)"
+            )
+
+
+def task_figure_files(out_dir: str | os.PathLike[str], name: str) -> list[Path]:
+    """The figure files of task ``name``: ``<name>_bound.png``, ``_scene.png``, ``_scene.html``."""
+    return [Path(out_dir) / f"{name}_{suffix}" for suffix in FIGURE_SUFFIXES]
+
+
+def task_figures(
+    record: Mapping[str, Any],
+    *,
+    env: Environment,
+    predict: Callable[[np.ndarray], Any],
+    robot: Any,
+    out_dir: str | os.PathLike[str],
+    n_std: float = 2.0,
+    plotlyjs: str | bool = "cdn",
+    redraw: bool = True,
+) -> list[Path]:
+    """Write a solved task's bound-vs-iteration PNG and its 3-D scene (PNG and HTML).
+
+    Args:
+        record: the task's record (``tdcr_mdn.planning.pipeline.run_task``), solved.
+        env: the environment.
+        predict: ``d [B, T] m -> GaussianMixture`` (the model the task was planned with).
+        robot: the simulated robot (``TendonRobot``) whose nominal backbones are drawn.
+        out_dir: folder of the figures (see :func:`task_figure_files`).
+        n_std: ellipsoid size, standard deviations.
+        plotlyjs: plotly.js in the HTML file: ``"cdn"`` (a link) or True (embedded).
+        redraw: False keeps the files when all of them exist.
+
+    Returns:
+        the three files.
+    """
+    name = record["task"]["name"]
+    files = task_figure_files(out_dir, name)
+    if not redraw and all(f.is_file() for f in files):
+        return files
+    traj = record["trajectories"]
+    fig = bound_history_figure(
+        {m: traj[m]["history"] for m in ("bo", "random")},
+        title=f"{name}: trajectory bound, {env.name}",
+    )
+    atomic_savefig(fig, files[0], dpi=120)
+    plt.close(fig)
+    waypoints = {m: np.asarray(traj[m]["waypoints"]) for m in ("initial", "bo")}
+    backbones = {}
+    for m, wp in waypoints.items():
+        sol = robot.solve_displacements(wp, check_limits=False)
+        backbones[m] = sol.positions.detach().cpu().numpy()
+    mixtures = {m: predict(wp) for m, wp in waypoints.items()}
+    bounds = ", ".join(f"{m} {traj[m]['bound']:.3g}" for m in ("initial", "bo", "random"))
+    fig = scene_figure(
+        env, backbones, mixtures["bo"], n_std=n_std, title=f"{name} (bound {bounds})"
+    )
+    atomic_savefig(fig, files[1], dpi=120)
+    plt.close(fig)
+    html = scene_plotly(
+        env, backbones, mixtures, n_std=n_std, title=f"{name}: bound {bounds}"
+    ).to_html(include_plotlyjs=plotlyjs if isinstance(plotlyjs, str) else bool(plotlyjs))
+    atomic_write_text(files[2], html)
+    return files
+
+
+def write_summary_figure(
+    records: Sequence[Mapping[str, Any]], file: str | os.PathLike[str]
+) -> Path:
+    """Write :func:`summary_figure` of the task records to ``file`` (PNG)."""
+    fig = summary_figure(records)
+    path = atomic_savefig(fig, file, dpi=120)
+    plt.close(fig)
+    return path

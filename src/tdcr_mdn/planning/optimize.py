@@ -1,6 +1,6 @@
 """Lowering a trajectory's collision bound by moving one waypoint at a time.
 
-Bayesian optimisation as in the seed (DESIGN.md section 7): each iteration picks an
+Bayesian optimisation, one waypoint per iteration: each iteration picks an
 intermediate waypoint (with probability proportional to its bound), samples candidate
 replacements in a box of half-width ``radius`` around it, keeps the valid ones, scores
 them with a GP surrogate of the log bound (botorch ``SingleTaskGP``) and the
@@ -23,6 +23,12 @@ from typing import Any
 
 import numpy as np
 import torch
+from botorch.acquisition.analytic import ProbabilityOfImprovement
+from botorch.exceptions.warnings import OptimizationWarning
+from botorch.fit import fit_gpytorch_mll
+from botorch.models import SingleTaskGP
+from botorch.models.transforms.outcome import Standardize
+from gpytorch.mlls import ExactMarginalLogLikelihood
 
 from tdcr_mdn.planning.bound import trajectory_bound
 from tdcr_mdn.planning.prm import ConfigurationValidity
@@ -83,13 +89,6 @@ class _Surrogate:
         self, train_x: np.ndarray, train_y: np.ndarray, candidates: np.ndarray, best: float
     ) -> np.ndarray:
         """PI of ``f(x) < best`` at ``candidates [C, T]`` given data ``[n, T]``, ``[n]``."""
-        from botorch.acquisition.analytic import ProbabilityOfImprovement
-        from botorch.exceptions.warnings import OptimizationWarning
-        from botorch.fit import fit_gpytorch_mll
-        from botorch.models import SingleTaskGP
-        from botorch.models.transforms.outcome import Standardize
-        from gpytorch.mlls import ExactMarginalLogLikelihood
-
         x = torch.from_numpy(train_x)
         y = torch.from_numpy(train_y)[:, None]
         with torch.random.fork_rng():
@@ -158,6 +157,104 @@ def optimize_trajectory(
     Returns:
         :class:`OptimizationResult`.
     """
+    path, lower, upper = _checked_problem(
+        waypoints, lower, upper, method, radius, n_candidates, n_iterations
+    )
+    bounds = (
+        np.asarray(bound_fn(path), dtype=np.float64)
+        if initial_bounds is None
+        else np.array(initial_bounds, dtype=np.float64)
+    ).reshape(len(path))
+    search = _Search(path, bounds, lower, upper - lower)
+    rng = np.random.default_rng(seed)
+    history = [float(trajectory_bound(bounds))]
+    accepted: list[bool] = []
+    picked: list[int] = []
+    inner = np.arange(1, len(path) - 1)
+    surrogate = _Surrogate(refit_every, max_fit_iterations, seed=seed * 100_003)
+    for _ in range(int(n_iterations)):
+        t = _pick_waypoint(rng, bounds, inner)
+        picked.append(t)
+        cands = _valid_candidates(rng, path[t], radius, int(n_candidates), lower, upper, validity)
+        order = search.candidate_order(cands, t, surrogate if method == "bo" else None, rng)
+        chosen = _first_connected(
+            cands[order[: int(max_motion_checks)]], validity, path[t - 1], path[t + 1]
+        )
+        accepted.append(chosen is not None and search.try_waypoint(t, chosen, bound_fn))
+        history.append(float(trajectory_bound(bounds)))
+    return OptimizationResult(
+        waypoints=path,
+        waypoint_bounds=bounds,
+        history=np.asarray(history),
+        accepted=np.asarray(accepted, dtype=bool),
+        n_evaluations=search.n_evaluations,
+        method=method,
+        picked=picked,
+    )
+
+
+@dataclass
+class _Search:
+    """A trajectory under optimisation (``path [N, T]`` m and its waypoint ``bounds [N]``,
+    both updated in place) and the surrogate's data: normalised displacements
+    ``(d - lower) / span`` and log bounds of every evaluated configuration."""
+
+    path: np.ndarray
+    bounds: np.ndarray
+    lower: np.ndarray
+    span: np.ndarray
+    n_evaluations: int = 0
+
+    def __post_init__(self) -> None:
+        self.train_x = list((self.path - self.lower) / self.span)
+        self.train_y = list(np.log(self.bounds + _LOG_FLOOR))
+
+    def candidate_order(
+        self,
+        candidates: np.ndarray,
+        t: int,
+        surrogate: _Surrogate | None,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """Indices of ``candidates [C, T]``, best first: by probability of improving
+        waypoint ``t`` under the surrogate, or at random without one."""
+        # A flat data set (e.g. every bound at the floor) gives the GP nothing to rank
+        # by; the iteration then falls back to a random order, like the baseline.
+        if surrogate is not None and len(candidates) and np.ptp(self.train_y) > 1e-9:
+            pi = surrogate.probability_of_improvement(
+                np.asarray(self.train_x),
+                np.asarray(self.train_y),
+                (candidates - self.lower) / self.span,
+                best=float(np.log(self.bounds[t] + _LOG_FLOOR)),
+            )
+            return np.argsort(-pi, kind="stable")
+        return rng.permutation(len(candidates))
+
+    def try_waypoint(
+        self, t: int, candidate: np.ndarray, bound_fn: Callable[[np.ndarray], Any]
+    ) -> bool:
+        """Evaluate ``candidate``'s bound and replace waypoint ``t`` if it is lower."""
+        p_new = float(np.asarray(bound_fn(candidate[None]), dtype=np.float64).reshape(1)[0])
+        self.n_evaluations += 1
+        self.train_x.append((candidate - self.lower) / self.span)
+        self.train_y.append(np.log(p_new + _LOG_FLOOR))
+        if p_new < self.bounds[t]:
+            self.path[t] = candidate
+            self.bounds[t] = p_new
+            return True
+        return False
+
+
+def _checked_problem(
+    waypoints: Any,
+    lower: Any,
+    upper: Any,
+    method: str,
+    radius: float,
+    n_candidates: int,
+    n_iterations: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The trajectory ``[N, T]`` (a copy) and the limits ``[T]`` as float64, checked."""
     if method not in METHODS:
         raise ValueError(f"method={method!r}: allowed are {METHODS}")
     path = np.array(waypoints, dtype=np.float64)
@@ -173,64 +270,39 @@ def optimize_trajectory(
             f"radius={radius}, n_candidates={n_candidates}, n_iterations={n_iterations}: "
             "need radius > 0, n_candidates >= 1, n_iterations >= 0"
         )
-    bounds = (
-        np.asarray(bound_fn(path), dtype=np.float64)
-        if initial_bounds is None
-        else np.array(initial_bounds, dtype=np.float64)
-    ).reshape(len(path))
-    span = upper - lower
-    rng = np.random.default_rng(seed)
-    train_x = list((path - lower) / span)
-    train_y = list(np.log(bounds + _LOG_FLOOR))
-    history = [float(trajectory_bound(bounds))]
-    accepted: list[bool] = []
-    picked: list[int] = []
-    n_evaluations = 0
-    inner = np.arange(1, len(path) - 1)
-    surrogate = _Surrogate(refit_every, max_fit_iterations, seed=seed * 100_003)
-    for _ in range(int(n_iterations)):
-        weights = bounds[inner] + 1e-300
-        t = int(rng.choice(inner, p=weights / weights.sum()))
-        picked.append(t)
-        cands = path[t] + rng.uniform(-radius, radius, (int(n_candidates), lower.size))
-        cands = np.clip(cands, lower, upper)
-        cands = cands[validity.states_valid(cands)]
-        # A flat data set (e.g. every bound at the floor) gives the GP nothing to rank
-        # by; the iteration then falls back to a random order, like the baseline.
-        if method == "bo" and len(cands) and np.ptp(train_y) > 1e-9:
-            pi = surrogate.probability_of_improvement(
-                np.asarray(train_x),
-                np.asarray(train_y),
-                (cands - lower) / span,
-                best=float(np.log(bounds[t] + _LOG_FLOOR)),
-            )
-            order = np.argsort(-pi, kind="stable")
-        else:
-            order = rng.permutation(len(cands))
-        chosen = None
-        for j in order[: int(max_motion_checks)]:
-            c = cands[j]
-            if validity.motion_valid(path[t - 1], c) and validity.motion_valid(c, path[t + 1]):
-                chosen = c
-                break
-        improved = False
-        if chosen is not None:
-            p_new = float(np.asarray(bound_fn(chosen[None]), dtype=np.float64).reshape(1)[0])
-            n_evaluations += 1
-            train_x.append((chosen - lower) / span)
-            train_y.append(np.log(p_new + _LOG_FLOOR))
-            if p_new < bounds[t]:
-                path[t] = chosen
-                bounds[t] = p_new
-                improved = True
-        accepted.append(improved)
-        history.append(float(trajectory_bound(bounds)))
-    return OptimizationResult(
-        waypoints=path,
-        waypoint_bounds=bounds,
-        history=np.asarray(history),
-        accepted=np.asarray(accepted, dtype=bool),
-        n_evaluations=n_evaluations,
-        method=method,
-        picked=picked,
-    )
+    return path, lower, upper
+
+
+def _pick_waypoint(rng: np.random.Generator, bounds: np.ndarray, inner: np.ndarray) -> int:
+    """An intermediate waypoint, drawn with probability proportional to its bound."""
+    weights = bounds[inner] + 1e-300
+    return int(rng.choice(inner, p=weights / weights.sum()))
+
+
+def _valid_candidates(
+    rng: np.random.Generator,
+    centre: np.ndarray,
+    radius: float,
+    n_candidates: int,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    validity: ConfigurationValidity,
+) -> np.ndarray:
+    """The valid ones of ``n_candidates`` uniform draws in the box of half-width ``radius``
+    around ``centre`` (clipped to the limits): ``[C, T]`` m."""
+    cands = centre + rng.uniform(-radius, radius, (n_candidates, lower.size))
+    cands = np.clip(cands, lower, upper)
+    return cands[validity.states_valid(cands)]
+
+
+def _first_connected(
+    candidates: np.ndarray,
+    validity: ConfigurationValidity,
+    previous: np.ndarray,
+    following: np.ndarray,
+) -> np.ndarray | None:
+    """The first candidate whose motions from ``previous`` and to ``following`` are valid."""
+    for c in candidates:
+        if validity.motion_valid(previous, c) and validity.motion_valid(c, following):
+            return c
+    return None

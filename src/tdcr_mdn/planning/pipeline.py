@@ -1,92 +1,46 @@
-"""One planning task from start to end, and the summary of a task set.
+"""One planning task from start to end, and a whole task set.
 
 :func:`run_task` plans the nominal trajectory with the PRM, bounds it, lowers the bound
 with Bayesian optimisation and with the random-local-search baseline (same iteration
 count, same initial trajectory and bounds), and validates the initial and the optimised
 trajectories against Monte Carlo and the simulated robot. It returns a plain record
-(JSON-ready: lists, floats) that :func:`summarize` aggregates into the DVC metrics.
+(JSON-ready: lists, floats); ``tdcr_mdn.planning.report`` turns records into the DVC
+metrics and the tasks' metrics. :func:`cached_task` reuses the record of a task that has
+already finished (``tdcr_mdn.planning.cache``); :func:`run_tasks` does a whole task set.
 
-Everything comes in as arguments (:class:`PlanContext`); nothing here reads configs,
-files or the tracker.
+Everything comes in as arguments (:class:`PlanContext`, built by :func:`build_context`);
+nothing here reads configs or the tracker.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tdcr_mdn.config import build
+from tdcr_mdn.io import atomic_write_json
+from tdcr_mdn.models.fast import FusedMDN
 from tdcr_mdn.planning.bound import collision_bound
+from tdcr_mdn.planning.cache import read_task_record, write_task_record
 from tdcr_mdn.planning.environment import Environment
-from tdcr_mdn.planning.prm import ConfigurationValidity
+from tdcr_mdn.planning.figures import FigureSettings, task_figures, write_summary_figure
+from tdcr_mdn.planning.prm import ConfigurationValidity, MixtureValidity
 from tdcr_mdn.planning.tasks import Task
-from tdcr_mdn.planning.validation import monte_carlo_check, simulate_rollouts
+from tdcr_mdn.planning.validation import (
+    ValidationSettings,
+    monte_carlo_check,
+    simulate_rollouts,
+)
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 
 log = logging.getLogger(__name__)
-
-TRAJECTORIES = ("initial", "bo", "random")
-
-
-@dataclass(frozen=True)
-class ValidationSettings:
-    """How trajectories are validated (``conf/plan.yaml: validation``).
-
-    Attributes:
-        mc_samples: Monte Carlo samples per waypoint.
-        mc_sigma: a waypoint is flagged when its bound is below the Monte Carlo estimate
-            by more than this many standard errors.
-        n_rollouts: simulated-robot rollouts per trajectory (0: no rollouts).
-        rollout_trajectories: which trajectories are rolled out.
-        path_step: sampling of the commanded segments for the hysteresis, m.
-        body_clearance: margin the body mesh keeps from the surface, m.
-        seed: seeds the Monte Carlo samples and the rollouts (per task, see run_task).
-    """
-
-    mc_samples: int = 10_000
-    mc_sigma: float = 3.0
-    n_rollouts: int = 50
-    rollout_trajectories: tuple[str, ...] = ("initial", "bo")
-    path_step: float = 1e-4
-    body_clearance: float = 0.0
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if int(self.mc_samples) < 1:
-            raise ValueError(f"validation.mc_samples={self.mc_samples}: must be >= 1")
-        if int(self.n_rollouts) < 0:
-            raise ValueError(f"validation.n_rollouts={self.n_rollouts}: must be >= 0")
-        unknown = set(self.rollout_trajectories) - set(TRAJECTORIES)
-        if unknown:
-            raise ValueError(
-                f"validation.rollout_trajectories: unknown {sorted(unknown)}; "
-                f"allowed {list(TRAJECTORIES)}"
-            )
-        if not (np.isfinite(self.path_step) and self.path_step > 0):
-            raise ValueError(f"validation.path_step={self.path_step}: must be > 0 (metres)")
-        if not self.body_clearance >= 0:
-            raise ValueError(f"validation.body_clearance={self.body_clearance}: must be >= 0")
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> ValidationSettings:
-        known = {f.name for f in fields(cls)}
-        unknown = set(values) - known
-        if unknown:
-            raise ValueError(f"validation: unknown keys {sorted(unknown)}; allowed {sorted(known)}")
-        items = dict(values)
-        if "rollout_trajectories" in items:
-            items["rollout_trajectories"] = tuple(str(v) for v in items["rollout_trajectories"])
-        for key in ("mc_sigma", "path_step", "body_clearance"):
-            if key in items:
-                items[key] = float(items[key])
-        for key in ("mc_samples", "n_rollouts", "seed"):
-            if key in items:
-                items[key] = int(items[key])
-        return cls(**items)
 
 
 @dataclass
@@ -116,12 +70,111 @@ class PlanContext:
     optimize: Callable[..., Any]
     robot: Any = None
     hysteresis: HysteresisConfig | None = None
-    validation: ValidationSettings = ValidationSettings()
+    validation: ValidationSettings = field(default_factory=ValidationSettings)
     optimizer_seed: int = 0
 
     def bound(self, configurations: np.ndarray) -> np.ndarray:
         """Waypoint collision bounds: ``[B, T]`` m -> ``[B]``."""
         return collision_bound(self.predict(np.atleast_2d(configurations)), self.env)
+
+
+def predictor(network: Any, *, fast: bool = True) -> Callable[[np.ndarray], Any]:
+    """The model's prediction ``d [B, T] m -> GaussianMixture``.
+
+    Args:
+        network: a ``MixtureDensityNetwork``.
+        fast: the fused numpy forward pass (``tdcr_mdn.models.fast.FusedMDN``, float32,
+            unchecked input) for the many small queries of planning; False:
+            ``network.predict``.
+    """
+    if not fast:
+        return network.predict
+    fused = FusedMDN(network)
+
+    def predict(d: np.ndarray) -> Any:
+        return fused.mixture(np.atleast_2d(d))
+
+    return predict
+
+
+def check_network(
+    network: Any, source: str, robot_config: Mapping[str, Any], n_tendons: int
+) -> Any:
+    """``network`` if it was trained for this robot; ValueError naming both otherwise.
+
+    Args:
+        network: a ``MixtureDensityNetwork``.
+        source: where it came from (``checkpoint.uri``), for the messages.
+        robot_config: the plain ``robot:`` config planned with.
+        n_tendons: the robot's tendon count.
+    """
+    if network.n_tendons != n_tendons:
+        raise ValueError(
+            f"model {source!r} has n_tendons={network.n_tendons} but robot "
+            f"{robot_config.get('name')!r} has {n_tendons} tendons: plan with the robot the "
+            "model was trained for (robot=...) or another model (checkpoint.uri=...)"
+        )
+    if network.robot_config is None:
+        log.warning("model %s records no robot config: cannot check it against robot", source)
+        return network
+    try:
+        network.check_compatible(robot_config=dict(robot_config), source=f"model {source!r}")
+    except ValueError as err:
+        raise ValueError(
+            f"{err}; plan with the robot the model was trained for or pass another checkpoint.uri"
+        ) from None
+    return network
+
+
+def build_context(
+    network: Any,
+    env: Environment,
+    robot: Any,
+    planner: Mapping[str, Any],
+    uncertainty: HysteresisConfig | Mapping[str, Any] | None,
+    validation: ValidationSettings | Mapping[str, Any],
+    fast_predictor: bool = True,
+) -> PlanContext:
+    """Wire the model, the planning rule, the planner, the optimiser and the validation.
+
+    Args:
+        network: the MDN (``MixtureDensityNetwork``) planned with.
+        env: the environment (robot-base frame).
+        robot: the simulated robot (``TendonRobot``): displacement limits, rollouts.
+        planner: the instantiated ``planner:`` group (``conf/planner/``): ``prm`` and
+            ``optimizer``, the partial ``plan_prm`` and ``optimize_trajectory`` (the
+            optimizer's ``seed`` is the base seed: task ``i`` uses ``seed + i``), and
+            ``validity``, the ``clearance`` and ``resolution`` (m) of :class:`MixtureValidity`.
+        uncertainty: the robot's tendon hysteresis for the rollouts (``uncertainty:``), or
+            None for no rollouts.
+        validation: :class:`ValidationSettings` (or the ``validation:`` block).
+        fast_predictor: see :func:`predictor`.
+    """
+    missing = sorted({"prm", "optimizer"} - set(planner))
+    if missing:
+        raise ValueError(
+            f"planner: missing {missing}; a planner group has prm and optimizer (partial "
+            "plan_prm and optimize_trajectory) and validity (clearance, resolution)"
+        )
+    optimize = planner["optimizer"]
+    predict = predictor(network, fast=fast_predictor)
+    lower, upper = (np.asarray(x, dtype=np.float64) for x in robot.displacement_limits)
+    hysteresis = None
+    if uncertainty is not None:
+        hysteresis = build(HysteresisConfig, uncertainty, field="uncertainty")
+    return PlanContext(
+        env=env,
+        predict=predict,
+        validity=MixtureValidity(predict, env, **planner.get("validity", {})),
+        lower=lower,
+        upper=upper,
+        plan=planner["prm"],
+        optimize=optimize,
+        robot=robot,
+        hysteresis=hysteresis,
+        validation=build(ValidationSettings, validation, field="validation"),
+        optimizer_seed=int(getattr(optimize, "keywords", {}).get("seed", 0)),
+    )
 
 
 def _ensure_three_waypoints(waypoints: np.ndarray) -> np.ndarray:
@@ -167,8 +220,37 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
     waypoints = _ensure_three_waypoints(np.asarray(path.waypoints, dtype=np.float64))
     t_bound = time.perf_counter()
     initial_bounds = ctx.bound(waypoints)
-    bound_s = time.perf_counter() - t_bound
-    record["bound_ms_per_config"] = 1e3 * bound_s / len(waypoints)
+    record["bound_ms_per_config"] = 1e3 * (time.perf_counter() - t_bound) / len(waypoints)
+    trajectories, final = _optimized_trajectories(waypoints, initial_bounds, ctx, index)
+    record["trajectories"] = trajectories
+    t_mc = time.perf_counter()
+    record["monte_carlo"] = _monte_carlo_checks(final, trajectories, ctx, index)
+    record["monte_carlo_s"] = time.perf_counter() - t_mc
+    record["rollouts"] = {}
+    settings = ctx.validation
+    if ctx.robot is not None and ctx.hysteresis is not None and settings.n_rollouts > 0:
+        t_roll = time.perf_counter()
+        record["rollouts"] = _rollouts(final, ctx, index)
+        record["rollouts_s"] = time.perf_counter() - t_roll
+    record["wall_s"] = time.perf_counter() - t0
+    log.info(
+        "task %s: bound %.4g -> BO %.4g / random %.4g%s",
+        task.name,
+        trajectories["initial"]["bound"],
+        trajectories["bo"]["bound"],
+        trajectories["random"]["bound"],
+        "".join(
+            f", collision rate {k} {v['collision_rate']:.2f}" for k, v in record["rollouts"].items()
+        ),
+    )
+    return record
+
+
+def _optimized_trajectories(
+    waypoints: np.ndarray, initial_bounds: np.ndarray, ctx: PlanContext, index: int
+) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray]]:
+    """The initial trajectory and its BO and random-search optimisations: their records
+    and their waypoints ``[N, T]`` m, by trajectory name."""
     trajectories: dict[str, dict[str, Any]] = {
         "initial": {
             "waypoints": waypoints.tolist(),
@@ -199,11 +281,18 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
             "time_s": time.perf_counter() - t_opt,
         }
         final[method] = result.waypoints
-    record["trajectories"] = trajectories
+    return trajectories, final
 
+
+def _monte_carlo_checks(
+    final: Mapping[str, np.ndarray],
+    trajectories: Mapping[str, Mapping[str, Any]],
+    ctx: PlanContext,
+    index: int,
+) -> dict[str, dict[str, Any]]:
+    """The bound against Monte Carlo at every waypoint of every trajectory."""
     settings = ctx.validation
-    record["monte_carlo"] = {}
-    t_mc = time.perf_counter()
+    checks = {}
     for name, wp in final.items():
         check = monte_carlo_check(
             ctx.predict(wp),
@@ -213,118 +302,127 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
             seed=settings.seed + 1000 * index,
             bound=trajectories[name]["waypoint_bounds"],
         )
-        record["monte_carlo"][name] = check.to_dict()
-    record["monte_carlo_s"] = time.perf_counter() - t_mc
-
-    record["rollouts"] = {}
-    if ctx.robot is not None and ctx.hysteresis is not None and settings.n_rollouts > 0:
-        t_roll = time.perf_counter()
-        for name in settings.rollout_trajectories:
-            # The same seed for every trajectory of the task: paired rollouts (the same
-            # initial hysteresis states), so before/after differ by the trajectory only.
-            rng = np.random.default_rng(np.random.SeedSequence(settings.seed, spawn_key=(index,)))
-            rollouts = simulate_rollouts(
-                ctx.robot,
-                ctx.hysteresis,
-                ctx.env,
-                final[name],
-                n_rollouts=settings.n_rollouts,
-                rng=rng,
-                path_step=settings.path_step,
-                clearance=settings.body_clearance,
-            )
-            record["rollouts"][name] = rollouts.to_dict()
-        record["rollouts_s"] = time.perf_counter() - t_roll
-    record["wall_s"] = time.perf_counter() - t0
-    log.info(
-        "task %s: bound %.4g -> BO %.4g / random %.4g%s",
-        task.name,
-        trajectories["initial"]["bound"],
-        trajectories["bo"]["bound"],
-        trajectories["random"]["bound"],
-        "".join(
-            f", collision rate {k} {v['collision_rate']:.2f}" for k, v in record["rollouts"].items()
-        ),
-    )
-    return record
+        checks[name] = check.to_dict()
+    return checks
 
 
-def _stats(values: Sequence[float]) -> dict[str, float | None]:
-    v = np.asarray([x for x in values if x is not None], dtype=np.float64)
-    if v.size == 0:
-        return {"mean": None, "median": None}
-    return {"mean": float(v.mean()), "median": float(np.median(v))}
+def _rollouts(
+    final: Mapping[str, np.ndarray], ctx: PlanContext, index: int
+) -> dict[str, dict[str, Any]]:
+    """The simulated robot driven along each trajectory of ``rollout_trajectories``."""
+    settings = ctx.validation
+    rollouts = {}
+    for name in settings.rollout_trajectories:
+        # The same seed for every trajectory of the task: paired rollouts (the same
+        # initial hysteresis states), so before/after differ by the trajectory only.
+        rng = np.random.default_rng(np.random.SeedSequence(settings.seed, spawn_key=(index,)))
+        result = simulate_rollouts(
+            ctx.robot,
+            ctx.hysteresis,
+            ctx.env,
+            final[name],
+            n_rollouts=settings.n_rollouts,
+            rng=rng,
+            path_step=settings.path_step,
+            clearance=settings.body_clearance,
+        )
+        rollouts[name] = result.to_dict()
+    return rollouts
 
 
-def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """DVC metrics of a task set from its :func:`run_task` records.
+def cached_task(
+    task: Task,
+    ctx: PlanContext,
+    *,
+    index: int,
+    key: str,
+    cache_dir: str | os.PathLike[str],
+    force: bool = False,
+) -> tuple[dict[str, Any], bool]:
+    """The record of ``task``: from the cache if it has finished with this ``key``
+    (``tdcr_mdn.planning.cache``), else run (:func:`run_task`) and cached.
 
-    Bounds and collision rates are aggregated over the solved tasks; ratios over the
-    waypoints whose Monte Carlo estimate is positive.
+    Returns:
+        ``(record, fresh)``: the record (with its ``key``) and whether it was run now.
     """
-    solved = [r for r in records if r.get("solved")]
-    out: dict[str, Any] = {
-        "n_tasks": len(records),
-        "tasks_solved": len(solved),
-        "success_rate": len(solved) / len(records) if records else 0.0,
+    record = None if force else read_task_record(cache_dir, task, key)
+    if record is not None:
+        log.info("task %s (key %s) already finished: skipping", task.name, key)
+        return record, False
+    record = run_task(task, ctx, index=index)
+    record["key"] = key
+    write_task_record(cache_dir, task, key, record)
+    return record, True
+
+
+def task_set_files(out_dir: str | os.PathLike[str]) -> dict[str, Path]:
+    """The files of a task set in its report folder: ``tasks`` (``tasks.json``, the set),
+    ``summary`` (``summary.png``, the figure of every solved task) and ``records`` (the
+    folder of the per-task records)."""
+    out_dir = Path(out_dir)
+    return {
+        "tasks": out_dir / "tasks.json",
+        "summary": out_dir / "summary.png",
+        "records": out_dir / "tasks",
     }
-    out["bound"] = {
-        name: _stats([r["trajectories"][name]["bound"] for r in solved]) for name in TRAJECTORIES
-    }
-    bo = np.array([r["trajectories"]["bo"]["bound"] for r in solved])
-    rnd = np.array([r["trajectories"]["random"]["bound"] for r in solved])
-    init = np.array([r["trajectories"]["initial"]["bound"] for r in solved])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        reduction = {
-            name: _stats(list(np.where(init > 0, 1.0 - v / init, 0.0)))
-            for name, v in (("bo", bo), ("random", rnd))
-        }
-    out["bo_vs_random"] = {
-        "bo_lower": int((bo < rnd).sum()),
-        "random_lower": int((rnd < bo).sum()),
-        "ties": int((bo == rnd).sum()),
-        "relative_reduction": reduction,
-        "evaluations_bo": _stats([r["trajectories"]["bo"]["n_evaluations"] for r in solved]),
-        "evaluations_random": _stats(
-            [r["trajectories"]["random"]["n_evaluations"] for r in solved]
-        ),
-    }
-    mc: dict[str, Any] = {}
-    for name in TRAJECTORIES:
-        checks = [r["monte_carlo"][name] for r in solved if name in r.get("monte_carlo", {})]
-        bound = np.concatenate([np.asarray(c["bound"]) for c in checks] + [np.zeros(0)])
-        estimate = np.concatenate([np.asarray(c["estimate"]) for c in checks] + [np.zeros(0)])
-        hits = estimate > 0
-        ratios = bound[hits] / estimate[hits]
-        mc[name] = {
-            "waypoints": len(bound),
-            "waypoints_with_hits": int(hits.sum()),
-            "violations": int(sum(c["violations"] for c in checks)),
-            "ratio_median": float(np.median(ratios)) if ratios.size else None,
-            "ratio_min": float(np.min(ratios)) if ratios.size else None,
-            "trajectory_ratio": _stats([c["trajectory_ratio"] for c in checks]),
-        }
-    out["monte_carlo"] = mc
-    rates: dict[str, Any] = {}
-    for name in TRAJECTORIES:
-        rolled = [r["rollouts"][name] for r in solved if name in r.get("rollouts", {})]
-        if rolled:
-            rates[name] = {
-                **_stats([x["collision_rate"] for x in rolled]),
-                "interior": _stats([x["interior_collision_rate"] for x in rolled]),
-                "endpoints": _stats([x["endpoint_collision_rate"] for x in rolled]),
-                "tasks": len(rolled),
-                "n_rollouts": int(sum(x["n_rollouts"] for x in rolled)),
-                "unconverged": int(sum(x["unconverged"] for x in rolled)),
-            }
-    out["collision_rate"] = rates
-    out["timing"] = {
-        "bound_ms_per_config": _stats([r["bound_ms_per_config"] for r in solved]),
-        "planning_s": _stats([r["planning"]["time_s"] for r in records]),
-        "bo_s": _stats([r["trajectories"]["bo"]["time_s"] for r in solved]),
-        "random_s": _stats([r["trajectories"]["random"]["time_s"] for r in solved]),
-        "monte_carlo_s": _stats([r.get("monte_carlo_s") for r in solved]),
-        "rollouts_s": _stats([r.get("rollouts_s") for r in solved]),
-        "task_s": _stats([r.get("wall_s") for r in solved]),
-    }
-    return out
+
+
+def run_tasks(
+    tasks: Sequence[Task],
+    keys: Sequence[str],
+    ctx: PlanContext,
+    out_dir: str | os.PathLike[str],
+    cache_dir: str | os.PathLike[str],
+    figures: FigureSettings | Mapping[str, Any],
+    on_task: Callable[[str, dict[str, Any], list[Path]], None] | None = None,
+    *,
+    force: bool = False,
+) -> tuple[list[dict[str, Any]], int]:
+    """Run every task of a set, or reuse its cached record (:func:`cached_task`).
+
+    Writes the files of :func:`task_set_files` under ``out_dir`` (each record as
+    ``tasks/<name>.json``) and, when ``figures.enabled``, each solved task's figures
+    (``tdcr_mdn.planning.figures.task_figures``; a reused task keeps existing ones) and
+    the summary figure.
+
+    Args:
+        tasks: the task set; ``keys``: their cache keys (``tdcr_mdn.planning.cache``).
+        ctx: :class:`PlanContext`.
+        out_dir: the plan's report folder.
+        cache_dir: the task cache.
+        figures: :class:`~tdcr_mdn.planning.figures.FigureSettings` (or ``figures:``).
+        on_task: called with ``(key, record, figure files)`` after each task.
+        force: run every task again.
+
+    Returns:
+        ``(records, reused)``: the records in the set's order and how many were reused.
+    """
+    figures = build(FigureSettings, figures, field="figures")
+    files = task_set_files(out_dir)
+    atomic_write_json(files["tasks"], {"env": ctx.env.name, "tasks": [t.to_dict() for t in tasks]})
+    records: list[dict[str, Any]] = []
+    reused = 0
+    for index, (task, key) in enumerate(zip(tasks, keys, strict=True)):
+        record, fresh = cached_task(
+            task, ctx, index=index, key=key, cache_dir=cache_dir, force=force
+        )
+        drawn: list[Path] = []
+        if record["solved"] and figures.enabled:
+            drawn = task_figures(
+                record,
+                env=ctx.env,
+                predict=ctx.predict,
+                robot=ctx.robot,
+                out_dir=out_dir,
+                n_std=figures.n_std,
+                plotlyjs=figures.plotlyjs,
+                redraw=fresh,
+            )
+        atomic_write_json(files["records"] / f"{task.name}.json", record)
+        if on_task is not None:
+            on_task(key, record, drawn)
+        records.append(record)
+        reused += not fresh
+    if figures.enabled and any(r["solved"] for r in records):
+        write_summary_figure(records, files["summary"])
+    return records, reused

@@ -2,7 +2,7 @@
 
 Validity is pluggable: anything with ``states_valid(d [B, T]) -> bool [B]`` and
 ``motion_valid(a [T], b [T]) -> bool``. :class:`MixtureValidity` is the planning rule
-of DESIGN.md section 7: a configuration is valid when every component mean of its
+on a predicted mixture: a configuration is valid when every component mean of its
 predicted mixture is in free space with a clearance, and a motion is valid when the
 configurations along it (at a resolution in displacement space) are valid and no
 component mean crosses a surface between consecutive ones.
@@ -69,7 +69,7 @@ class StateValidity:
 
 @dataclass
 class MixtureValidity:
-    """The planning rule on a predicted mixture (DESIGN.md section 7).
+    """The planning rule on a predicted mixture: every component mean free with a clearance.
 
     Attributes:
         predict: ``d [B, T] m -> GaussianMixture`` in the environment's frame, e.g.

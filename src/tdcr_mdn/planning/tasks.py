@@ -9,9 +9,9 @@ JSON
 CSV
     a header ``name,start_0,...,start_<T-1>,goal_0,...,goal_<T-1>`` and one row per task.
 
-Displacements are in metres. Every problem (a missing value, a wrong count, a value
-outside the robot's limits, an invalid start or goal) raises a ValueError naming the
-file, the row and the task.
+:func:`make_tasks` does either for a plan (:class:`TaskSetConfig`). Displacements are in
+metres. Every problem (a missing value, a wrong count, a value outside the robot's limits,
+an invalid start or goal) raises a ValueError naming the file, the row and the task.
 """
 
 from __future__ import annotations
@@ -19,14 +19,17 @@ from __future__ import annotations
 import csv
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tdcr_mdn.config import build
+from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.prm import ConfigurationValidity
+from tdcr_mdn.planning.validation import body_collisions, body_edges
 
 
 @dataclass(frozen=True)
@@ -105,11 +108,44 @@ def generate_tasks(
     if not min_separation >= 0:
         raise ValueError(f"tasks.min_separation={min_separation}: must be >= 0 (metres)")
     rng = np.random.default_rng(seed)
-    need_pool = max(2 * int(n_tasks), 8)
+    pool = _draw_pool(
+        rng,
+        validity,
+        lo,
+        hi,
+        size=max(2 * int(n_tasks), 8),
+        feasible=feasible,
+        batch_size=int(batch_size),
+        max_samples=max_samples,
+    )
+    return _draw_pairs(
+        rng,
+        pool,
+        validity,
+        n_tasks=int(n_tasks),
+        min_separation=min_separation,
+        max_pairs=max_pairs,
+        prefix=prefix,
+    )
+
+
+def _draw_pool(
+    rng: np.random.Generator,
+    validity: ConfigurationValidity,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    size: int,
+    feasible: Callable[[np.ndarray], Any] | None,
+    batch_size: int,
+    max_samples: int,
+) -> np.ndarray:
+    """At least ``size`` valid (and feasible) uniform configurations ``[P, T]`` m, or as
+    many as ``max_samples`` draws give; ValueError when fewer than two."""
     pool: list[np.ndarray] = []
     drawn = n_valid = 0
-    while len(pool) < need_pool and drawn < max_samples:
-        d = rng.uniform(lo, hi, (int(batch_size), lo.size))
+    while len(pool) < size and drawn < max_samples:
+        d = rng.uniform(lo, hi, (batch_size, lo.size))
         drawn += len(d)
         ok = np.asarray(validity.states_valid(d), dtype=bool)
         n_valid += int(ok.sum())
@@ -124,13 +160,27 @@ def generate_tasks(
             + ("; the rest failed the feasibility test" if feasible is not None else "")
             + "): the environment leaves too little free space for the robot"
         )
-    pool_arr = np.asarray(pool)
+    return np.asarray(pool)
+
+
+def _draw_pairs(
+    rng: np.random.Generator,
+    pool: np.ndarray,
+    validity: ConfigurationValidity,
+    *,
+    n_tasks: int,
+    min_separation: float,
+    max_pairs: int,
+    prefix: str,
+) -> list[Task]:
+    """``n_tasks`` start/goal pairs of ``pool`` that are far enough apart and whose
+    straight-line motion is not valid; ValueError when ``max_pairs`` tries find fewer."""
     tasks: list[Task] = []
     tried = too_close = straight_free = 0
-    while len(tasks) < int(n_tasks) and tried < max_pairs:
-        i, j = rng.choice(len(pool_arr), size=2, replace=False)
+    while len(tasks) < n_tasks and tried < max_pairs:
+        i, j = rng.choice(len(pool), size=2, replace=False)
         tried += 1
-        start, goal = pool_arr[i], pool_arr[j]
+        start, goal = pool[i], pool[j]
         if np.linalg.norm(goal - start) < min_separation:
             too_close += 1
             continue
@@ -138,14 +188,108 @@ def generate_tasks(
             straight_free += 1
             continue
         tasks.append(Task(f"{prefix}{len(tasks):03d}", start.copy(), goal.copy()))
-    if len(tasks) < int(n_tasks):
+    if len(tasks) < n_tasks:
         raise ValueError(
             f"tasks: found {len(tasks)} of tasks.n_tasks={n_tasks} tasks in {tried} pairs from "
-            f"{len(pool_arr)} valid configurations ({straight_free} pairs had a free straight "
+            f"{len(pool)} valid configurations ({straight_free} pairs had a free straight "
             f"line, {too_close} were closer than tasks.min_separation={min_separation} m); "
             "use fewer tasks, a smaller separation or an environment with more obstacles"
         )
     return tasks
+
+
+def robot_feasibility(
+    robot: Any, env: Environment, *, require_feasible: bool, require_free_body: bool
+) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The ``feasible`` test of :func:`generate_tasks` for the simulated robot.
+
+    Args:
+        robot: a :class:`tdcr_mdn.robot.TendonRobot`.
+        env: the environment (robot-base frame).
+        require_feasible: the rod solution converges within the robot's tension limit.
+        require_free_body: the nominal body mesh (no hysteresis) is free in ``env``.
+
+    Returns:
+        ``d [B, T] m -> bool [B]``, or None when neither test is asked for.
+    """
+    if not (require_feasible or require_free_body):
+        return None
+    edges = body_edges(robot.body_faces())
+
+    def feasible(d: np.ndarray) -> np.ndarray:
+        sol = robot.solve_displacements(d)
+        ok = sol.converged.detach().cpu().numpy().astype(bool)
+        if require_feasible:
+            ok &= sol.within_limits.detach().cpu().numpy().astype(bool)
+        if require_free_body:
+            ok &= ~body_collisions(env, robot.body_vertices(sol), edges)
+        return ok
+
+    return feasible
+
+
+@dataclass
+class TaskSetConfig:
+    """Where a plan's tasks come from (``tasks:`` of ``conf/plan.yaml``; registered as the
+    structured config ``schema/tasks``).
+
+    Attributes:
+        file: a JSON or CSV task file (see the module docstring); None: generate.
+        n_tasks: tasks to generate.
+        seed: seeds the generation.
+        min_separation: least distance between a generated start and goal, m of
+            displacement.
+        require_feasible: generated starts and goals are reachable by the robot within its
+            tension limit.
+        require_free_body: the robot's nominal body mesh (no hysteresis) is free at
+            generated starts and goals.
+    """
+
+    file: str | None = None
+    n_tasks: int = 6
+    seed: int = 0
+    min_separation: float = 0.0
+    require_feasible: bool = True
+    require_free_body: bool = True
+
+
+def make_tasks(
+    settings: TaskSetConfig | Mapping[str, Any],
+    validity: ConfigurationValidity,
+    lower: Any,
+    upper: Any,
+    *,
+    robot: Any,
+    env: Environment,
+) -> list[Task]:
+    """The task set of a plan: read from ``settings.file`` (and checked) or generated.
+
+    Args:
+        settings: :class:`TaskSetConfig` (or the ``tasks:`` block).
+        validity, lower, upper: the planning rule and the ``[T]`` displacement limits, m.
+        robot: the simulated robot (tendon count; feasibility of generated tasks).
+        env: the environment.
+    """
+    settings = build(TaskSetConfig, settings, field="tasks")
+    if settings.file is not None:
+        tasks = load_tasks(settings.file, robot.n_tendons)
+        check_tasks(tasks, validity, lower, upper, source=f"tasks file {settings.file}")
+        return tasks
+    feasible = robot_feasibility(
+        robot,
+        env,
+        require_feasible=settings.require_feasible,
+        require_free_body=settings.require_free_body,
+    )
+    return generate_tasks(
+        validity,
+        lower,
+        upper,
+        n_tasks=settings.n_tasks,
+        seed=settings.seed,
+        feasible=feasible,
+        min_separation=settings.min_separation,
+    )
 
 
 def check_tasks(

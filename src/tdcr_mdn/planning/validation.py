@@ -1,6 +1,6 @@
 """Is the bound true, and does the robot really collide less?
 
-Two checks of a trajectory (DESIGN.md section 7, issue 6 section 5):
+Two checks of a trajectory:
 
 Monte Carlo
     At every waypoint the mixture is sampled and the share of points that are not in
@@ -16,6 +16,8 @@ The simulated robot
     displacements. The robot's body mesh collides when a body vertex is not free or a
     body edge crosses the environment's surface (open3d ray casts,
     :meth:`Environment.is_free` and :meth:`Environment.segments_cross`).
+
+:class:`ValidationSettings` is how a plan runs both checks.
 """
 
 from __future__ import annotations
@@ -32,6 +34,52 @@ from tdcr_mdn.planning.bound import (
 )
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.sim.hysteresis import HysteresisConfig, TendonHysteresis, straight_path
+
+TRAJECTORIES = ("initial", "bo", "random")  # a plan's trajectories of each task
+
+
+@dataclass
+class ValidationSettings:
+    """How a plan validates its trajectories (``validation:`` of ``conf/plan.yaml``;
+    registered as the structured config ``schema/validation``).
+
+    Attributes:
+        mc_samples: Monte Carlo samples per waypoint.
+        mc_sigma: a waypoint is flagged when its bound is below the Monte Carlo estimate
+            by more than this many standard errors.
+        n_rollouts: simulated-robot rollouts per trajectory (0: no rollouts).
+        rollout_trajectories: which trajectories are rolled out.
+        path_step: sampling of the commanded segments for the hysteresis, m.
+        body_clearance: margin the body mesh keeps from the surface, m.
+        seed: seeds the Monte Carlo samples and the rollouts (per task, see
+            ``tdcr_mdn.planning.pipeline.run_task``).
+    """
+
+    mc_samples: int = 10_000
+    mc_sigma: float = 3.0
+    n_rollouts: int = 50
+    rollout_trajectories: tuple[str, ...] = ("initial", "bo")
+    path_step: float = 1e-4
+    body_clearance: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        # OmegaConf's to_object passes lists for tuple fields
+        self.rollout_trajectories = tuple(str(v) for v in self.rollout_trajectories)
+        if int(self.mc_samples) < 1:
+            raise ValueError(f"validation.mc_samples={self.mc_samples}: must be >= 1")
+        if int(self.n_rollouts) < 0:
+            raise ValueError(f"validation.n_rollouts={self.n_rollouts}: must be >= 0")
+        unknown = set(self.rollout_trajectories) - set(TRAJECTORIES)
+        if unknown:
+            raise ValueError(
+                f"validation.rollout_trajectories: unknown {sorted(unknown)}; "
+                f"allowed {list(TRAJECTORIES)}"
+            )
+        if not (np.isfinite(self.path_step) and self.path_step > 0):
+            raise ValueError(f"validation.path_step={self.path_step}: must be > 0 (metres)")
+        if not self.body_clearance >= 0:
+            raise ValueError(f"validation.body_clearance={self.body_clearance}: must be >= 0")
 
 
 @dataclass
