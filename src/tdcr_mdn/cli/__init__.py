@@ -14,8 +14,17 @@ from hydra.core.config_store import ConfigStore
 from tdcr_mdn.config import CheckpointConfig, PathsConfig, TrackingConfig
 
 # schema imports: robot, sim, data (one line each, below)
+from tdcr_mdn.robot.config import RobotSpec
+from tdcr_mdn.sim.hysteresis import HysteresisConfig
+from tdcr_mdn.sim.protocol import ProtocolConfig
+from tdcr_mdn.sim.sensor import SensorConfig
+
 # schema imports: evaluation
+from tdcr_mdn.evaluation.settings import EvaluationSettings
 # schema imports: planning
+from tdcr_mdn.planning.figures import FigureSettings
+from tdcr_mdn.planning.tasks import TaskSetConfig
+from tdcr_mdn.planning.validation import ValidationSettings
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 """Absolute path of the repository's ``conf/`` folder."""
@@ -27,8 +36,16 @@ SCHEMAS: list[tuple[str, type]] = [
     ("tracking", TrackingConfig),
     ("schema/checkpoint", CheckpointConfig),
     # robot, sim, data
+    ("robot", RobotSpec),
+    ("uncertainty", HysteresisConfig),
+    ("sensor", SensorConfig),
+    ("data", ProtocolConfig),
     # evaluation
+    ("schema/metrics", EvaluationSettings),
     # planning
+    ("schema/validation", ValidationSettings),
+    ("schema/tasks", TaskSetConfig),
+    ("schema/figures", FigureSettings),
 ]
 
 
