@@ -8,7 +8,6 @@ defaults:
   - robot: tdcr_4tendon
   - uncertainty: hysteresis
   - sensor: d405_pair
-  - data: default
   - bench: robot
 
 # compute threads (torch intra-op and BLAS) of every benchmark: 1 by default (the figures

@@ -10,4 +10,4 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # A tracking server configured in the shell must not receive test runs.
 os.environ.pop("MLFLOW_TRACKING_URI", None)
 
-import tdcr_mdn.cli  # noqa: F401  (registers the config schemas before any compose)
+import tdcr_mdn.cli.schemas  # noqa: F401  (registers the config schemas before any compose)

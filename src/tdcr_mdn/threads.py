@@ -32,7 +32,3 @@ def compute_threads(threads: int | None, field: str = "threads") -> Iterator[Non
             yield
     finally:
         torch.set_num_threads(previous)
-
-
-# the former name, until every caller has moved to compute_threads
-torch_threads = compute_threads

@@ -19,7 +19,7 @@ def test_shipped_bench_config() -> None:
     assert list(cfg.bench.run.extrapolate) == ["paper"]
     # the presets are the data group's files, composed by Hydra
     assert set(cfg.bench.run.datasets) == {"nano", "default", "paper"}
-    assert cfg.bench.run.datasets.nano == compose_config("bench", "data=nano").data
+    assert cfg.bench.run.datasets.nano == compose_config("simulate", "data=nano").data
 
 
 def test_extrapolated_record_on_nano() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-import tdcr_mdn.cli  # noqa: F401  (registers the config schemas)
+import tdcr_mdn.cli.schemas  # noqa: F401  (registers the config schemas)
 from tests.helpers.paths import CONF_DIR
 
 

@@ -9,6 +9,9 @@ import pytest
 import torch
 
 from tdcr_mdn.models import GaussianMixture, MixtureDensityNetwork
+from tdcr_mdn.robot.config import robot_config
+from tests.helpers.configs import compose_config
+from tests.helpers.robot_configs import robot_cfg
 
 NORM = {
     "input_mean": [0.002] * 4,
@@ -136,3 +139,19 @@ def test_bad_architecture_raises(kwargs: dict, match: str) -> None:
 def test_flops_count_matches_layers() -> None:
     net = MixtureDensityNetwork(4, 5, width=32, depth=3)
     assert net.flops_per_config() == 2 * (4 * 32 + 32 * 32 * 2 + 32 * 50)
+
+
+def test_the_robot_check_compares_the_physical_robot() -> None:
+    """The YAML form, the composed form (schema defaults filled in) and the SI form of one
+    robot are the same robot; a changed length is another."""
+    yaml_form = robot_cfg()  # angle_deg / turns, as conf/robot/tdcr_4tendon.yaml spells it
+    composed = compose_config("demo").robot
+    si_form = robot_config(yaml_form).to_dict()
+    net = MixtureDensityNetwork(n_tendons=4, n_components=2, robot_config=composed)
+    for spelling in (yaml_form, si_form):
+        net.check_compatible(robot_config=spelling)
+    with pytest.raises(ValueError, match=r"another robot \(robot_config \[.*'length'"):
+        net.check_compatible(robot_config={**yaml_form, "length": 0.25})
+    toy = MixtureDensityNetwork(n_tendons=4, n_components=2, robot_config={"name": "toy_arc"})
+    with pytest.raises(ValueError, match="another robot"):
+        toy.check_compatible(robot_config=yaml_form)

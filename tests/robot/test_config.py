@@ -11,7 +11,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from tdcr_mdn.config import build
-from tdcr_mdn.robot import RobotConfig, Tendon, TendonRobot
+from tdcr_mdn.robot import Tendon, TendonRobot
 from tdcr_mdn.robot.config import RobotSpec, robot_config
 from tests.helpers.configs import compose_config
 from tests.helpers.robot_configs import ROBOT_YAML, robot_cfg
@@ -44,8 +44,8 @@ def test_reference_yaml_values():
 
 
 def test_round_trip_through_dict():
-    cfg = RobotConfig.from_mapping(robot_cfg())
-    again = RobotConfig.from_mapping(json.loads(json.dumps(cfg.to_dict())))
+    cfg = robot_config(robot_cfg())
+    again = robot_config(json.loads(json.dumps(cfg.to_dict())))
     assert again == cfg
     assert TendonRobot.from_config(cfg.to_dict()).config == cfg
 
@@ -117,7 +117,7 @@ def test_bad_tendon_raises(tendon, match):
 
 def test_composed_robot_is_the_yaml_robot():
     composed = compose_config("demo").robot
-    assert TendonRobot.from_config(composed).config == RobotConfig.from_mapping(robot_cfg())
+    assert TendonRobot.from_config(composed).config == robot_config(robot_cfg())
     # the schema fills in the keys the file leaves out
     assert composed.disks.arc_lengths is None and composed.tendons[0].angle is None
     spec = build(RobotSpec, composed, field="robot")
@@ -158,4 +158,4 @@ def test_group_file_read_without_composing():
     """A file loaded with OmegaConf.load still holds its defaults list: it is ignored."""
     raw = OmegaConf.load(ROBOT_YAML)
     assert "defaults" in raw
-    assert robot_config(raw) == RobotConfig.from_mapping(robot_cfg())
+    assert robot_config(raw) == robot_config(robot_cfg())

@@ -147,8 +147,6 @@ def test_schema_names_the_field_of_a_wrong_type() -> None:
         build(HysteresisConfig, {"trial_noise_std": "loud"}, field="uncertainty")
     with pytest.raises(ValueError, match=r"uncertainty\.play_weights\[1\]: .*'x'"):
         build(HysteresisConfig, {"play_weights": [0.5, "x"]}, field="uncertainty")
-    # the deprecated parser is the same builder
-    assert HysteresisConfig.from_config({"name": "none"}) == HysteresisConfig()
 
 
 def test_composing_a_misspelt_key_fails_naming_it() -> None:

@@ -13,14 +13,15 @@ from omegaconf import OmegaConf
 
 from tdcr_mdn.config import build
 from tdcr_mdn.data import load_split
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import sha256_file
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
-from tdcr_mdn.sim.protocol import Lab, ProtocolConfig, generate_dataset, simulate_trials
+from tdcr_mdn.sim.protocol import Lab, generate_dataset, simulate_trials
 from tdcr_mdn.sim.sensor import SensorConfig
 from tests.helpers.configs import compose_config
 
-SMALL = ProtocolConfig(
+SMALL = DataPreset(
     name="small", grid_points=3, n_configs=4, n_test=1, n_starts=3, shard_size=2,
     feasibility_batch=27,
 )  # fmt: skip
@@ -165,29 +166,25 @@ def test_spread_is_sensor_noise_without_hysteresis_and_clusters_with_it(robot, s
 
 
 def test_protocol_config_validation() -> None:
-    nano = build(ProtocolConfig, _plain("data", "nano"), field="data")
+    nano = build(DataPreset, _plain("data", "nano"), field="data")
     assert nano.name == "nano"
     for name in ("default", "paper"):
-        preset = build(ProtocolConfig, _plain("data", name), field="data")
+        preset = build(DataPreset, _plain("data", name), field="data")
         assert preset.name == name and preset.grid_points**4 > preset.n_configs
-    paper = build(ProtocolConfig, _plain("data", "paper"), field="data")
+    paper = build(DataPreset, _plain("data", "paper"), field="data")
     assert (paper.n_configs - paper.n_test, paper.n_test, paper.n_starts) == (2277, 253, 10)
     with pytest.raises(
         ValueError, match=r"data.n_test=5: must be an integer in \[0, n_configs=5\)"
     ):
         dataclasses.replace(SMALL, n_configs=5, n_test=5)
     with pytest.raises(ValueError, match=r"unknown keys \['starts'\]"):
-        build(ProtocolConfig, {"name": "x", "starts": 3}, field="data")
+        build(DataPreset, {"name": "x", "starts": 3}, field="data")
 
 
 def test_data_schema_names_the_field_and_the_key() -> None:
     with pytest.raises(ValueError, match=r"data\.n_starts: .*'many'"):
-        build(ProtocolConfig, {"name": "x", "n_starts": "many"}, field="data")
+        build(DataPreset, {"name": "x", "n_starts": "many"}, field="data")
     with pytest.raises(ValueError, match=r"data\.name: missing value"):
-        build(ProtocolConfig, {"n_starts": 3}, field="data")
+        build(DataPreset, {"n_starts": 3}, field="data")
     with pytest.raises(ConfigCompositionException, match=r"data\.starts"):
         compose_config("simulate", "data=nano", "data.starts=3")
-    # the deprecated parser is the same builder
-    assert ProtocolConfig.from_config(_plain("data", "nano")) == build(
-        ProtocolConfig, _plain("data", "nano"), field="data"
-    )

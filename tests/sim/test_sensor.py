@@ -175,7 +175,6 @@ def test_schema_names_the_key_and_the_field() -> None:
         compose_config("simulate", "sensor.voxel=0.01")
     config = build(SensorConfig, {"cameras": [camera]}, field="sensor")
     assert isinstance(config.cameras, tuple) and config.cameras[0].position == (0.3, 0.0, 0.0)
-    assert SensorConfig.from_config({"cameras": [camera]}) == config  # deprecated, same builder
 
 
 def test_sensor_clean_up_is_the_data_layers() -> None:

@@ -24,9 +24,10 @@ import numpy as np
 import torch
 
 from tdcr_mdn.config import build, to_plain
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.robot.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
-from tdcr_mdn.sim.protocol import ProtocolConfig, generate_dataset
+from tdcr_mdn.sim.protocol import generate_dataset
 from tdcr_mdn.sim.sensor import SensorConfig
 
 
@@ -38,7 +39,7 @@ def time_preset(
     robot: TendonRobot,
     hysteresis: HysteresisConfig,
     sensor: SensorConfig,
-    protocol: ProtocolConfig,
+    protocol: DataPreset,
     meta: dict[str, Any],
     trial_shards: int | None,
 ) -> dict[str, Any]:
@@ -101,7 +102,7 @@ def _points_in_cache(cache: Path) -> list[int]:
 
 
 def _record(
-    protocol: ProtocolConfig,
+    protocol: DataPreset,
     method: str,
     fraction: float,
     seconds: float,
@@ -170,7 +171,7 @@ def run_benchmark(
     records = []
     for name in presets:
         preset = to_plain(datasets[name])
-        protocol = build(ProtocolConfig, preset, field="data")
+        protocol = build(DataPreset, preset, field="data")
         meta = {**plain, "data": preset}
         partial = shards if name in extrapolated else None
         records.append(time_preset(solver, hysteresis, sensor_config, protocol, meta, partial))

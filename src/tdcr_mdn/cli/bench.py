@@ -18,11 +18,20 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from tdcr_mdn.bench.measure import format_table, machine_info
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR, register_configs
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import atomic_write_json
+from tdcr_mdn.robot.config import RobotSpec
+from tdcr_mdn.sim.hysteresis import HysteresisConfig
+from tdcr_mdn.sim.sensor import SensorConfig
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.runs import Tracker, params_of, record_metrics
+
+# the schemas of the config groups this app composes
+register_configs(
+    robot=RobotSpec, uncertainty=HysteresisConfig, sensor=SensorConfig, data=DataPreset
+)
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
@@ -50,18 +59,14 @@ def _log_run(tracker: Tracker, cfg: DictConfig, report: dict[str, Any], out: Pat
     """One MLflow run: the benchmark's config and machine as params, its records as
     metrics ``bench/<string fields>/b<batch>/<field>``, the JSON report as artifact."""
     name = report["target"]
-    run_id = tracker.create_run(f"bench-{name}", {T.STAGE: "bench", T.BENCH: name})
-    try:
-        bench = OmegaConf.to_container(cfg.bench, resolve=True)
-        bench["run"].pop("client", None)
-        plain = {"threads": cfg.threads, "machine": report["machine"], "bench": bench}
+    bench = OmegaConf.to_container(cfg.bench, resolve=True)
+    bench["run"].pop("client", None)
+    plain = {"threads": cfg.threads, "machine": report["machine"], "bench": bench}
+    tags = {T.STAGE: "bench", T.BENCH: name}
+    with tracker.finishing(tracker.create_run(f"bench-{name}", tags)) as run_id:
         tracker.log_params(run_id, {"bench": name, **params_of(plain)})
         tracker.log_metrics(run_id, record_metrics(report["records"], "bench"))
         tracker.log_artifacts(run_id, [(out, None)])
-    except BaseException:
-        tracker.finish(run_id, "FAILED")
-        raise
-    tracker.finish(run_id)
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="bench", version_base="1.3")

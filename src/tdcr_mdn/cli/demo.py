@@ -14,11 +14,15 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.io import atomic_savefig, atomic_write_json
 from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.robot.figures import shapes_figure
 from tdcr_mdn.threads import compute_threads
+
+# the schemas of the config groups this app composes
+register_configs(robot=RobotSpec)
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:

@@ -13,13 +13,18 @@ from omegaconf import DictConfig
 
 from tdcr_mdn import evaluation as E
 from tdcr_mdn.bench.mdn import measure_latency
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.config import build
 from tdcr_mdn.data import load_split
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import atomic_write_json
+from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking.artifacts import SweepSummary, load_model, resolve_model
 from tdcr_mdn.tracking.runs import Tracker, config_dict, params_of
+
+# the schemas of the config groups this app composes
+register_configs({"metrics": E.EvaluationSettings}, robot=RobotSpec, data=DataPreset)
 
 
 def _log(tracker: Tracker, cfg: DictConfig, report: Any, files: dict, source: Any) -> str:
@@ -42,7 +47,9 @@ def _run(cfg: DictConfig, started: float) -> dict[str, Any]:
     settings = build(E.EvaluationSettings, cfg.metrics, field="metrics")
     name = E.output_name(cfg.outputs.name, cfg.checkpoint.k)
     tracker = Tracker.from_config(cfg.tracking)
-    ref = resolve_model(cfg.checkpoint, cfg.paths.sweep_summary, client=tracker and tracker.client)
+    ref = resolve_model(
+        cfg.checkpoint, cfg.paths.sweep_summary, client=getattr(tracker, "client", None)
+    )
     load = partial(load_model, tracking_uri=cfg.tracking.uri)
     network, data_dir = load(ref.uri), Path(cfg.paths.data_dir) / str(cfg.data.name)
     split, skipped = load_split(cfg.split_path or data_dir / str(cfg.split)), {}

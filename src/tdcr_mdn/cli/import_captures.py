@@ -17,12 +17,15 @@ import numpy as np
 from omegaconf import DictConfig
 from omegaconf.errors import MissingMandatoryValue
 
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.config import build
 from tdcr_mdn.data import DataSplit
 from tdcr_mdn.data.importer import import_captures
 from tdcr_mdn.sim.sensor import SensorConfig
 from tdcr_mdn.threads import compute_threads
+
+# the schemas of the config groups this app composes
+register_configs(sensor=SensorConfig)
 
 POSITIONAL = ("capture_dir", "csv", "out_dir")
 """The keys of the leading arguments, in order."""

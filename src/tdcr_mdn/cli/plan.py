@@ -9,6 +9,7 @@ task set with a child per task; finished tasks come from ``outputs.cache``.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from functools import partial
 from typing import Any
@@ -17,18 +18,28 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.config import to_plain
 from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.planning import pipeline, report
 from tdcr_mdn.planning.cache import PlanKeys, plan_keys
-from tdcr_mdn.planning.tasks import make_tasks
+from tdcr_mdn.planning.figures import FigureSettings
+from tdcr_mdn.planning.tasks import TaskSetConfig, make_tasks
+from tdcr_mdn.planning.validation import ValidationSettings
 from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.robot.config import RobotSpec
+from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
-from tdcr_mdn.tracking.artifacts import resolve_model
-from tdcr_mdn.tracking.registry import load_network
+from tdcr_mdn.tracking.artifacts import load_model, resolve_model
 from tdcr_mdn.tracking.runs import Tracker, metrics_of, params_of
+
+# the schemas of the config groups this app composes
+register_configs(
+    {"validation": ValidationSettings, "tasks": TaskSetConfig, "figures": FigureSettings},
+    robot=RobotSpec,
+    uncertainty=HysteresisConfig,
+)
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
@@ -36,12 +47,12 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     with compute_threads(cfg.threads):
         t0, robot = time.perf_counter(), TendonRobot.from_config(cfg.robot)
         tracker = Tracker.from_config(cfg.tracking)
-        client = tracker.client if tracker is not None else None
-        ref = resolve_model(cfg.checkpoint, cfg.paths.sweep_summary, client=client)
-        network = load_network(ref.uri)
+        ref = resolve_model(
+            cfg.checkpoint, cfg.paths.sweep_summary, client=getattr(tracker, "client", None)
+        )
+        network = load_model(ref.uri, tracking_uri=cfg.tracking.uri)
         pipeline.check_network(network, ref.uri, to_plain(cfg.robot), robot.n_tendons)
-        env = instantiate(cfg.env, _convert_="all")
-        planner = instantiate(cfg.planner, _convert_="all")
+        env, planner = (instantiate(cfg[k], _convert_="all") for k in ("env", "planner"))
         ctx = pipeline.build_context(
             network, env, robot, planner, cfg.uncertainty, cfg.validation, cfg.fast_predictor
         )
@@ -50,24 +61,21 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         keys = plan_keys(tasks, network=network, env=env, **blocks)
         parent = _open_parent(tracker, cfg, keys, ref.uri, env.name)
         out, children = cfg.outputs, partial(_log_task, tracker, parent) if parent else None
-        try:
+        with tracker.finishing(parent) if parent else contextlib.nullcontext():
             records, reused = pipeline.run_tasks(
                 tasks, keys.tasks, ctx, out.dir, out.cache, cfg.figures, children, force=cfg.force
             )
-        except BaseException:
-            if parent is not None:
-                tracker.finish(parent, "FAILED")
-            raise
-        wall_s = time.perf_counter() - t0
-        summary = report.plan_summary(records, env, network, ref.uri, reused, keys.plan, wall_s)
-        atomic_write_json(out.metrics, summary)
-        if parent is not None:
-            files = pipeline.task_set_files(out.dir)
-            tracker.log_metrics(parent, metrics_of(summary, "plan"))
-            tracker.log_dict(parent, summary, "plan.json")
-            tracker.log_artifacts(parent, [(files["tasks"], None), (files["summary"], "figures")])
-            tracker.finish(parent)
-            summary["mlflow_parent_run_id"] = parent
+            wall_s = time.perf_counter() - t0
+            summary = report.plan_summary(records, env, network, ref.uri, reused, keys.plan, wall_s)
+            atomic_write_json(out.metrics, summary)
+            if parent is not None:  # the summary's metrics (plan/...), itself, tasks and figure
+                files = pipeline.task_set_files(out.dir)
+                tracker.log_metrics(parent, metrics_of(summary, "plan"))
+                tracker.log_dict(parent, summary, "plan.json")
+                tracker.log_artifacts(
+                    parent, [(files["tasks"], None), (files["summary"], "figures")]
+                )
+                summary["mlflow_parent_run_id"] = parent
         return summary
 
 

@@ -15,17 +15,24 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.config import build
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import atomic_savefig, atomic_write_json
 from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.sim.figures import capture_figure
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
-from tdcr_mdn.sim.protocol import ProtocolConfig, generate_dataset, generation_summary
+from tdcr_mdn.sim.protocol import generate_dataset, generation_summary
 from tdcr_mdn.sim.sensor import SensorConfig
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.runs import Tracker, metrics_of, params_of
+
+# the schemas of the config groups this app composes
+register_configs(
+    robot=RobotSpec, uncertainty=HysteresisConfig, sensor=SensorConfig, data=DataPreset
+)
 
 GROUPS = ("robot", "uncertainty", "sensor", "data")  # define a data set (in its meta.json)
 
@@ -33,7 +40,7 @@ GROUPS = ("robot", "uncertainty", "sensor", "data")  # define a data set (in its
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Generate (or reuse) the data set of ``cfg.data``; write the figure and summary."""
     plain = {group: OmegaConf.to_container(cfg[group], resolve=True) for group in GROUPS}
-    protocol = build(ProtocolConfig, plain["data"], field="data")
+    protocol = build(DataPreset, plain["data"], field="data")
     with compute_threads(cfg.threads):
         robot = TendonRobot.from_config(plain["robot"])
         t0 = time.perf_counter()
@@ -72,15 +79,10 @@ def _track(cfg: DictConfig, plain: dict[str, Any], summary: dict[str, Any]) -> N
         **metrics_of(summary["counts"], "simulate"),
         **metrics_of(summary["timings"], "simulate"),
     }
-    run_id = tracker.create_run(f"simulate-{summary['data']}", tags)
-    try:
+    with tracker.finishing(tracker.create_run(f"simulate-{summary['data']}", tags)) as run_id:
         tracker.log_params(run_id, params_of(plain))
         tracker.log_metrics(run_id, metrics)
         tracker.log_artifacts(run_id, [(summary["figure"], None), (cfg.summary, None)])
-    except BaseException:
-        tracker.finish(run_id, "FAILED")
-        raise
-    tracker.finish(run_id)
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="simulate", version_base="1.3")

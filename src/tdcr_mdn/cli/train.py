@@ -22,12 +22,16 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from tdcr_mdn.cli import CONF_DIR
+from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.cli.callbacks import parent_of_job
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking.runs import Tracker
 from tdcr_mdn.training.sweep import ParentRun
 from tdcr_mdn.training.train import train_job
+
+# the schemas of the config groups this app composes
+register_configs(data=DataPreset)
 
 
 def is_rank_zero() -> bool:

@@ -26,6 +26,7 @@ from torch import Tensor, nn
 
 from tdcr_mdn.io import atomic_open
 from tdcr_mdn.models.mixture import GaussianMixture
+from tdcr_mdn.robot.config import robot_config
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "relu": nn.ReLU,
@@ -329,13 +330,24 @@ class MixtureDensityNetwork(nn.Module):
                 f"{source}: checkpoint has n_tendons={self.n_tendons}, expected {int(n_tendons)}"
             )
         if robot_config is not None:
-            want = canonical_json(_plain(robot_config))
-            have = canonical_json(self.robot_config)
-            if want != have:
+            want, have = physical_robot(robot_config), physical_robot(self.robot_config)
+            if canonical_json(want) != canonical_json(have):
                 raise ValueError(
                     f"{source}: checkpoint was trained for another robot "
-                    f"(robot_config {_diff_keys(self.robot_config, _plain(robot_config))} differ)"
+                    f"(robot_config {_diff_keys(have, want)} differ)"
                 )
+
+
+def physical_robot(config: Any) -> Any:
+    """The robot a config describes, as ``RobotConfig.to_dict`` (SI units), so that spellings
+    of one robot compare equal: the YAML form (``angle_deg``, ``turns``), the composed form
+    with the schema's defaults filled in, and the SI form. A config that is no robot
+    description (toy data names only its tendon count) is compared as it is."""
+    plain = _plain(config)
+    try:
+        return robot_config(plain).to_dict()
+    except (ValueError, TypeError):
+        return plain
 
 
 def _plain(obj: Any) -> Any:

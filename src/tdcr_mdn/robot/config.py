@@ -254,12 +254,6 @@ class RobotConfig:
         return tuple(out)
 
     # ------------------------------------------------------------- conversion
-    @classmethod
-    def from_mapping(cls, cfg: Mapping[str, Any]) -> RobotConfig:
-        """Build from the YAML form (``conf/robot/*.yaml``, a DictConfig or dict): see
-        :class:`RobotSpec` (the dict of :meth:`to_dict` is of that form too)."""
-        return robot_config(cfg)
-
     def to_dict(self) -> dict[str, Any]:
         """Plain, JSON-serialisable dict in SI units (tendons as ``offset/angle/twist``)."""
         d = asdict(self)

@@ -21,13 +21,9 @@ only the effective displacement at arrival goes to the rod solver.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
-
-from tdcr_mdn.config import build
 
 INITIAL_STATES = ("random", "centred")
 
@@ -92,13 +88,6 @@ class HysteresisConfig:
             raise ValueError(
                 f"uncertainty.initial_state={self.initial_state!r}: allowed {INITIAL_STATES}"
             )
-
-    @classmethod
-    def from_config(cls, cfg: Mapping[str, Any]) -> HysteresisConfig:
-        """Deprecated: ``build(HysteresisConfig, cfg, field="uncertainty")``."""
-        # until every caller uses tdcr_mdn.config.build; a group file read with
-        # OmegaConf.load (not composed) still holds its defaults list
-        return build(cls, {k: v for k, v in cfg.items() if k != "defaults"}, field="uncertainty")
 
     @property
     def thresholds(self) -> np.ndarray:

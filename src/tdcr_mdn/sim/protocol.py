@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
@@ -38,8 +37,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from tdcr_mdn.config import build
 from tdcr_mdn.data import FORMAT_VERSION, DataFormatError, DataSplit, load_split, write_split
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.data.split import dataset_sha256
 from tdcr_mdn.io import atomic_open
 from tdcr_mdn.sim.hysteresis import HysteresisConfig, effective_displacements
@@ -47,58 +46,6 @@ from tdcr_mdn.sim.sensor import DepthSensor, SensorConfig
 
 _STREAM_ORDER, _STREAM_TRIALS, _STREAM_SPLIT = 1, 2, 3
 CACHE_VERSION = 1  # bump when shard contents change meaning
-
-
-@dataclass
-class ProtocolConfig:
-    """Sizes and seeds of one data-set preset: the schema of ``conf/data/*.yaml``
-    (registered as ``data/schema``).
-
-    Attributes:
-        name: preset name; the data set is written to ``<data_dir>/<name>/{train,test}``.
-        grid_points: grid points per tendon over the displacement box (one value for all).
-        n_configs: successful target configurations to keep (train + test).
-        n_test: of which test configurations.
-        n_starts: random start configurations (trials) per target, M.
-        seed: seed of every random draw.
-        shard_size: target configurations per trial shard (n_starts trials each).
-        feasibility_batch: grid points per feasibility shard.
-        path_step: sampling of the commanded path, m (a straight move is exact at any step).
-    """
-
-    name: str
-    grid_points: int = 5
-    n_configs: int = 100
-    n_test: int = 10
-    n_starts: int = 8
-    seed: int = 0
-    shard_size: int = 16
-    feasibility_batch: int = 128
-    path_step: float = 1e-4
-
-    def __post_init__(self) -> None:
-        for key in ("grid_points", "n_configs", "n_starts", "shard_size", "feasibility_batch"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"data.{key}={value!r}: must be an integer >= 1")
-        if self.grid_points < 2:
-            raise ValueError(f"data.grid_points={self.grid_points}: need >= 2 per tendon")
-        if not isinstance(self.n_test, int) or not 0 <= self.n_test < self.n_configs:
-            raise ValueError(
-                f"data.n_test={self.n_test!r}: must be an integer in "
-                f"[0, n_configs={self.n_configs})"
-            )
-        if not math.isfinite(self.path_step) or self.path_step <= 0:
-            raise ValueError(f"data.path_step={self.path_step}: must be a positive length (m)")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"data.seed={self.seed!r}: must be an integer >= 0")
-
-    @classmethod
-    def from_config(cls, cfg: Mapping[str, Any]) -> ProtocolConfig:
-        """Deprecated: ``build(ProtocolConfig, cfg, field="data")``."""
-        # until every caller uses tdcr_mdn.config.build; a group file read with
-        # OmegaConf.load (not composed) still holds its defaults list
-        return build(cls, {k: v for k, v in cfg.items() if k != "defaults"}, field="data")
 
 
 @dataclass
@@ -114,7 +61,7 @@ class GenerationResult:
 
 
 def generation_summary(
-    result: GenerationResult, protocol: ProtocolConfig, seconds: float
+    result: GenerationResult, protocol: DataPreset, seconds: float
 ) -> dict[str, Any]:
     """The record of one ``generate_dataset`` call that took ``seconds``: the data set's name
     and content hash, whether it was reused, its cache key, counts and timings (s)."""
@@ -141,7 +88,7 @@ def generation_summary(
     return summary
 
 
-def _seed(protocol: ProtocolConfig, stream: int, index: int) -> np.random.Generator:
+def _seed(protocol: DataPreset, stream: int, index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(protocol.seed, spawn_key=(stream, index)))
 
 
@@ -299,7 +246,7 @@ def generate_dataset(
     *,
     hysteresis: HysteresisConfig,
     sensor: SensorConfig,
-    protocol: ProtocolConfig,
+    protocol: DataPreset,
     out_dir: str | Path,
     cache_dir: str | Path,
     meta: Mapping[str, Any],
@@ -375,7 +322,7 @@ def _run_trials(
     grid: np.ndarray,
     feasible: np.ndarray,
     order: np.ndarray,
-    protocol: ProtocolConfig,
+    protocol: DataPreset,
     cache: Path,
     progress: bool,
     after_shard: Callable[[str, int], None] | None,
@@ -420,7 +367,7 @@ def _assemble(
     kept: list[tuple[int, dict[str, Any]]],
     grid: np.ndarray,
     meta: Mapping[str, Any],
-    protocol: ProtocolConfig,
+    protocol: DataPreset,
     counts: Mapping[str, int],
     key: str,
 ) -> tuple[DataSplit, DataSplit]:
@@ -436,7 +383,7 @@ def _assemble(
 
 
 def _trial_shard(
-    lab: Lab, grid: np.ndarray, feasible: np.ndarray, indices: np.ndarray, protocol: ProtocolConfig
+    lab: Lab, grid: np.ndarray, feasible: np.ndarray, indices: np.ndarray, protocol: DataPreset
 ) -> dict[str, np.ndarray]:
     rngs = [_seed(protocol, _STREAM_TRIALS, int(i)) for i in indices]
     starts = np.stack(
@@ -481,7 +428,7 @@ def _write(
     chosen: list[tuple[int, dict]],
     grid: np.ndarray,
     meta: Mapping[str, Any],
-    protocol: ProtocolConfig,
+    protocol: DataPreset,
     counts: Mapping[str, int],
     key: str,
 ) -> DataSplit:

@@ -12,14 +12,13 @@ Everything is in metres, base frame.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import open3d as o3d
 
-from tdcr_mdn.config import build
 from tdcr_mdn.data.cleaning import CLEANUP_KEYS, clean_points
 
 
@@ -127,13 +126,6 @@ class SensorConfig:
                 f"sensor.outlier_neighbors={self.outlier_neighbors} (>= 0), outlier_std_ratio="
                 f"{self.outlier_std_ratio} (> 0)"
             )
-
-    @classmethod
-    def from_config(cls, cfg: Mapping[str, Any]) -> SensorConfig:
-        """Deprecated: ``build(SensorConfig, cfg, field="sensor")``."""
-        # until every caller uses tdcr_mdn.config.build; a group file read with
-        # OmegaConf.load (not composed) still holds its defaults list
-        return build(cls, {k: v for k, v in cfg.items() if k != "defaults"}, field="sensor")
 
     @property
     def cleanup(self) -> dict[str, Any]:

@@ -12,9 +12,10 @@ never touches the tracker.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -264,3 +265,13 @@ class Tracker:
     def finish(self, run_id: str, status: str = "FINISHED") -> None:
         """End the run (``FINISHED``, ``FAILED`` or ``KILLED``)."""
         self.client.set_terminated(run_id, status)
+
+    @contextlib.contextmanager
+    def finishing(self, run_id: str) -> Iterator[str]:
+        """End ``run_id`` when the block ends: ``FINISHED``, or ``FAILED`` when it raises."""
+        try:
+            yield run_id
+        except BaseException:
+            self.finish(run_id, "FAILED")
+            raise
+        self.finish(run_id)
