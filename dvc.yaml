@@ -1,14 +1,29 @@
 # The pipeline: simulate -> train (K = 1..10) -> evaluate -> plan, plus the robot demo.
-# Each stage is one entry point with explicit deps, params and outs; `make run` is
+# Each stage is one command line with explicit deps, params and outs; `make run` is
 # `dvc repro`, which rebuilds whatever changed. Outputs live at fixed paths (paths.*).
+#
+# deps: a stage's code is exactly what its command line imports (and what its config
+# instantiates), a folder only where the stage imports all of it; tests/test_dvc.py checks
+# this and prints the list to use when the code moves. params: the config group files the
+# command composes, whole; its primary config by the keys that change the outputs (not
+# threads, progress bars, force or the MLflow registry).
 stages:
   demo:
     cmd: tdcr-demo
     deps:
-      - src/tdcr_mdn/demo.py
+      - src/tdcr_mdn/__init__.py
+      - src/tdcr_mdn/cli/__init__.py
+      - src/tdcr_mdn/cli/demo.py
+      - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/io.py
+      - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot
+      - src/tdcr_mdn/threads.py
     params:
       - conf/demo.yaml:
+          - configurations_mm
+          - figure
+          - summary
       - conf/robot/tdcr_4tendon.yaml:
     outs:
       - reports/robot_demo.png:
@@ -20,13 +35,34 @@ stages:
   simulate:
     cmd: tdcr-simulate data=default
     deps:
-      - src/tdcr_mdn/simulate.py
-      - src/tdcr_mdn/robot
-      - src/tdcr_mdn/sim
+      - src/tdcr_mdn/__init__.py
+      - src/tdcr_mdn/cli/__init__.py
+      - src/tdcr_mdn/cli/simulate.py
+      - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/data/__init__.py
+      - src/tdcr_mdn/data/cleaning.py
+      - src/tdcr_mdn/data/presets.py
       - src/tdcr_mdn/data/split.py
       - src/tdcr_mdn/io.py
+      - src/tdcr_mdn/plotting.py
+      - src/tdcr_mdn/robot/__init__.py
+      - src/tdcr_mdn/robot/config.py
+      - src/tdcr_mdn/robot/constant_curvature.py
+      - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/lie.py
+      - src/tdcr_mdn/robot/robot.py
+      - src/tdcr_mdn/robot/routing.py
+      - src/tdcr_mdn/robot/statics.py
+      - src/tdcr_mdn/sim
+      - src/tdcr_mdn/threads.py
+      - src/tdcr_mdn/tracking/__init__.py
+      - src/tdcr_mdn/tracking/flatten.py
+      - src/tdcr_mdn/tracking/runs.py
+      - src/tdcr_mdn/tracking/tags.py
     params:
       - conf/simulate.yaml:
+          - figure
+          - summary
       - conf/data/default.yaml:
       - conf/robot/tdcr_4tendon.yaml:
       - conf/uncertainty/hysteresis.yaml:
@@ -43,16 +79,46 @@ stages:
     cmd: tdcr-train -m sweep=n_components data=default hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
     deps:
       - data/default
-      - src/tdcr_mdn/train.py
-      - src/tdcr_mdn/models
-      - src/tdcr_mdn/data
+      - src/tdcr_mdn/__init__.py
+      - src/tdcr_mdn/cli/__init__.py
+      - src/tdcr_mdn/cli/callbacks.py
+      - src/tdcr_mdn/cli/train.py
+      - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/data/__init__.py
+      - src/tdcr_mdn/data/datamodule.py
+      - src/tdcr_mdn/data/presets.py
+      - src/tdcr_mdn/data/split.py
+      - src/tdcr_mdn/io.py
+      - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/collapse.py
+      - src/tdcr_mdn/models/figures.py
+      - src/tdcr_mdn/models/mixture.py
+      - src/tdcr_mdn/models/module.py
+      - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/robot/__init__.py
+      - src/tdcr_mdn/robot/config.py
+      - src/tdcr_mdn/robot/constant_curvature.py
+      - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/lie.py
+      - src/tdcr_mdn/robot/robot.py
+      - src/tdcr_mdn/robot/routing.py
+      - src/tdcr_mdn/robot/statics.py
+      - src/tdcr_mdn/threads.py
+      - src/tdcr_mdn/tracking
+      - src/tdcr_mdn/training
     params:
       - conf/train.yaml:
+          - n_figure_configs
+          - outputs
+          - seed
+          - selection
+          - sweep_name
       - conf/sweep/n_components.yaml:
-      - conf/model/mdn.yaml:
+      - conf/data/default.yaml:
       - conf/datamodule/clouds.yaml:
-      - conf/trainer/cpu.yaml:
+      - conf/model/mdn.yaml:
       - conf/callbacks/default.yaml:
+      - conf/trainer/cpu.yaml:
     outs:
       # persist: an interrupted sweep resumes from its checkpoints instead of starting over
       # (jobs are keyed by their parameters and the data's hashes, so stale models are not reused).
@@ -77,12 +143,47 @@ stages:
       - data/default
       - models/n_components
       - reports/sweep.json
-      - src/tdcr_mdn/evaluate.py
+      - src/tdcr_mdn/__init__.py
+      - src/tdcr_mdn/bench/__init__.py
+      - src/tdcr_mdn/bench/mdn.py
+      - src/tdcr_mdn/bench/measure.py
+      - src/tdcr_mdn/cli/__init__.py
+      - src/tdcr_mdn/cli/evaluate.py
+      - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/data/__init__.py
+      - src/tdcr_mdn/data/presets.py
+      - src/tdcr_mdn/data/split.py
       - src/tdcr_mdn/evaluation
-      - src/tdcr_mdn/models
-      - src/tdcr_mdn/robot
+      - src/tdcr_mdn/io.py
+      - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/collapse.py
+      - src/tdcr_mdn/models/fast.py
+      - src/tdcr_mdn/models/mixture.py
+      - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/plotting.py
+      - src/tdcr_mdn/robot/__init__.py
+      - src/tdcr_mdn/robot/config.py
+      - src/tdcr_mdn/robot/constant_curvature.py
+      - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/lie.py
+      - src/tdcr_mdn/robot/robot.py
+      - src/tdcr_mdn/robot/routing.py
+      - src/tdcr_mdn/robot/statics.py
+      - src/tdcr_mdn/threads.py
+      - src/tdcr_mdn/tracking
     params:
       - conf/evaluate.yaml:
+          - bench_report
+          - checkpoint
+          - metrics
+          - oracle
+          - outputs
+          - per_k
+          - seed
+          - split
+          - split_path
+          - train_split_path
+      - conf/data/default.yaml:
       - conf/robot/tdcr_4tendon.yaml:
     outs:
       - reports/eval:
@@ -107,17 +208,41 @@ stages:
     deps:
       - models/n_components
       - reports/sweep.json
-      - src/tdcr_mdn/plan.py
+      - src/tdcr_mdn/__init__.py
+      - src/tdcr_mdn/cli/__init__.py
+      - src/tdcr_mdn/cli/plan.py
+      - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/io.py
+      - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/fast.py
+      - src/tdcr_mdn/models/mixture.py
+      - src/tdcr_mdn/models/network.py
       - src/tdcr_mdn/planning
-      - src/tdcr_mdn/models
-      - src/tdcr_mdn/robot
+      - src/tdcr_mdn/plotting.py
+      - src/tdcr_mdn/robot/__init__.py
+      - src/tdcr_mdn/robot/config.py
+      - src/tdcr_mdn/robot/constant_curvature.py
+      - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/lie.py
+      - src/tdcr_mdn/robot/robot.py
+      - src/tdcr_mdn/robot/routing.py
+      - src/tdcr_mdn/robot/statics.py
+      - src/tdcr_mdn/sim/__init__.py
       - src/tdcr_mdn/sim/hysteresis.py
+      - src/tdcr_mdn/threads.py
+      - src/tdcr_mdn/tracking
     params:
       - conf/plan.yaml:
-      - conf/env/cavity.yaml:
-      - conf/planner/prm_bo.yaml:
+          - checkpoint
+          - fast_predictor
+          - figures
+          - outputs
+          - tasks
+          - validation
       - conf/robot/tdcr_4tendon.yaml:
       - conf/uncertainty/hysteresis.yaml:
+      - conf/env/cavity.yaml:
+      - conf/planner/prm_bo.yaml:
     outs:
       - reports/plan:
           cache: false

@@ -8,16 +8,12 @@ goes to the module's own layer or below, nothing imports a module that imports i
 from __future__ import annotations
 
 import ast
-from collections.abc import Iterator
-from functools import cache
 from pathlib import Path
 
 import pytest
 
-from tests.helpers.paths import REPO_ROOT
+from tests.helpers.imports import graph, imports_of, internal, modules, strongly_connected
 
-SRC = REPO_ROOT / "src"
-PACKAGE = "tdcr_mdn"
 # ARCHITECTURE.md's layers: a module may import from its own layer and the layers below
 LAYERS = {
     "tdcr_mdn": 0,
@@ -48,90 +44,11 @@ RESTRICTED = {
 }
 
 
-@cache
-def modules() -> dict[str, Path]:
-    out = {}
-    for file in sorted((SRC / PACKAGE).rglob("*.py")):
-        parts = list(file.relative_to(SRC).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        out[".".join(parts)] = file
-    return out
-
-
-def imports_of(name: str) -> Iterator[tuple[str, int]]:
-    """``(imported module, line)`` for every import in module ``name`` (relative resolved)."""
-    file = modules()[name]
-    package = name if file.name == "__init__.py" else name.rpartition(".")[0]
-    for node in ast.walk(ast.parse(file.read_text(encoding="utf-8"), str(file))):
-        if isinstance(node, ast.Import):
-            for alias in node.names:
-                yield alias.name, node.lineno
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                head = package.split(".")[: len(package.split(".")) - node.level + 1]
-                base = ".".join([*head, base] if base else head)
-            yield base, node.lineno
-            for alias in node.names:
-                yield f"{base}.{alias.name}", node.lineno
-
-
-def internal(target: str) -> str | None:
-    """The project module an import refers to (None for third-party imports)."""
-    while target and target not in modules():
-        target = target.rpartition(".")[0]
-    return target or None
-
-
 def layer_of(name: str) -> str:
     """The LAYERS entry a module belongs to (its longest matching prefix)."""
     matches = [key for key in LAYERS if name == key or name.startswith(key + ".")]
     assert matches, f"module {name} is in no layer: add its package to ARCHITECTURE.md"
     return max(matches, key=len)
-
-
-@cache
-def graph() -> dict[str, set[str]]:
-    edges: dict[str, set[str]] = {name: set() for name in modules()}
-    for name in modules():
-        for target, _ in imports_of(name):
-            found = internal(target)
-            if found and found != name and not name.startswith(found + "."):
-                edges[name].add(found)
-    return edges
-
-
-def strongly_connected(edges: dict[str, set[str]]) -> list[list[str]]:
-    """Components with more than one node (Tarjan), i.e. the import cycles."""
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    out: list[list[str]] = []
-
-    def visit(v: str) -> None:
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        for w in edges.get(v, ()):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            component = []
-            while True:
-                w = stack.pop()
-                component.append(w)
-                if w == v:
-                    break
-            if len(component) > 1:
-                out.append(sorted(component))
-
-    for v in list(edges):
-        if v not in index:
-            visit(v)
-    return out
 
 
 def test_every_module_belongs_to_a_layer() -> None:
