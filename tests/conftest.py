@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -11,3 +13,13 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.pop("MLFLOW_TRACKING_URI", None)
 
 import tdcr_mdn.cli.schemas  # noqa: F401  (registers the config schemas before any compose)
+
+
+@pytest.fixture
+def mlflow_uri(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> str:
+    """One SQLite store for the session (creating a store takes seconds)."""
+    db = tmp_path_factory.getbasetemp() / "tdcr-mlflow" / "mlflow.db"
+    db.parent.mkdir(exist_ok=True)
+    uri = f"sqlite:///{db}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    return uri

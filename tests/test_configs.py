@@ -23,16 +23,6 @@ NORM = {
 }
 
 
-@pytest.fixture
-def mlflow_uri(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> str:
-    """One SQLite store for the session (creating a store takes seconds)."""
-    db = tmp_path_factory.getbasetemp() / "tdcr-mlflow" / "mlflow.db"
-    db.parent.mkdir(exist_ok=True)
-    uri = f"sqlite:///{db}"
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-    return uri
-
-
 def options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
 

@@ -18,18 +18,10 @@ from tdcr_mdn.models import MixtureDensityNetwork
 from tdcr_mdn.models.module import MDNModule
 from tdcr_mdn.tracking.registry import load_network
 from tdcr_mdn.training.sweep import start_parent, summarize
+from tests.helpers.configs import TINY_TRAINING
 from tests.helpers.paths import CONF_DIR as CONF
 
-FAST = [
-    "data=nano",
-    "trainer.max_epochs=3",
-    "datamodule.batch_size=8",
-    "datamodule.points_per_config=64",
-    "datamodule.eval_points_per_config=64",
-    "model.width=16",
-    "model.depth=1",
-    "n_figure_configs=1",
-]
+FAST = [*TINY_TRAINING, "trainer.max_epochs=3"]
 
 
 @pytest.fixture(scope="module")
@@ -38,16 +30,6 @@ def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("train")
     write_toy_dataset(root / "data" / "nano", n_train=24, n_test=4)
     return root
-
-
-@pytest.fixture
-def mlflow_uri(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> str:
-    """One SQLite store for the session (creating a store takes seconds)."""
-    db = tmp_path_factory.getbasetemp() / "tdcr-mlflow" / "mlflow.db"
-    db.parent.mkdir(exist_ok=True)
-    uri = f"sqlite:///{db}"
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-    return uri
 
 
 def cfg_for(root: Path, *overrides: str) -> DictConfig:

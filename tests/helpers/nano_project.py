@@ -19,17 +19,11 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from tests.helpers.configs import compose_config
+from tests.helpers.configs import TINY_TRAINING, compose_config
 
 TRAIN_FAST = [
-    "data=nano",
+    *TINY_TRAINING,
     "trainer.max_epochs=2",
-    "datamodule.batch_size=8",
-    "datamodule.points_per_config=64",
-    "datamodule.eval_points_per_config=64",
-    "model.width=16",
-    "model.depth=1",
-    "n_figure_configs=1",
     "sweep=n_components",
     "sweep_name=n_components",
     "registry.name=tdcr-mdn-nano",
