@@ -11,11 +11,16 @@
 # base's +z) lies in free space with >= 13 mm clearance everywhere (the disks' radius is
 # 10 mm) and the first surface ahead of the base is 0.24 m away;
 # tests/planning/test_environment.py checks this numerically.
+#
+# cap_holes: every open boundary loop but the insertion hole is capped (a cone from the
+# loop's mean vertex, tdcr_mdn.planning.holes). This mesh has none besides the insertion
+# hole (23 edges, 16 mm across before scaling), so nothing is capped; the log says so.
 _target_: tdcr_mdn.planning.load_environment
 name: collapse
 path: ${paths.root_dir}/../shared/data/collapse-segmentation-reoriented-with-hole-3k.stl
 scale: 3.25
 free_space: soup
+cap_holes: true
 base_pose:
   position: [0.0006, -0.0007, 0.0020]
   direction: [0.128, 0.161, 0.979]

@@ -11,11 +11,21 @@
 # base's +z) lies in free space with >= 22 mm clearance everywhere (the disks' radius is
 # 10 mm) and the first surface ahead of the base is 0.24 m away;
 # tests/planning/test_environment.py checks this numerically.
+#
+# cap_holes: every open boundary loop but the insertion hole is capped (a cone from the
+# loop's mean vertex, tdcr_mdn.planning.holes), so free space cannot leak through them:
+# 26 loops (edges used by an odd number of triangles; 3-12 edges, 2.4-7.1 mm across
+# before scaling, 6.6-20 mm after), 7 of them holes in the surface (short segments across
+# 5 of them touched no triangle before capping; one is 0.13 m from the base, within the
+# robot's reach) and 19 the rims of flaps (pieces of 1-3 triangles hanging off the
+# surface); 115 triangles added. The home shape's clearance (22 mm) and the 0.24 m ahead
+# of the base do not change.
 _target_: tdcr_mdn.planning.load_environment
 name: effusion
 path: ${paths.root_dir}/../shared/data/effusion-region-6k-with-hole.stl
 scale: 2.75
 free_space: soup
+cap_holes: true
 base_pose:
   position: [0.0006, 0.0002, 0.0034]
   direction: [-0.248, 0.040, 0.968]

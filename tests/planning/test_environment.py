@@ -35,6 +35,10 @@ def test_cavity_is_watertight_seeded_and_fits_the_robot(cavity_env):
     assert env.is_free(np.stack([a, b])).all()
     assert env.segments_cross(a[None], b[None])[0]
     assert not env.segments_cross(HOME[:-1], HOME[1:]).any()
+    # Under the cavity rule the free side of the surface is its inside.
+    probe = np.vstack([centres, HOME[::50]])
+    np.testing.assert_array_equal(env.inside(probe), env.contains(probe))
+    np.testing.assert_array_equal(env.inside(probe), [False] * len(centres) + [True] * 5)
 
 
 def test_queries_shapes_and_clearance(cavity_env):
@@ -97,7 +101,9 @@ def test_bad_meshes_raise_clear_errors(tmp_path):
     open_box.update_faces(np.arange(len(open_box.faces)) != 0)
     with pytest.raises(ValueError, match="watertight"):
         Environment.from_mesh(open_box, free_space="cavity")
-    assert Environment.from_mesh(open_box).free_space == "soup"
+    soup = Environment.from_mesh(open_box)
+    assert soup.free_space == "soup" and not soup.is_closed
+    assert soup.inside([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]).all()  # no side is decided
     with pytest.raises(ValueError, match="free_space"):
         Environment.from_mesh(_box(), free_space="inside")
     with pytest.raises(FileNotFoundError, match=r"missing\.stl"):
@@ -148,6 +154,7 @@ def test_real_meshes_load_and_home_shape_is_free(
     ("config", "file_name"),
     [
         ("cavity", None),
+        ("obstacle", None),
         ("collapse", "collapse-segmentation-reoriented-with-hole-3k.stl"),
         ("effusion", "effusion-region-6k-with-hole.stl"),
     ],

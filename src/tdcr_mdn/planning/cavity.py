@@ -1,4 +1,8 @@
-"""A procedurally generated, seeded, watertight chamber for the 0.2 m reference robot.
+"""Procedural, seeded environments for the 0.2 m reference robot: a chamber and an obstacle.
+
+:func:`make_cavity` builds a watertight chamber (free space inside it, the ``"cavity"``
+rule); :func:`make_obstacle` one closed obstacle in open space (free space outside it,
+the ``"outside"`` rule).
 
 Geometry, in the robot-base frame (base at the origin, pointing along +z):
 
@@ -22,6 +26,11 @@ The wall is one surface of revolution and the obstacles are separate closed
 spheres, so the union is watertight and ray parity gives "inside the chamber and
 outside every obstacle": free space under the ``"cavity"`` rule. About 6,000
 triangles with the defaults.
+
+The obstacle is a sphere or a rounded box beside the robot's axis, at the height the
+bent shapes sweep through (the reference robot's tips reach 0.08-0.15 m sideways; with
+the defaults about 15 % of random displacements bring the body into it), with the
+straight home shape ``axis_clearance`` clear of it. A seed turns it about the axis.
 """
 
 from __future__ import annotations
@@ -206,5 +215,101 @@ def make_cavity(
     mesh.merge_vertices()
     info = {"seed": seed, "obstacle_centres": centres, "obstacle_radii": radii}
     env = Environment(mesh, free_space="cavity", name=name, info=info)
+    env.check_base()
+    return env
+
+
+OBSTACLE_SHAPES = ("sphere", "box")
+
+
+def rounded_box(
+    extents: tuple[float, ...], rounding: float, *, subdivisions: int
+) -> trimesh.Trimesh:
+    """A closed box with rounded edges and corners, centred at the origin.
+
+    Args:
+        extents: ``(x, y, z)`` full sides, m, rounding included.
+        rounding: radius of the edges and corners, m (``0 < rounding <= min(extents) / 2``).
+        subdivisions: icosphere level of the corners (triangle count).
+
+    Returns:
+        The convex hull of eight corner spheres (a watertight convex mesh).
+    """
+    extents = tuple(float(e) for e in extents)
+    if len(extents) != 3 or not 0 < rounding <= min(extents) / 2:
+        raise ValueError(
+            f"extents={list(extents)}, rounding={rounding}: expected three sides and "
+            "0 < rounding <= half the shortest side"
+        )
+    corner = trimesh.creation.icosphere(subdivisions=subdivisions, radius=rounding).vertices
+    half = np.asarray(extents) / 2 - rounding
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    points = (signs * half)[:, None, :] + corner[None]
+    return trimesh.convex.convex_hull(points.reshape(-1, 3))
+
+
+def make_obstacle(
+    seed: int = 0,
+    *,
+    shape: str = "sphere",
+    radius: float = 0.035,
+    extents: tuple[float, ...] = (0.06, 0.06, 0.06),
+    rounding: float = 0.01,
+    axis_distance: float = 0.07,
+    height: float = 0.10,
+    azimuth_deg: float | None = None,
+    axis_clearance: float = 0.02,
+    robot_length: float = 0.2,
+    subdivisions: int = 3,
+    name: str = "obstacle",
+) -> Environment:
+    """Build one closed obstacle beside the robot (mesh in the robot-base frame, metres).
+
+    Args:
+        seed: draws the azimuth when ``azimuth_deg`` is None; same seed, same mesh.
+        shape: ``"sphere"`` or ``"box"`` (a rounded box, see :func:`rounded_box`).
+        radius: sphere radius, m.
+        extents, rounding: box sides and edge radius, m; the box turns with the azimuth
+            (one face towards the axis).
+        axis_distance: distance of the centre from the robot's axis (+z), m.
+        height: height of the centre above the base, m.
+        azimuth_deg: direction of the centre about the axis from +x, degrees.
+        axis_clearance: the least distance between the obstacle and the straight home
+            shape (the segment from the base to ``robot_length`` on +z), m.
+        robot_length: length of the home shape kept clear, m.
+        subdivisions: icosphere level (triangle count: 1,280 for a sphere at level 3).
+        name: environment name.
+
+    Returns:
+        A ``"outside"`` :class:`Environment` (free space outside the obstacle), base at
+        the origin; ``info`` has the seed, the shape, the centre and the home clearance.
+
+    Raises:
+        ValueError: an unknown shape, bad sizes, or an obstacle closer than
+            ``axis_clearance`` to the home shape.
+    """
+    if shape not in OBSTACLE_SHAPES:
+        raise ValueError(f"env.shape={shape!r}: allowed are {OBSTACLE_SHAPES}")
+    if shape == "sphere" and not radius > 0:
+        raise ValueError(f"env.radius={radius}: must be > 0 (metres)")
+    rng = np.random.default_rng(seed)
+    azimuth = np.radians(rng.uniform(0.0, 360.0) if azimuth_deg is None else azimuth_deg)
+    if shape == "sphere":
+        mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    else:
+        mesh = rounded_box(tuple(extents), rounding, subdivisions=subdivisions)
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(azimuth, [0, 0, 1]))
+    centre = np.array([axis_distance * np.cos(azimuth), axis_distance * np.sin(azimuth), height])
+    mesh.apply_translation(centre)
+    home = np.column_stack([np.zeros(201), np.zeros(201), np.linspace(0.0, robot_length, 201)])
+    info = {"seed": seed, "shape": shape, "centre": centre}
+    env = Environment(mesh, free_space="outside", name=name, info=info)
+    env.info["home_clearance"] = float(env.clearance(home).min())
+    if not env.path_is_free(home, clearance=axis_clearance):
+        raise ValueError(
+            f"{name}: the obstacle comes {env.info['home_clearance']:.4f} m from the straight "
+            f"home shape, less than env.axis_clearance={axis_clearance} m: move it "
+            "(env.axis_distance, env.height) or make it smaller"
+        )
     env.check_base()
     return env

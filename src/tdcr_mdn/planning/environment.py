@@ -2,17 +2,25 @@
 
 An :class:`Environment` holds the mesh *in the robot-base frame* (metres), so the
 robot's shapes and the predicted mixtures, which live in that frame, are compared
-with it directly. Two free-space rules:
+with it directly. Three free-space rules:
 
 ``"cavity"``
     The mesh is closed (watertight, possibly several disjoint closed bodies: the
     chamber wall and obstacles floating inside it). A point is free when it is
     inside by ray parity and not on the surface.
+``"outside"``
+    The mesh is a closed (watertight) obstacle, or several, in open space. A point
+    is free when it is outside by ray parity and not on the surface.
 ``"soup"``
     Any triangle soup (open meshes with an insertion hole, pieces with gaps).
     "Inside" cannot be decided, so every point off the surface is free and what
     the robot must not do is *cross* a surface: motions are checked with
-    :meth:`Environment.segments_cross`.
+    :meth:`Environment.segments_cross`. Holes in the surface would let motions leak
+    through it; ``from_mesh(..., cap_holes=True)`` caps all but the insertion hole
+    (:mod:`tdcr_mdn.planning.holes`).
+
+Under every rule a motion between two free points is free only when it crosses no
+triangle (under the closed rules, crossing the surface is the only way to leave).
 
 Point queries use open3d's ``RaycastingScene`` (float32 inside open3d, i.e. about
 1e-7 relative precision); the collision bound uses the float64 triangles.
@@ -30,9 +38,13 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
+from tdcr_mdn.planning.holes import cap_holes as cap_mesh_holes
+from tdcr_mdn.planning.holes import describe_caps
+
 log = logging.getLogger(__name__)
 
-FREE_SPACE_RULES = ("cavity", "soup", "auto")
+FREE_SPACE_RULES = ("cavity", "outside", "soup", "auto")
+CLOSED_RULES = ("cavity", "outside")  # free space decided by ray parity (needs watertight)
 ROBOT_LENGTH = 0.2  # m, the reference robot; sets the plausible size of an environment
 
 
@@ -185,11 +197,13 @@ class Environment:
     Attributes:
         mesh: ``trimesh.Trimesh`` in the robot-base frame, metres.
         triangles: ``[F, 3, 3]`` float64, the same triangles.
-        free_space: ``"cavity"`` or ``"soup"`` (see the module docstring).
+        free_space: ``"cavity"``, ``"outside"`` or ``"soup"`` (see the module docstring).
         base_pose: ``[4, 4]`` the base pose in the (scaled) mesh frame.
         scale: factor applied to the mesh about the insertion point.
         name: label for logs and reports.
-        info: free-form facts about the environment (e.g. obstacle centres of a cavity).
+        info: free-form facts about the environment (e.g. obstacle centres of a cavity,
+            ``holes``: the :func:`tdcr_mdn.planning.holes.cap_holes` report of a mesh
+            whose holes were capped).
     """
 
     def __init__(
@@ -202,12 +216,16 @@ class Environment:
         name: str = "env",
         info: Mapping[str, Any] | None = None,
     ) -> None:
-        if free_space not in ("cavity", "soup"):
-            raise ValueError(f"free_space={free_space!r}: allowed are 'cavity' and 'soup'")
-        if free_space == "cavity" and not mesh.is_watertight:
+        allowed = (*CLOSED_RULES, "soup")
+        if free_space not in allowed:
+            raise ValueError(f"free_space={free_space!r}: allowed are {allowed}")
+        if free_space in CLOSED_RULES and not mesh.is_watertight:
+            what = "a closed obstacle" if free_space == "outside" else "a closed cavity"
             raise ValueError(
-                f"{name}: free_space='cavity' needs a watertight mesh; this one is not "
-                "(holes or gaps): use free_space='soup'"
+                f"{name}: free_space={free_space!r} needs a watertight mesh ({what}); this "
+                f"one is not: {_open_edge_count(mesh)} edges do not have exactly two "
+                "triangles (holes, gaps or non-manifold edges): repair the mesh, try "
+                "cap_holes=True, or use free_space='soup'"
             )
         self.mesh = mesh
         self.free_space = free_space
@@ -235,6 +253,7 @@ class Environment:
         scale: float = 1.0,
         extent_limits: Sequence[float] = (1e-3, 10.0),
         check_base: bool = True,
+        cap_holes: bool = False,
         name: str | None = None,
     ) -> Environment:
         """Load, validate and repair a mesh and express it in the robot-base frame.
@@ -243,22 +262,27 @@ class Environment:
             mesh_or_path: a ``trimesh.Trimesh`` or a mesh file (STL, OBJ, PLY, ...).
             base_pose: the robot's base in the mesh file's frame and units, see
                 :func:`base_pose_matrix` (``None``: mesh origin, pointing along +z).
-            free_space: ``"cavity"`` (closed mesh, free = inside), ``"soup"`` (free =
-                off the surface, motions must not cross it) or ``"auto"`` (cavity if
-                the repaired mesh is watertight, else soup).
+            free_space: ``"cavity"`` (closed mesh, free = inside), ``"outside"``
+                (closed obstacle, free = outside), ``"soup"`` (free = off the surface,
+                motions must not cross it) or ``"auto"`` (cavity if the repaired mesh
+                is watertight, else soup).
             scale: factor applied about the insertion point (base position); use it for
                 units (0.001 for a mesh in millimetres) and to fit the robot.
             extent_limits: allowed ``(min, max)`` largest bounding-box side after
                 scaling, metres; outside it the units are almost certainly wrong.
             check_base: require the base position to be in free space.
+            cap_holes: cap every open boundary loop but the insertion hole (the loop
+                the base sits in), see :mod:`tdcr_mdn.planning.holes`; the report
+                goes to ``info["holes"]`` and the log. Before ``free_space="auto"`` is
+                resolved, so a closed mesh with capped holes counts as closed.
             name: label for messages (default: the file name).
 
         Returns:
             The environment (mesh in the robot-base frame, metres).
 
         Raises:
-            ValueError: empty mesh, NaN vertices, implausible extent, a cavity that is
-                not watertight, a base outside free space, bad arguments.
+            ValueError: empty mesh, NaN vertices, implausible extent, a cavity or an
+                obstacle that is not watertight, a base outside free space, bad arguments.
         """
         if name is None:
             name = (
@@ -274,27 +298,24 @@ class Environment:
         rotation, position = pose[:3, :3], pose[:3, 3]
         vertices = position + scale * (np.asarray(mesh.vertices) - position)
 
-        lo, hi = (float(v) for v in extent_limits)
-        extent = float(np.ptp(vertices, axis=0).max())
-        if not lo <= extent <= hi:
-            if hi < extent <= 1e3 * hi:
-                hint = "a mesh in millimetres needs env.scale=0.001"
-            elif extent > hi:
-                hint = f"try env.scale={10.0 ** -np.ceil(np.log10(extent / hi)):g}"
-            else:
-                hint = f"try env.scale={10.0 ** np.ceil(np.log10(lo / extent)):g}"
-            raise ValueError(
-                f"{name}: largest extent after env.scale={scale} is {extent:.4g} m, outside "
-                f"[{lo}, {hi}] m for a {ROBOT_LENGTH} m robot: the mesh units are probably "
-                f"wrong; set env.scale to convert them to metres ({hint})"
-            )
-        if free_space == "auto":
-            free_space = "cavity" if mesh.is_watertight else "soup"
-            log.info("%s: free_space='auto' resolved to %r", name, free_space)
+        _check_extent(name, vertices, scale, extent_limits)
         base_vertices = (vertices - position) @ rotation  # R^T (v - p), row-vector form
-        scaled_pose = pose.copy()
         base_mesh = trimesh.Trimesh(vertices=base_vertices, faces=mesh.faces, process=False)
-        env = cls(base_mesh, free_space=free_space, base_pose=scaled_pose, scale=scale, name=name)
+        info = {}
+        if cap_holes:
+            base_mesh, info["holes"] = cap_mesh_holes(base_mesh, insertion_point=np.zeros(3))
+            log.info("%s: %s", name, describe_caps(info["holes"]))
+        if free_space == "auto":
+            free_space = "cavity" if base_mesh.is_watertight else "soup"
+            log.info("%s: free_space='auto' resolved to %r", name, free_space)
+        env = cls(
+            base_mesh,
+            free_space=free_space,
+            base_pose=pose.copy(),
+            scale=scale,
+            name=name,
+            info=info,
+        )
         if check_base:
             env.check_base()
         return env
@@ -304,18 +325,23 @@ class Environment:
         origin = np.zeros((1, 3))
         clearance = float(self.clearance(origin)[0])
         if not self.is_free(origin)[0]:
-            where = "on the surface" if clearance < 1e-9 else "outside the cavity"
+            if clearance < 1e-9:
+                where = "on the surface"
+            elif self.free_space == "outside":
+                where = "inside the obstacle"
+            else:
+                where = "outside the cavity (free_space='outside' if the mesh is an obstacle)"
             raise ValueError(
                 f"{self.name}: the robot base (env.base_pose position) is {where} "
                 f"(clearance {clearance:.3g} m, free_space={self.free_space!r}); "
-                "move env.base_pose into the free interior"
+                "move env.base_pose into free space"
             )
 
     # ------------------------------------------------------------------ queries
     @property
     def is_closed(self) -> bool:
-        """True for the "cavity" rule (points outside the closed surface are not free)."""
-        return self.free_space == "cavity"
+        """True when containment decides free space ("cavity", "outside"): see :meth:`inside`."""
+        return self.free_space in CLOSED_RULES
 
     @property
     def n_triangles(self) -> int:
@@ -333,21 +359,34 @@ class Environment:
         out = self._scene.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
         return out["points"].numpy().astype(np.float64)
 
-    def inside(self, points: Any) -> np.ndarray:
-        """Ray-parity occupancy (3 rays, majority vote). ``[N, 3]`` -> bool ``[N]``.
+    def contains(self, points: Any) -> np.ndarray:
+        """Inside the closed surface by ray parity (3 rays, majority vote). ``[N, 3]`` -> ``[N]``.
 
-        Meaningful for closed meshes only ("cavity"); for chamber plus floating obstacles
-        it is True in the chamber and outside the obstacles.
+        Meaningful for closed meshes only; for a chamber with floating obstacles it is
+        True in the chamber and outside the obstacles.
         """
         p = _as_points("points", points)
         occ = self._scene.compute_occupancy(o3d.core.Tensor(p.astype(np.float32)), nsamples=3)
         return occ.numpy().astype(bool)
 
+    def inside(self, points: Any) -> np.ndarray:
+        """On the free side of the closed surface. ``points [N, 3]`` m -> bool ``[N]``.
+
+        "cavity": :meth:`contains`; "outside": not :meth:`contains`; "soup": True (no
+        side can be decided). The surface itself counts on either side: use
+        :meth:`is_free` for a margin.
+        """
+        if self.free_space == "outside":
+            return ~self.contains(points)
+        if self.free_space == "cavity":
+            return self.contains(points)
+        return np.ones(len(_as_points("points", points)), dtype=bool)
+
     def is_free(self, points: Any, clearance: float = 0.0) -> np.ndarray:
         """Free-space test with a margin. ``points [N, 3]`` m -> bool ``[N]``.
 
         A point is free when its distance to the surface exceeds ``clearance`` (m) and,
-        for a cavity, it is inside.
+        under a closed rule, it is on the free side (:meth:`inside`).
         """
         p = _as_points("points", points)
         if not clearance >= 0:
@@ -395,6 +434,7 @@ def load_environment(
     base_pose: Any = None,
     free_space: str = "auto",
     extent_limits: Sequence[float] = (1e-3, 10.0),
+    cap_holes: bool = False,
     name: str | None = None,
 ) -> Environment:
     """Hydra-friendly factory (``conf/env/mesh.yaml``): :meth:`Environment.from_mesh` of a file."""
@@ -404,5 +444,33 @@ def load_environment(
         free_space=free_space,
         scale=scale,
         extent_limits=extent_limits,
+        cap_holes=cap_holes,
         name=name,
     )
+
+
+def _check_extent(
+    name: str, vertices: np.ndarray, scale: float, extent_limits: Sequence[float]
+) -> None:
+    """Raise ValueError when the scaled mesh's largest side is implausible for the robot."""
+    lo, hi = (float(v) for v in extent_limits)
+    extent = float(np.ptp(vertices, axis=0).max())
+    if lo <= extent <= hi:
+        return
+    if hi < extent <= 1e3 * hi:
+        hint = "a mesh in millimetres needs env.scale=0.001"
+    elif extent > hi:
+        hint = f"try env.scale={10.0 ** -np.ceil(np.log10(extent / hi)):g}"
+    else:
+        hint = f"try env.scale={10.0 ** np.ceil(np.log10(lo / extent)):g}"
+    raise ValueError(
+        f"{name}: largest extent after env.scale={scale} is {extent:.4g} m, outside "
+        f"[{lo}, {hi}] m for a {ROBOT_LENGTH} m robot: the mesh units are probably "
+        f"wrong; set env.scale to convert them to metres ({hint})"
+    )
+
+
+def _open_edge_count(mesh: trimesh.Trimesh) -> int:
+    """Edges that do not have exactly two triangles."""
+    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    return int((counts != 2).sum())
