@@ -1,5 +1,7 @@
-# tdcr-plan: plan (PRM), bound, optimise (BO and the random baseline) and validate
-# (Monte Carlo, simulated robot) every task of a task set in one environment.
+# tdcr-plan: plan (PRM), compute the point bounds (the paper's bound on the probability that
+# a point drawn from a waypoint's predicted mixture lies outside free space; not the robot's
+# collision probability), lower them (BO and the random baseline) and validate (Monte Carlo
+# tests of the point bound, simulated robot) every task of a task set in one environment.
 #   tdcr-plan                                        # the sweep's selected model, env=cavity
 #   tdcr-plan env=collapse tasks.n_tasks=20          # a real chest mesh (../shared/data)
 #   tdcr-plan env=mesh env.path=my.stl env.scale=0.001 checkpoint.uri=models:/tdcr-mdn/3
@@ -40,8 +42,14 @@ tasks:               # tdcr_mdn.planning.tasks.TaskSetConfig (schema/tasks)
   require_free_body: true  # the robot's nominal body mesh (no hysteresis) is free at start and goal
 
 validation:          # tdcr_mdn.planning.validation.ValidationSettings (schema/validation)
-  mc_samples: 10000        # Monte Carlo samples per waypoint
-  mc_sigma: 3.0            # flag a waypoint whose bound is below MC by more standard errors
+  mc_samples: 10000        # plain Monte Carlo points per waypoint (exact binomial tests)
+  mc_alpha: 0.05           # level of each one-sided test of the point bound (per waypoint:
+                           # Clopper-Pearson at 1 - 2 alpha; pooled: exact binomial sum)
+  importance_samples: 10000  # importance-sampling points per waypoint below importance_below
+                             # (z tests, per waypoint and pooled; 0: none)
+  importance_below: 1.0e-3   # point bounds below this are importance-sampled
+  importance_scale: 2.5      # proposal: each component widened this many times ...
+  importance_defensive: 0.2  # ... mixed with this share of the component itself
   n_rollouts: 50           # simulated-robot rollouts per trajectory
   rollout_trajectories: [initial, bo]
   path_step: 1.0e-4        # m, commanded-path sampling for the hysteresis

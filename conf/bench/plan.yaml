@@ -1,5 +1,6 @@
-# tdcr-bench plan: time of the collision bound per configuration (target <= 2 ms for
-# K = 5 against a ~6,000-triangle mesh on one core), on synthetic body-shaped mixtures.
+# tdcr-bench plan: time of the point bound (the bound on the probability that a point drawn
+# from the mixture lies outside free space) per configuration (target <= 2 ms for K = 5
+# against a ~6,000-triangle mesh on one core), on synthetic body-shaped mixtures.
 # Environments whose mesh file is absent (../shared/data) are reported as skipped.
 defaults:
   - /env@run.envs.cavity: cavity

@@ -29,6 +29,8 @@ SMALL = [
     "planner.optimizer.n_candidates=32",
     "planner.optimizer.refit_every=2",
     "validation.mc_samples=2000",
+    "validation.importance_samples=2000",
+    "validation.importance_below=1.0",  # every waypoint: the tiny model's bounds are large
     "validation.n_rollouts=3",
     "+env.sections=32",
     "+env.arc_points=16",
@@ -99,19 +101,26 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
     report = json.loads((tmp_path / "reports" / "plan.json").read_text())
     assert report["n_tasks"] == 2 and report["tasks_solved"] >= 1
     assert report["success_rate"] == report["tasks_solved"] / 2
-    bound = report["bound"]
+    bound = report["point_bound"]
     assert bound["bo"]["mean"] <= bound["initial"]["mean"] + 1e-12
     assert bound["random"]["mean"] <= bound["initial"]["mean"] + 1e-12
+    union = report["point_bound_sum"]
+    assert union["initial"]["mean"] >= bound["initial"]["mean"] - 1e-15
     assert report["monte_carlo"]["bo"]["waypoints"] >= 6 * report["tasks_solved"]
+    mc = report["monte_carlo"]["all"]
+    assert mc["trajectories"] == 3 * report["tasks_solved"] and mc["alpha"] == 0.05
+    assert 0.0 <= mc["binomial"]["p_value"] <= 1.0 and mc["binomial"]["method"] == "exact binomial"
+    assert mc["importance_waypoints"] == mc["waypoints"] and mc["importance"]["p_value"] is not None
     assert set(report["collision_rate"]) == {"initial", "bo"}
-    assert report["timing"]["bound_ms_per_config"]["mean"] > 0
+    assert report["timing"]["point_bound_ms_per_config"]["mean"] > 0
+    assert "bound" not in report and "collision_bound" not in json.dumps(report)
     out = tmp_path / "reports" / "plan"
     tasks = json.loads((out / "tasks.json").read_text())["tasks"]
     assert len(tasks) == 2
     for name in (t["name"] for t in tasks):
         record = json.loads((out / "tasks" / f"{name}.json").read_text())
         if record["solved"]:
-            for suffix in ("bound.png", "scene.png", "scene.html"):
+            for suffix in ("point_bound.png", "scene.png", "scene.html"):
                 assert (out / f"{name}_{suffix}").stat().st_size > 1000
             assert "plotly" in (out / f"{name}_scene.html").read_text(encoding="utf-8")
             rollouts = record["rollouts"]["initial"]
@@ -126,18 +135,20 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
     assert len(parents) == 1 and len(children) == 2
     assert parents[0].data.metrics["plan/tasks_solved"] == report["tasks_solved"]
     child = next(c for c in children if c.data.metrics["plan/solved"] == 1.0)
-    for key in ("plan/collision_bound/initial", "plan/collision_bound/bo",
-                "plan/collision_bound/random", "plan/collision_rate/bo",
+    for key in ("plan/point_bound/initial", "plan/point_bound/bo",
+                "plan/point_bound/random", "plan/point_bound_sum/bo", "plan/collision_rate/bo",
+                "plan/monte_carlo/bo/binomial_p_value",
                 "plan/planning_time_s", "plan/optimization_time_s/bo"):  # fmt: skip
         assert key in child.data.metrics
-    history = client.get_metric_history(child.info.run_id, "plan/bound_history/bo")
+    assert "plan/monte_carlo/all/binomial/p_value" in parents[0].data.metrics
+    history = client.get_metric_history(child.info.run_id, "plan/point_bound_history/bo")
     assert len(history) == 4  # initial + 3 iterations
     artifacts = {a.path for a in client.list_artifacts(child.info.run_id, "figures")}
     assert any(p.endswith("_scene.html") for p in artifacts)
 
     again = run(cfg)  # every task is finished: skipped, same numbers, no new runs
     assert again["skipped_finished"] == 2
-    assert again["bound"] == summary["bound"]
+    assert again["point_bound"] == summary["point_bound"]
     runs = client.search_runs([exp.experiment_id])
     assert len(runs) == 3
 

@@ -49,6 +49,7 @@ def test_plan_config_blocks_build_their_schemas():
     assert cfg.paths.sweep_summary.endswith("sweep.json") and cfg.fast_predictor is True
     validation = build(ValidationSettings, cfg.validation, field="validation")
     assert validation.rollout_trajectories == ("bo",) and validation.mc_samples == 10_000
+    assert (validation.mc_alpha, validation.importance_below) == (0.05, 1e-3)
     tasks = build(TaskSetConfig, cfg.tasks, field="tasks")
     assert tasks.file is None and tasks.n_tasks == 6 and tasks.require_free_body
     assert build(FigureSettings, cfg.figures, field="figures").plotlyjs == "cdn"
@@ -72,6 +73,12 @@ def test_a_misspelt_plan_key_fails_when_hydra_composes(override):
         ({"rollout_trajectories": ["best"]}, r"unknown \['best'\]; allowed"),
         ({"path_step": 0.0}, r"validation\.path_step=0\.0: must be > 0"),
         ({"body_clearance": -1.0}, r"validation\.body_clearance=-1\.0: must be >= 0"),
+        ({"mc_sigma": 3.0}, r"validation: unknown keys \['mc_sigma'\]"),
+        ({"mc_alpha": 0.0}, r"validation\.mc_alpha=0\.0: must be in \(0, 0\.5\)"),
+        ({"importance_samples": -1}, r"validation\.importance_samples=-1: must be >= 0"),
+        ({"importance_scale": 1.0}, r"validation\.importance_scale=1\.0: must be > 1"),
+        ({"importance_defensive": 0.0}, r"validation\.importance_defensive=0\.0: must be in"),
+        ({"importance_below": 2.0}, r"validation\.importance_below=2\.0: must be in \[0, 1\]"),
     ],
 )
 def test_bad_validation_settings_name_the_field(values, message):

@@ -13,7 +13,7 @@ CENTRE = np.array([0.5, 0.5])
 
 
 def _planted_bound(d):
-    """High collision bound around the centre of the square, decaying away from it."""
+    """High (point) bound around the centre of the square, decaying away from it."""
     d = np.atleast_2d(d)
     return 0.2 * np.exp(-np.sum((d - CENTRE) ** 2, axis=1) / (2 * 0.15**2))
 

@@ -1,4 +1,5 @@
-"""``tdcr-bench plan``: time of the collision bound per configuration.
+"""``tdcr-bench plan``: time of the point bound per configuration (the paper's bound on the
+probability that a point drawn from the predicted mixture lies outside free space).
 
 The mixtures are synthetic but shaped like the MDN's: ``K`` components spread along a
 constant-curvature body of the 0.2 m robot (random bending plane and curvature), each
@@ -19,7 +20,7 @@ from hydra.utils import instantiate
 
 from tdcr_mdn.bench.measure import best_of
 from tdcr_mdn.models import GaussianMixture
-from tdcr_mdn.planning.bound import collision_bound, component_bounds
+from tdcr_mdn.planning.bound import component_bounds, point_bound
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.robot.constant_curvature import bending_arcs
 
@@ -64,17 +65,17 @@ def synthetic_mixtures(
     )
 
 
-def time_collision_bound(
+def time_point_bound(
     gmm: GaussianMixture, env: Environment, *, repeats: int = 3, prefilter: bool = True
 ) -> dict[str, float]:
-    """Best-of-``repeats`` CPU and wall time of :func:`collision_bound`, per configuration."""
-    collision_bound(gmm[:2], env, prefilter=prefilter)  # build the cached triangle index
-    wall, cpu, bound = best_of(lambda: collision_bound(gmm, env, prefilter=prefilter), repeats)
+    """Best-of-``repeats`` CPU and wall time of :func:`point_bound`, per configuration."""
+    point_bound(gmm[:2], env, prefilter=prefilter)  # build the cached triangle index
+    wall, cpu, bound = best_of(lambda: point_bound(gmm, env, prefilter=prefilter), repeats)
     n = gmm.batch_size
     return {
         "ms_per_config_cpu": 1e3 * cpu / n,
         "ms_per_config_wall": 1e3 * wall / n,
-        "mean_bound": float(np.mean(bound)),
+        "mean_point_bound": float(np.mean(bound)),
     }
 
 
@@ -100,7 +101,7 @@ def run_benchmark(
     sigma_along: float = 0.012,
     sigma_across: float = 0.002,
 ) -> list[dict[str, Any]]:
-    """Records per environment and K: bound time per configuration and half-space counts.
+    """Records per environment and K: point-bound time per configuration and half-space counts.
 
     Args:
         envs: environment configs by name (``conf/env/``, with ``_target_``); built here one
@@ -125,7 +126,7 @@ def run_benchmark(
                 sigma_along=float(sigma_along),
                 sigma_across=float(sigma_across),
             )
-            timing = time_collision_bound(gmm, env, repeats=int(repeats))
+            timing = time_point_bound(gmm, env, repeats=int(repeats))
             _, counts = component_bounds(gmm, env)
             records.append(
                 {

@@ -1,11 +1,11 @@
-"""Planning under shape uncertainty: environments, tasks, the mixture collision bound, PRM, BO,
+"""Planning under shape uncertainty: environments, tasks, the point bound, PRM, BO,
 validation (Monte Carlo and the simulated robot)."""
 
 from tdcr_mdn.planning.bound import (
-    collision_bound,
     component_bounds,
-    monte_carlo_collision_probability,
-    trajectory_bound,
+    monte_carlo_point_probability,
+    point_bound,
+    trajectory_point_bound,
 )
 from tdcr_mdn.planning.cavity import make_cavity
 from tdcr_mdn.planning.environment import Environment, base_pose_matrix, load_environment
@@ -24,16 +24,16 @@ __all__ = [
     "Task",
     "base_pose_matrix",
     "check_tasks",
-    "collision_bound",
     "component_bounds",
     "generate_tasks",
     "load_environment",
     "load_tasks",
     "make_cavity",
     "monte_carlo_check",
-    "monte_carlo_collision_probability",
+    "monte_carlo_point_probability",
     "optimize_trajectory",
     "plan_prm",
+    "point_bound",
     "simulate_rollouts",
-    "trajectory_bound",
+    "trajectory_point_bound",
 ]

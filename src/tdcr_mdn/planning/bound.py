@@ -1,8 +1,12 @@
-"""Upper bound on the probability that a point of a Gaussian mixture is not in free space.
+"""The point bound: an upper bound on the probability that a point drawn from a Gaussian
+mixture lies outside free space, and Monte Carlo estimates of that probability.
 
-Patil et al. (2012) bound the collision probability of one Gaussian against polygonal
-obstacles with a convex free region; this module extends it to mixtures by weighting
-each component's bound. For component ``i`` (weight ``w_i``, mean ``mu_i``, precision
+Patil et al. (2012) bound the probability that a point drawn from one Gaussian lies
+beyond polygonal obstacles with a convex free region; this module extends it to
+mixtures by weighting each component's bound (:func:`point_bound`). It is a statement
+about **one point** of the predicted distribution, not about the robot: the probability
+that the robot's body collides is a different, larger quantity (``P_robot``), which a
+per-point mixture cannot give. For component ``i`` (weight ``w_i``, mean ``mu_i``, precision
 factor ``U_i``) map the mesh by ``y = U_i (x - mu_i)``: the component becomes a standard
 normal and triangles stay triangles. Then, greedily,
 
@@ -36,10 +40,28 @@ in the box ``mu +- c sqrt(diag Sigma)``; an R-tree of the triangles' bounding bo
 returns the triangles whose boxes meet it. Of those, a triangle within ``rho`` of its
 centroid ``g`` is at whitened distance at least ``|U (g - mu)| - |U|_2 rho``; only the
 triangles whose lower bound is <= c are whitened and get exact closest points.
+
+Along a trajectory of waypoint bounds ``p_t``:
+
+- :func:`trajectory_point_bound`, the paper's ``1 - prod_t (1 - p_t)``: the probability
+  that at least one waypoint's point is outside if the waypoints' points were
+  independent (they are not: the shapes of neighbouring waypoints are strongly
+  dependent); it grows with the number of waypoints.
+- :func:`trajectory_point_bound_sum`, the union bound ``min(1, sum_t p_t)``: a true upper
+  bound on the probability that the point drawn at some waypoint is outside, whatever
+  the dependence between waypoints (it is never below the paper's form).
+
+The probability the point bound bounds is estimated by plain Monte Carlo
+(:func:`monte_carlo_point_hits`, hit counts for exact binomial tests) and, where it is
+small, by importance sampling (:func:`importance_point_probability`): each component
+is sampled from a defensive mixture of itself and a copy widened ``scale`` times, and
+every sample is weighted by the density ratio, so samples reach the tail and the
+weights stay below ``1 / defensive``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -157,7 +179,7 @@ def component_bounds(
     return terms, counts
 
 
-def collision_bound(
+def point_bound(
     gmm: Any,
     env: Environment,
     *,
@@ -165,10 +187,13 @@ def collision_bound(
     tolerance: float = DEFAULT_TOLERANCE,
     chunk_size: int = 32,
 ) -> np.ndarray:
-    """Upper bound on the probability that a point drawn from the mixture is not free.
+    """The point bound: an upper bound on the probability that a point drawn from the
+    mixture lies outside free space (Patil et al. 2012, extended to mixtures).
 
-    A point drawn from component ``i`` is not free when the segment from ``mu_i`` to it
-    crosses the mesh (and, for a closed cavity, when it lies outside).
+    A point drawn from component ``i`` is outside free space when the segment from
+    ``mu_i`` to it crosses the mesh (and, under a closed rule, ``"cavity"`` or
+    ``"outside"``, when it is not on the free side: :meth:`Environment.inside`).
+    This is not the probability that the robot collides.
 
     Args:
         gmm: mixture of batch ``B`` (weights ``[B, K]``, means ``[B, K, 3]`` m,
@@ -190,13 +215,31 @@ def collision_bound(
     return np.clip((w * terms).sum(axis=1), 0.0, 1.0)
 
 
-def trajectory_bound(waypoint_bounds: Any) -> np.ndarray:
-    """``1 - prod_t (1 - p_t)`` over the last axis. ``[..., T]`` -> ``[...]``."""
+def _waypoint_bounds(waypoint_bounds: Any) -> np.ndarray:
     p = np.asarray(waypoint_bounds, dtype=np.float64)
     if p.ndim == 0 or not np.isfinite(p).all() or (p < 0).any() or (p > 1).any():
         raise ValueError("waypoint_bounds: expected finite probabilities in [0, 1], shape [..., T]")
+    return p
+
+
+def trajectory_point_bound(waypoint_bounds: Any) -> np.ndarray:
+    """The paper's trajectory form ``1 - prod_t (1 - p_t)`` over the last axis.
+
+    Exact for independent waypoints (an assumption, not a property of a robot's motion);
+    grows with the number of waypoints. ``[..., T]`` -> ``[...]``.
+    """
+    p = _waypoint_bounds(waypoint_bounds)
     with np.errstate(divide="ignore"):  # log1p(-1) = -inf gives exactly 1
         return -np.expm1(np.log1p(-p).sum(axis=-1))
+
+
+def trajectory_point_bound_sum(waypoint_bounds: Any) -> np.ndarray:
+    """The union bound ``min(1, sum_t p_t)`` over the last axis. ``[..., T]`` -> ``[...]``.
+
+    An upper bound on the probability that the point drawn at some waypoint lies outside
+    free space, whatever the dependence between the waypoints.
+    """
+    return np.minimum(_waypoint_bounds(waypoint_bounds).sum(axis=-1), 1.0)
 
 
 def _rows_bound(
@@ -336,33 +379,148 @@ def _greedy_halfspaces(
     return terms, counts
 
 
-def monte_carlo_collision_probability(
-    gmm: Any, env: Environment, n_samples: int = 10_000, *, seed: int | None = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Monte Carlo estimate of the probability that a mixture point is not in free space.
+# ---------------------------------------------------------------------- Monte Carlo
+# Points sampled and ray-cast together (memory versus call overhead).
+_POINTS_PER_CALL = 400_000
 
-    A point drawn from component ``i`` counts as not free when the segment from ``mu_i``
-    to it crosses the mesh, or (closed cavity) when it lies outside.
 
-    Returns:
-        ``(estimate [B], standard_error [B])``.
+def _outside_free_space(env: Environment, starts: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """What the point bound bounds, per sample: the segment from its component's mean
+    ``starts [N, 3]`` to the point ``points [N, 3]`` crosses the mesh, or (closed rules)
+    the point is not on the free side. -> bool ``[N]``."""
+    out = env.segments_cross(starts, points)
+    if env.is_closed:
+        out |= ~env.inside(points)
+    return out
+
+
+def _sample_mixtures(
+    gmm: Any,
+    env: Environment,
+    n_samples: int,
+    rng: np.random.Generator,
+    whitened: Callable[[np.random.Generator, int], tuple[np.ndarray, Any]],
+) -> np.ndarray:
+    """Values ``[B, n]`` of ``n`` points drawn for each of the ``B`` mixtures.
+
+    Each point's component is drawn from the weights; ``whitened(rng, m)`` returns ``m``
+    whitened offsets ``z [m, 3]`` (the point is ``mu + U^-1 z``) and their values ``[m]``
+    (or one for all); a point's value counts where it is outside free space
+    (:func:`_outside_free_space`), 0 elsewhere.
     """
     if n_samples < 1:
         raise ValueError(f"n_samples={n_samples}: must be >= 1")
     w, mu, u = mixture_arrays(gmm)
-    rng = np.random.default_rng(seed)
     u_inv = solve_triangular_batch(u.reshape(-1, 3, 3)).reshape(u.shape)
-    estimate = np.empty(len(w))
-    for i in range(len(w)):
-        counts = rng.multinomial(n_samples, w[i] / w[i].sum())
-        comp = np.repeat(np.arange(len(counts)), counts)
-        z = rng.standard_normal((n_samples, 3))
-        offsets = np.einsum("nij,nj->ni", u_inv[i, comp], z)  # U^-1 z ~ N(0, Sigma)
-        starts = mu[i, comp]
-        points = starts + offsets
-        not_free = env.segments_cross(starts, points)
-        if env.is_closed:
-            not_free |= ~env.inside(points)
-        estimate[i] = not_free.mean()
-    stderr = np.sqrt(estimate * (1 - estimate) / n_samples)
+    values = np.zeros((len(w), n_samples))
+    rows_per_call = max(_POINTS_PER_CALL // n_samples, 1)
+    for start in range(0, len(w), rows_per_call):
+        rows = np.arange(start, min(start + rows_per_call, len(w)))
+        counts = rng.multinomial(n_samples, w[rows] / w[rows].sum(axis=1, keepdims=True))
+        row = np.repeat(rows, n_samples)
+        comp = np.repeat(np.tile(np.arange(w.shape[1]), len(rows)), counts.reshape(-1))
+        z, value = whitened(rng, len(row))
+        starts = mu[row, comp]
+        points = starts + np.einsum("nij,nj->ni", u_inv[row, comp], z)  # U^-1 z ~ N(0, Sigma)
+        hit = _outside_free_space(env, starts, points)
+        values[rows] = np.where(hit, value, 0.0).reshape(len(rows), n_samples)
+    return values
+
+
+def monte_carlo_point_hits(
+    gmm: Any,
+    env: Environment,
+    n_samples: int = 10_000,
+    *,
+    seed: int | np.random.SeedSequence | None = 0,
+) -> np.ndarray:
+    """Plain Monte Carlo: of ``n_samples`` points drawn from each mixture, how many lie
+    outside free space (as :func:`point_bound` counts them).
+
+    Args:
+        gmm: mixtures of batch ``B`` (robot-base frame, metres).
+        env: the environment.
+        n_samples: points per mixture.
+        seed: seeds the points.
+
+    Returns:
+        ``[B]`` int64 hit counts, each ``Binomial(n_samples, p_b)`` for the probability
+        ``p_b`` that the point bound bounds.
+    """
+
+    def nominal(rng: np.random.Generator, m: int) -> tuple[np.ndarray, float]:
+        return rng.standard_normal((m, 3)), 1.0
+
+    values = _sample_mixtures(gmm, env, int(n_samples), np.random.default_rng(seed), nominal)
+    return values.sum(axis=1).round().astype(np.int64)
+
+
+def monte_carlo_point_probability(
+    gmm: Any,
+    env: Environment,
+    n_samples: int = 10_000,
+    *,
+    seed: int | np.random.SeedSequence | None = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Plain Monte Carlo estimate of the probability that a point drawn from the mixture
+    lies outside free space (:func:`monte_carlo_point_hits` / ``n_samples``).
+
+    Returns:
+        ``(estimate [B], standard_error [B])``, the binomial ``sqrt(p (1 - p) / n)``.
+    """
+    estimate = monte_carlo_point_hits(gmm, env, n_samples, seed=seed) / int(n_samples)
+    return estimate, np.sqrt(estimate * (1 - estimate) / int(n_samples))
+
+
+def importance_point_probability(
+    gmm: Any,
+    env: Environment,
+    n_samples: int = 10_000,
+    *,
+    scale: float = 2.5,
+    defensive: float = 0.2,
+    seed: int | np.random.SeedSequence | None = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Importance-sampling estimate of the probability that a point drawn from the
+    mixture lies outside free space, for small probabilities.
+
+    A point's component ``i`` is drawn from the weights, its whitened offset ``z`` from
+    the defensive proposal ``q = defensive N(0, I) + (1 - defensive) N(0, scale^2 I)``,
+    and it counts ``phi(z) / q(z) = 1 / (defensive + (1 - defensive) scale^-3
+    exp(|z|^2 (1 - scale^-2) / 2))`` (at most ``1 / defensive``) when it is outside
+    free space. The mean of the counts is unbiased; the variance is ~60 times smaller
+    than plain sampling's at ``p = 1e-4`` for the defaults and a plane (13 instead of 100
+    relative standard deviations per sample).
+
+    Args:
+        gmm: mixtures of batch ``B`` (robot-base frame, metres).
+        env: the environment.
+        n_samples: points per mixture.
+        scale: widening of the proposal's wide part, > 1.
+        defensive: share of the nominal component in the proposal, in (0, 1] (1: plain
+            sampling).
+        seed: seeds the points.
+
+    Returns:
+        ``(estimate [B], standard_error [B])``: the mean weight of the points outside and
+        the sample standard deviation of the weights over ``sqrt(n_samples)``.
+    """
+    if not (np.isfinite(scale) and scale > 1):
+        raise ValueError(f"scale={scale}: must be > 1")
+    if not 0 < defensive <= 1:
+        raise ValueError(f"defensive={defensive}: must be in (0, 1]")
+    wide = 1.0 - float(defensive)
+
+    def proposal(rng: np.random.Generator, m: int) -> tuple[np.ndarray, np.ndarray]:
+        z = rng.standard_normal((m, 3))
+        z[rng.random(m) < wide] *= scale
+        exponent = 0.5 * np.einsum("ni,ni->n", z, z) * (1.0 - scale**-2)
+        with np.errstate(over="ignore"):  # far out: weight 0
+            weight = 1.0 / (defensive + wide * scale**-3 * np.exp(exponent))
+        return z, weight
+
+    n = int(n_samples)
+    values = _sample_mixtures(gmm, env, n, np.random.default_rng(seed), proposal)
+    estimate = values.mean(axis=1)
+    stderr = values.std(axis=1, ddof=1) / np.sqrt(n) if n > 1 else np.full(len(values), np.inf)
     return estimate, stderr

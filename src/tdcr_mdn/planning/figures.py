@@ -1,4 +1,8 @@
-"""Planning figures: the bound-versus-iteration curve and the 3-D scene.
+"""Planning figures: the point-bound-versus-iteration curve and the 3-D scene.
+
+"Point bound" is the paper's bound on the probability that a point drawn from a
+waypoint's predicted mixture lies outside free space, along a trajectory in the paper's
+form ``1 - prod(1 - p_t)``; it is not the robot's collision probability.
 
 The scene shows the environment mesh, the robot's nominal backbone at every waypoint of
 a trajectory (the simulated robot without hysteresis), and the predicted mixtures'
@@ -31,8 +35,9 @@ COLORS = {"initial": "#7f7f7f", "bo": "#1f77b4", "random": "#ff7f0e"}
 LABELS = {"initial": "PRM (initial)", "bo": "Bayesian optimisation", "random": "random search"}
 
 
-def bound_history_figure(histories: Mapping[str, Sequence[float]], title: str = "") -> Any:
-    """Trajectory bound after each iteration, one line per method. Returns a matplotlib Figure."""
+def point_bound_history_figure(histories: Mapping[str, Sequence[float]], title: str = "") -> Any:
+    """Trajectory point bound (paper form) after each iteration, one line per method.
+    Returns a matplotlib Figure."""
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     positive = True
     for name, history in histories.items():
@@ -41,8 +46,8 @@ def bound_history_figure(histories: Mapping[str, Sequence[float]], title: str = 
         ax.plot(np.arange(len(h)), h, color=COLORS.get(name), label=LABELS.get(name, name), lw=1.8)
     if positive:
         ax.set_yscale("log")
-    ax.set_xlabel("iteration (bound evaluations)")
-    ax.set_ylabel("trajectory collision bound")
+    ax.set_xlabel("iteration (point-bound evaluations)")
+    ax.set_ylabel(r"trajectory point bound $1 - \prod_t (1 - p_t)$")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
@@ -261,16 +266,17 @@ def _ellipsoid_traces(name: str, gmm: Any, n_std: float, min_weight: float) -> l
 
 
 def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
-    """Per solved task: trajectory bound before/after (BO, random) and collision rates."""
+    """Per solved task: trajectory point bound (paper form) before/after (BO, random) and
+    the simulated robot's collision rates."""
     solved = [r for r in records if r.get("solved")]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     x = np.arange(len(solved))
     names = [r["task"]["name"] for r in solved]
     ax = axes[0]
     for offset, name in zip((-0.27, 0.0, 0.27), ("initial", "bo", "random"), strict=True):
-        values = [r["trajectories"][name]["bound"] for r in solved]
+        values = [r["trajectories"][name]["point_bound"] for r in solved]
         ax.bar(x + offset, values, width=0.27, color=COLORS[name], label=LABELS[name])
-    ax.set_ylabel("trajectory collision bound")
+    ax.set_ylabel(r"trajectory point bound $1 - \prod_t (1 - p_t)$")
     ax.set_yscale("log")
     ax.set_xticks(x, names, rotation=90, fontsize=7)
     ax.legend(fontsize=8)
@@ -300,7 +306,7 @@ def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
 
 
 # ---------------------------------------------------------------------- files of a plan
-FIGURE_SUFFIXES = ("bound.png", "scene.png", "scene.html")
+FIGURE_SUFFIXES = ("point_bound.png", "scene.png", "scene.html")
 
 
 @dataclass
@@ -330,7 +336,8 @@ class FigureSettings:
 
 
 def task_figure_files(out_dir: str | os.PathLike[str], name: str) -> list[Path]:
-    """The figure files of task ``name``: ``<name>_bound.png``, ``_scene.png``, ``_scene.html``."""
+    """The figure files of task ``name``: ``<name>_point_bound.png``, ``_scene.png``,
+    ``_scene.html``."""
     return [Path(out_dir) / f"{name}_{suffix}" for suffix in FIGURE_SUFFIXES]
 
 
@@ -345,7 +352,7 @@ def task_figures(
     plotlyjs: str | bool = "cdn",
     redraw: bool = True,
 ) -> list[Path]:
-    """Write a solved task's bound-vs-iteration PNG and its 3-D scene (PNG and HTML).
+    """Write a solved task's point-bound-vs-iteration PNG and its 3-D scene (PNG and HTML).
 
     Args:
         record: the task's record (``tdcr_mdn.planning.pipeline.run_task``), solved.
@@ -365,9 +372,9 @@ def task_figures(
     if not redraw and all(f.is_file() for f in files):
         return files
     traj = record["trajectories"]
-    fig = bound_history_figure(
-        {m: traj[m]["history"] for m in ("bo", "random")},
-        title=f"{name}: trajectory bound, {env.name}",
+    fig = point_bound_history_figure(
+        {m: traj[m]["point_bound_history"] for m in ("bo", "random")},
+        title=f"{name}: trajectory point bound, {env.name}",
     )
     atomic_savefig(fig, files[0], dpi=120)
     plt.close(fig)
@@ -377,14 +384,14 @@ def task_figures(
         sol = robot.solve_displacements(wp, check_limits=False)
         backbones[m] = sol.positions.detach().cpu().numpy()
     mixtures = {m: predict(wp) for m, wp in waypoints.items()}
-    bounds = ", ".join(f"{m} {traj[m]['bound']:.3g}" for m in ("initial", "bo", "random"))
+    bounds = ", ".join(f"{m} {traj[m]['point_bound']:.3g}" for m in ("initial", "bo", "random"))
     fig = scene_figure(
-        env, backbones, mixtures["bo"], n_std=n_std, title=f"{name} (bound {bounds})"
+        env, backbones, mixtures["bo"], n_std=n_std, title=f"{name} (point bound {bounds})"
     )
     atomic_savefig(fig, files[1], dpi=120)
     plt.close(fig)
     html = scene_plotly(
-        env, backbones, mixtures, n_std=n_std, title=f"{name}: bound {bounds}"
+        env, backbones, mixtures, n_std=n_std, title=f"{name}: point bound {bounds}"
     ).to_html(include_plotlyjs=plotlyjs if isinstance(plotlyjs, str) else bool(plotlyjs))
     atomic_write_text(files[2], html)
     return files

@@ -1,5 +1,8 @@
-"""Lowering a trajectory's collision bound by moving one waypoint at a time.
+"""Lowering a trajectory's point bound by moving one waypoint at a time.
 
+The objective is a waypoint bound ``bound_fn`` (in the plan stage the point bound of the
+model's prediction, :func:`tdcr_mdn.planning.point_bound`) and the trajectory's paper
+form ``1 - prod(1 - p)`` (:func:`tdcr_mdn.planning.bound.trajectory_point_bound`).
 Bayesian optimisation, one waypoint per iteration: each iteration picks an
 intermediate waypoint (with probability proportional to its bound), samples candidate
 replacements in a box of half-width ``radius`` around it, keeps the valid ones, scores
@@ -7,8 +10,8 @@ them with a GP surrogate of the log bound (botorch ``SingleTaskGP``) and the
 probability-of-improvement acquisition against the waypoint's current bound, checks
 the best candidate's motions to its neighbours, evaluates its bound (the only bound
 computed in the iteration) and keeps it if the bound improves. Replacing waypoint
-``t`` changes the trajectory bound ``1 - prod(1 - p)`` only through ``p_t``, so the
-trajectory bound never gets worse.
+``t`` changes the trajectory bound ``1 - prod(1 - p)`` (and the union form ``sum p``)
+only through ``p_t``, so neither ever gets worse.
 
 ``method="random"`` is the baseline with the same loop and evaluation count: the
 candidate is drawn at random among the valid ones instead of by the acquisition.
@@ -30,7 +33,7 @@ from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
 from gpytorch.mlls import ExactMarginalLogLikelihood
 
-from tdcr_mdn.planning.bound import trajectory_bound
+from tdcr_mdn.planning.bound import trajectory_point_bound
 from tdcr_mdn.planning.prm import ConfigurationValidity
 
 METHODS = ("bo", "random")
@@ -44,9 +47,10 @@ class OptimizationResult:
 
     Attributes:
         waypoints: ``[N, T]`` m, the optimised trajectory (same endpoints).
-        waypoint_bounds: ``[N]`` collision bound of each waypoint.
-        history: ``[n_iterations + 1]`` trajectory bound before the first iteration and
-            after each one (non-increasing).
+        waypoint_bounds: ``[N]`` bound of each waypoint (``bound_fn``: the point bound in
+            the plan stage).
+        history: ``[n_iterations + 1]`` trajectory bound ``1 - prod(1 - p)`` before the
+            first iteration and after each one (non-increasing).
         accepted: ``[n_iterations]`` whether the iteration replaced its waypoint.
         n_evaluations: bound evaluations made by the iterations (one per iteration that
             found a valid candidate).
@@ -135,12 +139,12 @@ def optimize_trajectory(
     seed: int = 0,
     initial_bounds: Any = None,
 ) -> OptimizationResult:
-    """Lower the trajectory collision bound by replacing intermediate waypoints.
+    """Lower the trajectory's bound ``1 - prod(1 - p)`` by replacing intermediate waypoints.
 
     Args:
         waypoints: ``[N, T]`` m, a valid trajectory (N >= 3; endpoints stay fixed).
-        bound_fn: ``d [B, T] m -> [B]`` waypoint collision bounds (e.g. the mixture bound
-            of the model's prediction).
+        bound_fn: ``d [B, T] m -> [B]`` waypoint bounds (e.g. the point bound of the
+            model's prediction).
         validity: state and motion validity (the trajectory must stay valid).
         lower, upper: ``[T]`` displacement limits, m.
         n_iterations: iterations (each evaluates at most one bound).
@@ -167,7 +171,7 @@ def optimize_trajectory(
     ).reshape(len(path))
     search = _Search(path, bounds, lower, upper - lower)
     rng = np.random.default_rng(seed)
-    history = [float(trajectory_bound(bounds))]
+    history = [float(trajectory_point_bound(bounds))]
     accepted: list[bool] = []
     picked: list[int] = []
     inner = np.arange(1, len(path) - 1)
@@ -181,7 +185,7 @@ def optimize_trajectory(
             cands[order[: int(max_motion_checks)]], validity, path[t - 1], path[t + 1]
         )
         accepted.append(chosen is not None and search.try_waypoint(t, chosen, bound_fn))
-        history.append(float(trajectory_bound(bounds)))
+        history.append(float(trajectory_point_bound(bounds)))
     return OptimizationResult(
         waypoints=path,
         waypoint_bounds=bounds,

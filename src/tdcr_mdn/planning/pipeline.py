@@ -1,9 +1,12 @@
 """One planning task from start to end, and a whole task set.
 
-:func:`run_task` plans the nominal trajectory with the PRM, bounds it, lowers the bound
-with Bayesian optimisation and with the random-local-search baseline (same iteration
-count, same initial trajectory and bounds), and validates the initial and the optimised
-trajectories against Monte Carlo and the simulated robot. It returns a plain record
+:func:`run_task` plans the nominal trajectory with the PRM, computes its point bounds
+(the probability that a point drawn from a waypoint's predicted mixture lies outside
+free space is at most this; :func:`tdcr_mdn.planning.point_bound`), lowers the paper's
+trajectory form of them with Bayesian optimisation and with the random-local-search
+baseline (same iteration count, same initial trajectory and bounds), tests the point
+bounds of the initial and the optimised trajectories against Monte Carlo and drives the
+simulated robot along them. It returns a plain record
 (JSON-ready: lists, floats); ``tdcr_mdn.planning.report`` turns records into the DVC
 metrics and the tasks' metrics. :func:`cached_task` reuses the record of a task that has
 already finished (``tdcr_mdn.planning.cache``); :func:`run_tasks` does a whole task set.
@@ -27,7 +30,11 @@ import numpy as np
 from tdcr_mdn.config import build
 from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.models.fast import FusedMDN
-from tdcr_mdn.planning.bound import collision_bound
+from tdcr_mdn.planning.bound import (
+    point_bound,
+    trajectory_point_bound,
+    trajectory_point_bound_sum,
+)
 from tdcr_mdn.planning.cache import read_task_record, write_task_record
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.figures import FigureSettings, task_figures, write_summary_figure
@@ -73,9 +80,9 @@ class PlanContext:
     validation: ValidationSettings = field(default_factory=ValidationSettings)
     optimizer_seed: int = 0
 
-    def bound(self, configurations: np.ndarray) -> np.ndarray:
-        """Waypoint collision bounds: ``[B, T]`` m -> ``[B]``."""
-        return collision_bound(self.predict(np.atleast_2d(configurations)), self.env)
+    def point_bound(self, configurations: np.ndarray) -> np.ndarray:
+        """Waypoint point bounds of the model's prediction: ``[B, T]`` m -> ``[B]``."""
+        return point_bound(self.predict(np.atleast_2d(configurations)), self.env)
 
 
 def predictor(network: Any, *, fast: bool = True) -> Callable[[np.ndarray], Any]:
@@ -185,7 +192,7 @@ def _ensure_three_waypoints(waypoints: np.ndarray) -> np.ndarray:
 
 
 def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
-    """Plan, bound, optimise (BO and random) and validate one task.
+    """Plan, compute the point bounds, optimise (BO and random) and validate one task.
 
     Args:
         task: the start and goal.
@@ -194,10 +201,13 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
 
     Returns:
         A JSON-ready record: ``task``, ``solved``, ``planning`` (PRM status, time, roadmap),
-        and when solved ``trajectories`` (``initial``/``bo``/``random``: waypoints
-        ``[N][T]`` m, waypoint bounds, trajectory bound; the optimisers' bound histories,
-        acceptances, evaluation counts and times), ``bound_ms_per_config``,
-        ``monte_carlo`` and ``rollouts`` per validated trajectory.
+        and when solved ``trajectories`` (``initial``/``bo``/``random``: ``waypoints``
+        ``[N][T]`` m, ``waypoint_point_bounds``, the trajectory's ``point_bound`` (the
+        paper's ``1 - prod(1 - p)``) and ``point_bound_sum`` (the union bound
+        ``min(1, sum p)``); the optimisers' ``point_bound_history`` (paper form),
+        acceptances, evaluation counts and times), ``point_bound_ms_per_config``,
+        ``monte_carlo`` (:meth:`MonteCarloCheck.to_dict`) and ``rollouts`` per
+        validated trajectory.
     """
     t0 = time.perf_counter()
     path = ctx.plan(task.start, task.goal, lower=ctx.lower, upper=ctx.upper, validity=ctx.validity)
@@ -219,8 +229,8 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
         return record
     waypoints = _ensure_three_waypoints(np.asarray(path.waypoints, dtype=np.float64))
     t_bound = time.perf_counter()
-    initial_bounds = ctx.bound(waypoints)
-    record["bound_ms_per_config"] = 1e3 * (time.perf_counter() - t_bound) / len(waypoints)
+    initial_bounds = ctx.point_bound(waypoints)
+    record["point_bound_ms_per_config"] = 1e3 * (time.perf_counter() - t_bound) / len(waypoints)
     trajectories, final = _optimized_trajectories(waypoints, initial_bounds, ctx, index)
     record["trajectories"] = trajectories
     t_mc = time.perf_counter()
@@ -234,11 +244,11 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
         record["rollouts_s"] = time.perf_counter() - t_roll
     record["wall_s"] = time.perf_counter() - t0
     log.info(
-        "task %s: bound %.4g -> BO %.4g / random %.4g%s",
+        "task %s: trajectory point bound %.4g -> BO %.4g / random %.4g%s",
         task.name,
-        trajectories["initial"]["bound"],
-        trajectories["bo"]["bound"],
-        trajectories["random"]["bound"],
+        trajectories["initial"]["point_bound"],
+        trajectories["bo"]["point_bound"],
+        trajectories["random"]["point_bound"],
         "".join(
             f", collision rate {k} {v['collision_rate']:.2f}" for k, v in record["rollouts"].items()
         ),
@@ -251,19 +261,13 @@ def _optimized_trajectories(
 ) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray]]:
     """The initial trajectory and its BO and random-search optimisations: their records
     and their waypoints ``[N, T]`` m, by trajectory name."""
-    trajectories: dict[str, dict[str, Any]] = {
-        "initial": {
-            "waypoints": waypoints.tolist(),
-            "waypoint_bounds": initial_bounds.tolist(),
-            "bound": float(1.0 - np.prod(1.0 - initial_bounds)),
-        }
-    }
+    trajectories: dict[str, dict[str, Any]] = {"initial": _point_bounds(waypoints, initial_bounds)}
     final = {"initial": waypoints}
     for method in ("bo", "random"):
         t_opt = time.perf_counter()
         result = ctx.optimize(
             waypoints,
-            bound_fn=ctx.bound,
+            bound_fn=ctx.point_bound,
             validity=ctx.validity,
             lower=ctx.lower,
             upper=ctx.upper,
@@ -272,10 +276,8 @@ def _optimized_trajectories(
             seed=ctx.optimizer_seed + index,
         )
         trajectories[method] = {
-            "waypoints": result.waypoints.tolist(),
-            "waypoint_bounds": result.waypoint_bounds.tolist(),
-            "bound": result.final_bound,
-            "history": result.history.tolist(),
+            **_point_bounds(result.waypoints, result.waypoint_bounds),
+            "point_bound_history": result.history.tolist(),
             "accepted": result.accepted.tolist(),
             "n_evaluations": int(result.n_evaluations),
             "time_s": time.perf_counter() - t_opt,
@@ -284,23 +286,33 @@ def _optimized_trajectories(
     return trajectories, final
 
 
+def _point_bounds(waypoints: np.ndarray, bounds: np.ndarray) -> dict[str, Any]:
+    """A trajectory's ``waypoints``, ``waypoint_point_bounds`` and both trajectory forms."""
+    return {
+        "waypoints": waypoints.tolist(),
+        "waypoint_point_bounds": bounds.tolist(),
+        "point_bound": float(trajectory_point_bound(bounds)),
+        "point_bound_sum": float(trajectory_point_bound_sum(bounds)),
+    }
+
+
 def _monte_carlo_checks(
     final: Mapping[str, np.ndarray],
     trajectories: Mapping[str, Mapping[str, Any]],
     ctx: PlanContext,
     index: int,
 ) -> dict[str, dict[str, Any]]:
-    """The bound against Monte Carlo at every waypoint of every trajectory."""
+    """The point bound against Monte Carlo at every waypoint of every trajectory; each
+    trajectory of each task gets its own samples, so the checks can be pooled."""
     settings = ctx.validation
     checks = {}
-    for name, wp in final.items():
+    for j, (name, wp) in enumerate(final.items()):
         check = monte_carlo_check(
             ctx.predict(wp),
             ctx.env,
-            n_samples=settings.mc_samples,
-            sigma=settings.mc_sigma,
-            seed=settings.seed + 1000 * index,
-            bound=trajectories[name]["waypoint_bounds"],
+            settings,
+            seed=np.random.SeedSequence(settings.seed, spawn_key=(index, j)),
+            bound=trajectories[name]["waypoint_point_bounds"],
         )
         checks[name] = check.to_dict()
     return checks

@@ -4,6 +4,12 @@
 into the DVC metrics (``reports/plan.json``, completed by :func:`plan_summary`);
 :func:`task_params`, :func:`task_metrics` and :func:`task_curves` are what a task's run
 records (``plan/...`` keys). Records in, plain dicts out.
+
+Every ``point_bound`` here is the paper's bound on the probability that a point drawn
+from a waypoint's predicted mixture lies outside free space (``point_bound`` of a
+trajectory: the paper's ``1 - prod(1 - p_t)``; ``point_bound_sum``: the union bound
+``min(1, sum p_t)``), not the probability that the robot collides; ``collision_rate`` is
+the simulated robot's.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from tdcr_mdn.planning.environment import Environment
-from tdcr_mdn.planning.validation import TRAJECTORIES
+from tdcr_mdn.planning.validation import TRAJECTORIES, pool_checks
 
 log = logging.getLogger(__name__)
 
@@ -33,16 +39,16 @@ def task_params(record: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def task_curves(record: Mapping[str, Any]) -> list[tuple[str, float, int]]:
-    """A task's curves as ``(key, value, step)``: the optimisers' trajectory bound before
-    the first iteration (step 0) and after each one (``plan/bound_history/<method>``);
-    none when the task is unsolved."""
+    """A task's curves as ``(key, value, step)``: the optimisers' trajectory point bound
+    (paper form) before the first iteration (step 0) and after each one
+    (``plan/point_bound_history/<method>``); none when the task is unsolved."""
     if not record["solved"]:
         return []
     traj = record["trajectories"]
     return [
-        (f"plan/bound_history/{method}", float(value), step)
+        (f"plan/point_bound_history/{method}", float(value), step)
         for method in ("bo", "random")
-        for step, value in enumerate(traj[method]["history"])
+        for step, value in enumerate(traj[method]["point_bound_history"])
     ]
 
 
@@ -57,17 +63,21 @@ def task_metrics(record: Mapping[str, Any]) -> dict[str, float]:
         return m
     traj = record["trajectories"]
     m["plan/n_waypoints"] = len(traj["initial"]["waypoints"])
-    m["plan/bound_ms_per_config"] = record["bound_ms_per_config"]
+    m["plan/point_bound_ms_per_config"] = record["point_bound_ms_per_config"]
     for name in TRAJECTORIES:
-        m[f"plan/collision_bound/{name}"] = traj[name]["bound"]
+        m[f"plan/point_bound/{name}"] = traj[name]["point_bound"]
+        m[f"plan/point_bound_sum/{name}"] = traj[name]["point_bound_sum"]
     for name in ("bo", "random"):
         m[f"plan/optimization_time_s/{name}"] = traj[name]["time_s"]
         m[f"plan/n_evaluations/{name}"] = traj[name]["n_evaluations"]
     for name, check in record.get("monte_carlo", {}).items():
-        for key in ("ratio_median", "ratio_min", "trajectory_ratio", "violations",
-                    "trajectory_estimate"):  # fmt: skip
-            if check.get(key) is not None:
-                m[f"plan/monte_carlo/{name}/{key}"] = check[key]
+        head = f"plan/monte_carlo/{name}"
+        m[f"{head}/waypoint_violations"] = check["waypoint_violations"]
+        m[f"{head}/importance_violations"] = check["importance_violations"]
+        m[f"{head}/trajectory_estimate"] = check["trajectory_estimate"]
+        for test in ("binomial", "importance"):
+            if check[test]["p_value"] is not None:  # None: no waypoint tested
+                m[f"{head}/{test}_p_value"] = check[test]["p_value"]
     for name, roll in record.get("rollouts", {}).items():
         m[f"plan/collision_rate/{name}"] = roll["collision_rate"]
         m[f"plan/interior_collision_rate/{name}"] = roll["interior_collision_rate"]
@@ -85,8 +95,12 @@ def _stats(values: Sequence[float]) -> dict[str, float | None]:
 def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """DVC metrics of a task set from its :func:`run_task` records.
 
-    Bounds and collision rates are aggregated over the solved tasks; ratios over the
-    waypoints whose Monte Carlo estimate is positive.
+    Point bounds (both trajectory forms) and collision rates are aggregated over the
+    solved tasks; ``bo_vs_random`` compares the paper form, which the optimisers lower.
+    ``monte_carlo`` pools the checks of each trajectory over the tasks, and of every
+    trajectory under ``all`` (:func:`tdcr_mdn.planning.validation.pool_checks`: the
+    exact binomial and the importance-sampling tests, their level and their
+    violation counts), with the number of trajectories whose own pooled tests rejected.
     """
     solved = [r for r in records if r.get("solved")]
     out: dict[str, Any] = {
@@ -94,12 +108,14 @@ def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "tasks_solved": len(solved),
         "success_rate": len(solved) / len(records) if records else 0.0,
     }
-    out["bound"] = {
-        name: _stats([r["trajectories"][name]["bound"] for r in solved]) for name in TRAJECTORIES
-    }
-    bo = np.array([r["trajectories"]["bo"]["bound"] for r in solved])
-    rnd = np.array([r["trajectories"]["random"]["bound"] for r in solved])
-    init = np.array([r["trajectories"]["initial"]["bound"] for r in solved])
+    for form in ("point_bound", "point_bound_sum"):
+        out[form] = {
+            name: _stats([r["trajectories"][name][form] for r in solved]) for name in TRAJECTORIES
+        }
+    bo, rnd, init = (
+        np.array([r["trajectories"][name]["point_bound"] for r in solved])
+        for name in ("bo", "random", "initial")
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
         reduction = {
             name: _stats(list(np.where(init > 0, 1.0 - v / init, 0.0)))
@@ -115,22 +131,7 @@ def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             [r["trajectories"]["random"]["n_evaluations"] for r in solved]
         ),
     }
-    mc: dict[str, Any] = {}
-    for name in TRAJECTORIES:
-        checks = [r["monte_carlo"][name] for r in solved if name in r.get("monte_carlo", {})]
-        bound = np.concatenate([np.asarray(c["bound"]) for c in checks] + [np.zeros(0)])
-        estimate = np.concatenate([np.asarray(c["estimate"]) for c in checks] + [np.zeros(0)])
-        hits = estimate > 0
-        ratios = bound[hits] / estimate[hits]
-        mc[name] = {
-            "waypoints": len(bound),
-            "waypoints_with_hits": int(hits.sum()),
-            "violations": int(sum(c["violations"] for c in checks)),
-            "ratio_median": float(np.median(ratios)) if ratios.size else None,
-            "ratio_min": float(np.min(ratios)) if ratios.size else None,
-            "trajectory_ratio": _stats([c["trajectory_ratio"] for c in checks]),
-        }
-    out["monte_carlo"] = mc
+    out["monte_carlo"] = _monte_carlo(solved)
     rates: dict[str, Any] = {}
     for name in TRAJECTORIES:
         rolled = [r["rollouts"][name] for r in solved if name in r.get("rollouts", {})]
@@ -145,7 +146,7 @@ def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             }
     out["collision_rate"] = rates
     out["timing"] = {
-        "bound_ms_per_config": _stats([r["bound_ms_per_config"] for r in solved]),
+        "point_bound_ms_per_config": _stats([r["point_bound_ms_per_config"] for r in solved]),
         "planning_s": _stats([r["planning"]["time_s"] for r in records]),
         "bo_s": _stats([r["trajectories"]["bo"]["time_s"] for r in solved]),
         "random_s": _stats([r["trajectories"]["random"]["time_s"] for r in solved]),
@@ -153,6 +154,31 @@ def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "rollouts_s": _stats([r.get("rollouts_s") for r in solved]),
         "task_s": _stats([r.get("wall_s") for r in solved]),
     }
+    return out
+
+
+def _monte_carlo(solved: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The Monte Carlo checks of the solved tasks pooled per trajectory and over all."""
+    by_name = {
+        name: [r["monte_carlo"][name] for r in solved if name in r.get("monte_carlo", {})]
+        for name in TRAJECTORIES
+    }
+    groups = {**by_name, "all": [c for checks in by_name.values() for c in checks]}
+    out: dict[str, Any] = {}
+    for name, checks in groups.items():
+        if not checks:
+            continue
+        alphas = {float(c["alpha"]) for c in checks}
+        if len(alphas) > 1:
+            raise ValueError(f"monte_carlo: checks at different levels {sorted(alphas)}")
+        out[name] = {
+            **pool_checks(checks, alphas.pop()),
+            "trajectories": len(checks),
+            "trajectories_rejected": {
+                test: int(sum(c[test]["rejected"] for c in checks))
+                for test in ("binomial", "importance")
+            },
+        }
     return out
 
 
@@ -189,12 +215,12 @@ def plan_summary(
         }
     )
     log.info(
-        "plan %s: %d/%d solved, bound mean %s -> BO %s / random %s",
+        "plan %s: %d/%d solved, mean trajectory point bound %s -> BO %s / random %s",
         env.name,
         summary["tasks_solved"],
         summary["n_tasks"],
-        summary["bound"]["initial"]["mean"],
-        summary["bound"]["bo"]["mean"],
-        summary["bound"]["random"]["mean"],
+        summary["point_bound"]["initial"]["mean"],
+        summary["point_bound"]["bo"]["mean"],
+        summary["point_bound"]["random"]["mean"],
     )
     return summary
