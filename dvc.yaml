@@ -17,7 +17,15 @@ stages:
       - src/tdcr_mdn/config.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/plotting.py
-      - src/tdcr_mdn/robot
+      - src/tdcr_mdn/robot/__init__.py
+      - src/tdcr_mdn/robot/config.py
+      - src/tdcr_mdn/robot/constant_curvature.py
+      - src/tdcr_mdn/robot/figures.py
+      - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/lie.py
+      - src/tdcr_mdn/robot/robot.py
+      - src/tdcr_mdn/robot/routing.py
+      - src/tdcr_mdn/robot/statics.py
       - src/tdcr_mdn/threads.py
     params:
       - conf/demo.yaml:
@@ -90,6 +98,7 @@ stages:
       - src/tdcr_mdn/data/split.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/actuation.py
       - src/tdcr_mdn/models/collapse.py
       - src/tdcr_mdn/models/figures.py
       - src/tdcr_mdn/models/mixture.py
@@ -105,7 +114,11 @@ stages:
       - src/tdcr_mdn/robot/statics.py
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking
-      - src/tdcr_mdn/training
+      - src/tdcr_mdn/training/__init__.py
+      - src/tdcr_mdn/training/fit.py
+      - src/tdcr_mdn/training/job.py
+      - src/tdcr_mdn/training/sweep.py
+      - src/tdcr_mdn/training/train.py
     params:
       - conf/train.yaml:
           - n_figure_configs
@@ -156,6 +169,7 @@ stages:
       - src/tdcr_mdn/evaluation
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/actuation.py
       - src/tdcr_mdn/models/collapse.py
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/mixture.py
@@ -214,10 +228,27 @@ stages:
       - src/tdcr_mdn/config.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/actuation.py
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
-      - src/tdcr_mdn/planning
+      - src/tdcr_mdn/planning/__init__.py
+      - src/tdcr_mdn/planning/bound.py
+      - src/tdcr_mdn/planning/cache.py
+      - src/tdcr_mdn/planning/cavity.py
+      - src/tdcr_mdn/planning/environment.py
+      - src/tdcr_mdn/planning/figures.py
+      - src/tdcr_mdn/planning/geometry.py
+      - src/tdcr_mdn/planning/holes.py
+      - src/tdcr_mdn/planning/optimize.py
+      - src/tdcr_mdn/planning/pipeline.py
+      - src/tdcr_mdn/planning/prm.py
+      - src/tdcr_mdn/planning/report.py
+      - src/tdcr_mdn/planning/risk.py
+      - src/tdcr_mdn/planning/rollouts.py
+      - src/tdcr_mdn/planning/stats.py
+      - src/tdcr_mdn/planning/tasks.py
+      - src/tdcr_mdn/planning/validation.py
       - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py
@@ -248,4 +279,129 @@ stages:
           cache: false
     metrics:
       - reports/plan.json:
+          cache: false
+
+  train_risk:
+    cmd: tdcr-train-risk data=default
+    deps:
+      - data/default
+      - src/tdcr_mdn/__init__.py
+      - src/tdcr_mdn/cli/__init__.py
+      - src/tdcr_mdn/cli/train_risk.py
+      - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/data/__init__.py
+      - src/tdcr_mdn/data/presets.py
+      - src/tdcr_mdn/data/split.py
+      - src/tdcr_mdn/io.py
+      - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/actuation.py
+      - src/tdcr_mdn/models/figures.py
+      - src/tdcr_mdn/models/mixture.py
+      - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/robot/__init__.py
+      - src/tdcr_mdn/robot/config.py
+      - src/tdcr_mdn/robot/constant_curvature.py
+      - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/inverse.py
+      - src/tdcr_mdn/robot/lie.py
+      - src/tdcr_mdn/robot/robot.py
+      - src/tdcr_mdn/robot/routing.py
+      - src/tdcr_mdn/robot/statics.py
+      - src/tdcr_mdn/threads.py
+      - src/tdcr_mdn/tracking/__init__.py
+      - src/tdcr_mdn/tracking/flatten.py
+      - src/tdcr_mdn/tracking/registry.py
+      - src/tdcr_mdn/tracking/runs.py
+      - src/tdcr_mdn/tracking/tags.py
+      - src/tdcr_mdn/training/__init__.py
+      - src/tdcr_mdn/training/risk.py
+    params:
+      - conf/train_risk.yaml:
+          - actuation
+          - fit
+          - outputs
+          - seed
+          - split_path
+      - conf/data/default.yaml:
+      - conf/robot/tdcr_4tendon.yaml:
+    outs:
+      - models/risk/actuation.pt
+      - models/risk/fitted_captures.npz
+      - reports/figures/risk:
+          cache: false
+    metrics:
+      - reports/risk_model.json:
+          cache: false
+
+  risk:
+    cmd: tdcr-risk
+    deps:
+      - models/risk/actuation.pt
+      - models/n_components
+      - reports/sweep.json
+      - src/tdcr_mdn/__init__.py
+      - src/tdcr_mdn/cli/__init__.py
+      - src/tdcr_mdn/cli/risk.py
+      - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/io.py
+      - src/tdcr_mdn/models/__init__.py
+      - src/tdcr_mdn/models/actuation.py
+      - src/tdcr_mdn/models/fast.py
+      - src/tdcr_mdn/models/mixture.py
+      - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/planning/__init__.py
+      - src/tdcr_mdn/planning/bound.py
+      - src/tdcr_mdn/planning/cache.py
+      - src/tdcr_mdn/planning/cavity.py
+      - src/tdcr_mdn/planning/environment.py
+      - src/tdcr_mdn/planning/figures.py
+      - src/tdcr_mdn/planning/geometry.py
+      - src/tdcr_mdn/planning/holes.py
+      - src/tdcr_mdn/planning/optimize.py
+      - src/tdcr_mdn/planning/pipeline.py
+      - src/tdcr_mdn/planning/prm.py
+      - src/tdcr_mdn/planning/risk.py
+      - src/tdcr_mdn/planning/risk_validation.py
+      - src/tdcr_mdn/planning/rollouts.py
+      - src/tdcr_mdn/planning/stats.py
+      - src/tdcr_mdn/planning/tasks.py
+      - src/tdcr_mdn/planning/validation.py
+      - src/tdcr_mdn/plotting.py
+      - src/tdcr_mdn/robot/__init__.py
+      - src/tdcr_mdn/robot/config.py
+      - src/tdcr_mdn/robot/constant_curvature.py
+      - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/lie.py
+      - src/tdcr_mdn/robot/robot.py
+      - src/tdcr_mdn/robot/routing.py
+      - src/tdcr_mdn/robot/statics.py
+      - src/tdcr_mdn/sim/__init__.py
+      - src/tdcr_mdn/sim/hysteresis.py
+      - src/tdcr_mdn/threads.py
+      - src/tdcr_mdn/tracking
+    params:
+      - conf/risk.yaml:
+          - checkpoint
+          - clearance
+          - environments
+          - margin
+          - max_body_step
+          - motions
+          - n_rollouts
+          - n_samples
+          - outputs
+          - resolution_paths
+          - risk_model
+          - seed
+      - conf/robot/tdcr_4tendon.yaml:
+      - conf/uncertainty/hysteresis.yaml:
+      - conf/env/cavity.yaml:
+      - conf/env/obstacle.yaml:
+      - conf/env/collapse.yaml:
+      - conf/env/effusion.yaml:
+    outs:
+      - reports/risk:
+          cache: false
+    metrics:
+      - reports/risk.json:
           cache: false

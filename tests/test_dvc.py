@@ -106,8 +106,9 @@ def test_params_name_every_config_the_command_composes(stage: str) -> None:
     cfg = composed(stage)
     module, _ = command(stage)
     files = {f"conf/{module.rsplit('.', 1)[-1]}.yaml"}
-    for group, option in cfg.hydra.runtime.choices.items():
-        if option is None or str(group).split("/")[0] in NOT_PARAM_GROUPS:
+    for choice, option in cfg.hydra.runtime.choices.items():
+        group = str(choice).split("@")[0].lstrip("/")  # "env@envs.cavity": group env
+        if option is None or group.split("/")[0] in NOT_PARAM_GROUPS:
             continue
         path = CONF_DIR / group / f"{option}.yaml"
         if path.is_file():

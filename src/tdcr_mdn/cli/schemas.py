@@ -7,6 +7,16 @@
 Importing the apps registers their schemas (``tdcr_mdn.cli.register_configs``).
 """
 
-from tdcr_mdn.cli import bench, demo, evaluate, import_captures, plan, simulate, train
+from tdcr_mdn.cli import (
+    bench,
+    demo,
+    evaluate,
+    import_captures,
+    plan,
+    risk,
+    simulate,
+    train,
+    train_risk,
+)
 
-APPS = (bench, demo, evaluate, import_captures, plan, simulate, train)
+APPS = (bench, demo, evaluate, import_captures, plan, risk, simulate, train, train_risk)

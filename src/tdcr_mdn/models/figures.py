@@ -99,3 +99,35 @@ def nll_vs_k_figure(rows: Sequence[Mapping[str, Any]]) -> Figure:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return fig
+
+
+def offsets_figure(
+    fitted: np.ndarray, sampled: np.ndarray, history: Mapping[str, Sequence[float]]
+) -> Figure:
+    """The actuation model at a glance: fitted offsets (captures) beside samples of the
+    trained model for the same commanded displacements, tendon against tendon (mm), and the
+    training curves (nats per capture).
+
+    Args:
+        fitted: ``[C, T]`` m, offsets fitted to captures.
+        sampled: ``[C, T]`` m, one model sample per capture's commanded displacements.
+        history: ``{"train": [...], "val": [...]}`` NLL per epoch.
+    """
+    t = fitted.shape[1]
+    pairs = [(i, j) for i in range(t) for j in range(i + 1, t)][:3]
+    fig = Figure(figsize=(4.0 * (len(pairs) + 1), 3.8), layout="constrained")
+    for col, (i, j) in enumerate(pairs):
+        ax = fig.add_subplot(1, len(pairs) + 1, col + 1)
+        ax.scatter(1e3 * fitted[:, i], 1e3 * fitted[:, j], s=2, alpha=0.4, label="fitted")
+        ax.scatter(1e3 * sampled[:, i], 1e3 * sampled[:, j], s=2, alpha=0.4, label="model")
+        ax.set_xlabel(f"tendon {i + 1} offset [mm]")
+        ax.set_ylabel(f"tendon {j + 1} offset [mm]")
+        ax.legend(fontsize=7, markerscale=4)
+    ax = fig.add_subplot(1, len(pairs) + 1, len(pairs) + 1)
+    for name, values in history.items():
+        ax.plot(values, label=name)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("NLL [nats per capture, mm]")
+    ax.legend(fontsize=7)
+    fig.suptitle("effective-displacement offsets: fitted to captures vs sampled from the model")
+    return fig

@@ -23,11 +23,13 @@ import torch
 from mlflow.models import infer_signature
 from mlflow.pyfunc import PythonModel
 
+from tdcr_mdn.models.actuation import ActuationMDN
 from tdcr_mdn.models.network import MLFLOW_SCHEMES, MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.runs import resolve_tracking_uri
 
 NETWORK_ARTIFACT = "network"
+ACTUATION_ARTIFACT = "actuation"
 
 
 class MDNPyfunc(PythonModel):
@@ -44,6 +46,70 @@ class MDNPyfunc(PythonModel):
         d = np.asarray(model_input, dtype=np.float32)
         out = self.network.predict(torch.from_numpy(d)).to_numpy()
         return {k: out[k] for k in ("weights", "means", "precision_factors")}
+
+
+class ActuationPyfunc(PythonModel):
+    """``mlflow.pyfunc`` wrapper around a saved ``ActuationMDN`` (the risk model's core)."""
+
+    def load_context(self, context: Any) -> None:
+        self.model = ActuationMDN.load(context.artifacts[ACTUATION_ARTIFACT])
+
+    def predict(
+        self, context: Any, model_input: np.ndarray, params: dict[str, Any] | None = None
+    ) -> dict[str, np.ndarray]:
+        """``[B, T]`` commanded displacements (m) -> the offsets' mixture ``{weights [B, K],
+        means [B, K, T] m, scale_tril [B, K, T, T] m}``."""
+        weights, means, tril = self.model.parameters_in_metres(np.asarray(model_input))
+        return {"weights": weights.numpy(), "means": means.numpy(), "scale_tril": tril.numpy()}
+
+
+def log_actuation(
+    model: ActuationMDN, *, run_id: str, registered_model_name: str | None = None
+) -> Any:
+    """Log an ``ActuationMDN`` into ``run_id`` as the pyfunc model ``model`` (optionally
+    registering it); return MLflow's ModelInfo."""
+    with tempfile.TemporaryDirectory() as tmp:
+        file = model.save(Path(tmp) / "actuation.pt")
+        example = model.input_mean.detach().cpu().numpy()[None].astype(np.float32)
+        weights, means, tril = model.parameters_in_metres(example)
+        outputs = {"weights": weights.numpy(), "means": means.numpy(), "scale_tril": tril.numpy()}
+        kwargs: dict[str, Any] = {
+            "name": "model",
+            "python_model": ActuationPyfunc(),
+            "artifacts": {ACTUATION_ARTIFACT: str(file)},
+            "signature": infer_signature(example, outputs),
+            "input_example": example,
+            "pip_requirements": [f"torch=={torch.__version__.split('+')[0]}", "numpy"],
+            "registered_model_name": registered_model_name,
+        }
+        with mlflow.start_run(run_id=run_id, nested=mlflow.active_run() is not None):
+            return mlflow.pyfunc.log_model(**kwargs)
+
+
+def load_actuation(
+    reference: str | os.PathLike[str], *, tracking_uri: str | None = None
+) -> ActuationMDN:
+    """The ``ActuationMDN`` of a file or of an MLflow URI (a logged model or a file)."""
+    if not is_mlflow_uri(reference):
+        return ActuationMDN.load(reference)
+    if tracking_uri is not None:
+        mlflow.set_tracking_uri(resolve_tracking_uri(tracking_uri))
+    uri = str(reference)
+    try:
+        loaded = mlflow.pyfunc.load_model(uri)
+    except Exception as err:  # MLflow raises several types for a missing model/run
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                local = Path(mlflow.artifacts.download_artifacts(artifact_uri=uri, dst_path=tmp))
+            except Exception:
+                raise ValueError(f"cannot load an actuation model from {uri!r}: {err}") from err
+            if local.is_file():
+                return ActuationMDN.load(local)
+        raise ValueError(f"cannot load an actuation model from {uri!r}: {err}") from err
+    wrapped = loaded.unwrap_python_model()
+    if not isinstance(wrapped, ActuationPyfunc):
+        raise ValueError(f"{uri!r} is not a tdcr-mdn actuation model ({type(wrapped).__name__})")
+    return wrapped.model
 
 
 def input_example(network: MixtureDensityNetwork) -> np.ndarray:

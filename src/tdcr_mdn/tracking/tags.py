@@ -11,6 +11,8 @@ Filter runs in the MLflow UI or ``search_runs`` with them, e.g.
 ``plan-task``      one planning task (child)
 ``simulate``       one data-set generation
 ``bench``          one benchmark target
+``train-risk``     the whole-shape risk model's training (fits and offset network)
+``risk``           one validation of the risk model against the simulated robot
 =================  ==========================================================
 """
 

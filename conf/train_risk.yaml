@@ -1,0 +1,40 @@
+# tdcr-train-risk: the whole-shape risk model (tdcr_mdn.planning.RiskModel). Every capture of
+# the training split gets the effective tendon displacements whose Cosserat body best
+# explains its cloud; a small MDN learns their offsets from the commanded displacements.
+#   tdcr-train-risk                          # data/default/train -> models/risk/actuation.pt
+#   tdcr-train-risk data=paper actuation.n_components=6
+#   tdcr-train-risk split_path=data/lab/train robot=my_robot   # imported real captures
+defaults:
+  - /schema/fit@fit
+  - /schema/actuation@actuation
+  - _self_
+  - paths: default
+  - tracking: default
+  - hydra: default
+  - robot: tdcr_4tendon
+  - data: default
+
+seed: 0
+# torch and BLAS threads: the rod solves are batched but small; 1 is fastest on a busy machine
+threads: 1
+split_path: null      # the training split (null: <paths.data_dir>/<data.name>/train)
+
+fit:                  # tdcr_mdn.training.risk.ActuationFitSettings
+  max_points: 512     # points per capture (seeded subsample of ~860)
+  iterations: 15
+  robust_scale: 2.0e-3
+  max_residual: 3.0e-3
+
+actuation:            # tdcr_mdn.training.risk.ActuationTrainSettings
+  n_components: 4
+  width: 64
+  depth: 2
+
+registry:
+  enabled: true
+  name: tdcr-risk
+outputs:
+  model: ${paths.models_dir}/risk/actuation.pt      # what RiskModel.load() reads by default
+  fits: ${paths.models_dir}/risk/fitted_captures.npz
+  summary: ${paths.reports_dir}/risk_model.json     # DVC metrics
+  figure: ${paths.reports_dir}/figures/risk/offsets.png

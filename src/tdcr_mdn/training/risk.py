@@ -1,0 +1,296 @@
+"""Train the whole-shape risk model: fit every capture's actuation, learn its distribution.
+
+From a training split alone (point clouds, the trial of every point, the commanded
+displacements; never the simulator's hidden states, so imported real captures work the
+same):
+
+1. every capture (one trial of one configuration) gets the effective tendon displacements
+   whose Cosserat body best explains its cloud (``tdcr_mdn.robot.inverse.fit_actuation``);
+2. their offsets from the commanded displacements train an :class:`ActuationMDN`
+   (full-batch Adam on the negative log-likelihood, the best epoch on a validation set of
+   whole configurations, early stopping).
+
+:func:`train_risk_model` returns the model and a JSON-ready record of what happened.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from tdcr_mdn.data import DataSplit
+from tdcr_mdn.models.actuation import ActuationMDN, offset_nll
+from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.robot.inverse import fit_actuation
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ActuationFitSettings:
+    """How captures are fitted (``fit:`` of ``conf/train_risk.yaml``).
+
+    Attributes:
+        max_points: points per capture used in the fit (seeded subsample).
+        iterations: Gauss-Newton / Levenberg-Marquardt iterations.
+        robust_scale: scale of the robust point-to-body loss, m (outliers beyond it count less).
+        max_residual: captures whose RMS residual exceeds this (m) are left out of training.
+    """
+
+    max_points: int = 512
+    iterations: int = 15
+    robust_scale: float = 2e-3
+    max_residual: float = 3e-3
+
+    def __post_init__(self) -> None:
+        if self.max_points < 8 or self.iterations < 1:
+            raise ValueError(f"fit.max_points={self.max_points} (>= 8), iterations >= 1")
+        if not (self.robust_scale > 0 and self.max_residual > 0):
+            raise ValueError("fit.robust_scale and fit.max_residual must be > 0 (m)")
+
+
+@dataclass
+class ActuationTrainSettings:
+    """The offset network and its training (``actuation:`` of ``conf/train_risk.yaml``)."""
+
+    n_components: int = 4
+    width: int = 64
+    depth: int = 2
+    activation: str = "silu"
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    gradient_clip: float = 1.0
+    max_epochs: int = 3000
+    patience: int = 200
+    val_fraction: float = 0.15
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.val_fraction < 0.5:
+            raise ValueError(f"actuation.val_fraction={self.val_fraction}: must be in (0, 0.5)")
+        if self.max_epochs < 1 or self.patience < 1 or not self.lr > 0:
+            raise ValueError("actuation.max_epochs, patience must be >= 1 and lr > 0")
+
+
+@dataclass
+class FittedCaptures:
+    """The fit of every capture of a split.
+
+    Attributes:
+        config: ``[C]`` int, the capture's configuration in the split.
+        trial: ``[C]`` int, its trial.
+        commanded: ``[C, T]`` m.
+        effective: ``[C, T]`` m, the fitted effective displacements.
+        residual_rms: ``[C]`` m.
+        converged: ``[C]`` bool.
+        taut: ``[C, T]`` bool, the tendon carries tension in the fitted shape (a slack
+            tendon's effective displacement does not show in the cloud).
+    """
+
+    config: np.ndarray
+    trial: np.ndarray
+    commanded: np.ndarray
+    effective: np.ndarray
+    residual_rms: np.ndarray
+    converged: np.ndarray
+    taut: np.ndarray
+
+    @property
+    def offsets(self) -> np.ndarray:
+        return self.effective - self.commanded
+
+    def training_offsets(self, usable: np.ndarray, seed: int) -> np.ndarray:
+        """``[C', T]`` m, the offsets of the ``usable`` captures for training: a slack
+        tendon's offset is not observed (the fit reports the value nearest the command),
+        so it is drawn from the spread of that tendon's taut offsets instead of an exact
+        zero the mixture would collapse onto."""
+        offsets, taut = self.offsets[usable].copy(), self.taut[usable]
+        rng = np.random.default_rng([seed, 13])
+        for j in range(offsets.shape[1]):
+            observed = offsets[taut[:, j], j]
+            missing = ~taut[:, j]
+            if missing.any() and observed.size > 1:
+                offsets[missing, j] = rng.choice(observed, size=int(missing.sum()))
+        return offsets
+
+    def usable(self, max_residual: float) -> np.ndarray:
+        """``[C]`` bool: converged, with an RMS residual within ``max_residual``."""
+        return self.converged & (self.residual_rms <= max_residual)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return asdict(self)
+
+
+def captures_of(split: DataSplit) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """``(config [C], trial [C], clouds)``: every (configuration, trial) with points."""
+    configs, trials, clouds = [], [], []
+    for i in range(split.n_configs):
+        points, trial = np.asarray(split.cloud(i)), np.asarray(split.cloud_trials(i))
+        for m in np.unique(trial):
+            configs.append(i)
+            trials.append(int(m))
+            clouds.append(points[trial == m].astype(np.float64))
+    return np.asarray(configs, np.int64), np.asarray(trials, np.int64), clouds
+
+
+def fit_captures(
+    robot: TendonRobot, split: DataSplit, settings: ActuationFitSettings, seed: int = 0
+) -> FittedCaptures:
+    """Fit the effective displacements of every capture of ``split`` (see the module docs)."""
+    config, trial, clouds = captures_of(split)
+    commanded = np.asarray(split.configs, dtype=np.float64)[config]
+    started = time.perf_counter()
+    fit = fit_actuation(
+        robot,
+        clouds,
+        commanded,
+        max_points=settings.max_points,
+        iterations=settings.iterations,
+        robust_scale=settings.robust_scale,
+        seed=seed,
+    )
+    log.info(
+        "fitted %d captures in %.0f s: %.0f %% converged, median RMS residual %.2f mm",
+        len(clouds),
+        time.perf_counter() - started,
+        100 * float(np.mean(fit.converged)),
+        1e3 * float(np.median(fit.residual_rms)),
+    )
+    return FittedCaptures(
+        config=config,
+        trial=trial,
+        commanded=commanded,
+        effective=np.asarray(fit.effective),
+        residual_rms=np.asarray(fit.residual_rms),
+        converged=np.asarray(fit.converged, dtype=bool),
+        taut=np.asarray(fit.taut, dtype=bool),
+    )
+
+
+def _validation_mask(config: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """``[C]`` bool: the captures of a seeded ``fraction`` of the configurations."""
+    unique = np.unique(config)
+    rng = np.random.default_rng([seed, 11])
+    n_val = max(1, round(fraction * len(unique)))
+    return np.isin(config, rng.choice(unique, size=n_val, replace=False))
+
+
+def train_actuation(
+    fitted: FittedCaptures,
+    settings: ActuationTrainSettings,
+    *,
+    usable: np.ndarray,
+    robot_config: dict[str, Any] | None,
+    seed: int = 0,
+) -> tuple[ActuationMDN, dict[str, Any]]:
+    """Train the offset network on the ``usable`` captures; return it (its best validation
+    epoch) and ``{history: {train, val}, best_epoch, best_val_nll, ...}`` (NLL in nats per
+    capture, offsets in millimetres)."""
+    torch.manual_seed(seed)
+    d, offsets = fitted.commanded[usable], fitted.training_offsets(usable, seed)
+    val = _validation_mask(fitted.config[usable], settings.val_fraction, seed)
+    model = ActuationMDN(
+        n_tendons=d.shape[1],
+        n_components=settings.n_components,
+        width=settings.width,
+        depth=settings.depth,
+        activation=settings.activation,
+        input_mean=d[~val].mean(0),
+        input_scale=d[~val].std(0) + 1e-6,
+        offset_scale=offsets[~val].std(0) + 1e-7,
+        robot_config=robot_config,
+    )
+    tensors = {
+        name: (torch.from_numpy(d[m]).float(), torch.from_numpy(offsets[m]).float())
+        for name, m in (("train", ~val), ("val", val))
+    }
+    history = _fit_network(model, tensors, settings)
+    record = {
+        "history": history,
+        "best_epoch": int(np.argmin(history["val"])),
+        "best_val_nll": float(np.min(history["val"])),
+        "train_captures": int((~val).sum()),
+        "val_captures": int(val.sum()),
+        "units": "nll: nats per capture, offsets in millimetres",
+    }
+    return model.eval(), record
+
+
+def _fit_network(
+    model: ActuationMDN,
+    data: dict[str, tuple[torch.Tensor, torch.Tensor]],
+    s: ActuationTrainSettings,
+) -> dict[str, list[float]]:
+    """Full-batch Adam with early stopping; the best validation state is restored."""
+    optimiser = torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=s.weight_decay)
+    history: dict[str, list[float]] = {"train": [], "val": []}
+    best, best_state, since = float("inf"), None, 0
+    for _ in range(s.max_epochs):
+        model.train()
+        optimiser.zero_grad()
+        loss = offset_nll(model, *data["train"])
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), s.gradient_clip)
+        optimiser.step()
+        model.eval()
+        with torch.no_grad():
+            val = float(offset_nll(model, *data["val"]))
+        history["train"].append(float(loss.detach()))
+        history["val"].append(val)
+        if val < best - 1e-4:
+            best, since = val, 0
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        else:
+            since += 1
+            if since >= s.patience:
+                break
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    return history
+
+
+def train_risk_model(
+    robot: TendonRobot,
+    split: DataSplit,
+    fit_settings: ActuationFitSettings,
+    train_settings: ActuationTrainSettings,
+    *,
+    robot_config: dict[str, Any] | None,
+    seed: int = 0,
+    fitted: FittedCaptures | None = None,
+) -> tuple[ActuationMDN, FittedCaptures, dict[str, Any]]:
+    """Fit the captures (unless ``fitted`` is given) and train the offset network.
+
+    Returns the model, the fits and a record: the fit's statistics (captures, converged and
+    usable shares, residual quantiles, offset spread per tendon) and the training's.
+    """
+    fitted = fitted if fitted is not None else fit_captures(robot, split, fit_settings, seed)
+    usable = fitted.usable(fit_settings.max_residual)
+    if usable.sum() < 10:
+        raise ValueError(
+            f"{split.path}: only {int(usable.sum())} of {len(usable)} captures fitted within "
+            f"fit.max_residual={fit_settings.max_residual} m; nothing to learn from"
+        )
+    model, training = train_actuation(
+        fitted, train_settings, usable=usable, robot_config=robot_config, seed=seed
+    )
+    offsets = fitted.training_offsets(usable, seed)
+    record = {
+        "fit": {
+            "captures": len(usable),
+            "converged_fraction": float(fitted.converged.mean()),
+            "usable_fraction": float(usable.mean()),
+            "residual_rms_mm": {
+                q: 1e3 * float(np.quantile(fitted.residual_rms[fitted.converged], v))
+                for q, v in (("median", 0.5), ("p90", 0.9))
+            },
+            "offset_rms_mm": (1e3 * np.sqrt((offsets**2).mean(0))).tolist(),
+            "slack_fraction": float(1.0 - fitted.taut[usable].mean()),
+        },
+        "training": training,
+    }
+    return model, fitted, record

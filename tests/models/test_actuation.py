@@ -1,0 +1,89 @@
+"""The offset mixture network: its density against scipy, its samples against its moments."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from scipy.stats import multivariate_normal
+
+from tdcr_mdn.models.actuation import ActuationMDN, offset_nll
+
+
+@pytest.fixture
+def model() -> ActuationMDN:
+    torch.manual_seed(0)
+    net = ActuationMDN(
+        n_tendons=4,
+        n_components=3,
+        width=16,
+        depth=2,
+        input_mean=[0.01] * 4,
+        input_scale=[0.01] * 4,
+        offset_scale=[3e-4] * 4,
+    )
+    with torch.no_grad():  # distinct, skewed components
+        for p in net.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return net.eval()
+
+
+def test_density_is_the_mixture_scipy_computes(model: ActuationMDN) -> None:
+    rng = np.random.default_rng(1)
+    d = rng.uniform(-0.01, 0.04, (5, 4)).astype(np.float32)
+    x = rng.normal(0, 5e-4, (5, 4)).astype(np.float32)
+    weights, means, tril = (v.double().numpy() for v in model.parameters_in_metres(d))
+    want = [
+        np.log(
+            sum(
+                weights[b, k]
+                * multivariate_normal(means[b, k], tril[b, k] @ tril[b, k].T).pdf(x[b])
+                for k in range(3)
+            )
+        )
+        for b in range(5)
+    ]
+    got = model.log_prob(torch.from_numpy(d), torch.from_numpy(x)).detach().double().numpy()
+    np.testing.assert_allclose(got, want, rtol=1e-4)
+    nll = offset_nll(model, torch.from_numpy(d), torch.from_numpy(x)).item()
+    assert nll == pytest.approx(-np.mean(want) + 4 * np.log(1e3), rel=1e-4)
+
+
+def test_shared_random_numbers_sample_the_mixture(model: ActuationMDN) -> None:
+    rng = np.random.default_rng(2)
+    d = np.array([[0.0, 0.01, 0.02, 0.005], [0.02, 0.0, 0.0, 0.01]], dtype=np.float32)
+    n = 200_000
+    offsets = model.sample_offsets(d, rng.random(n), rng.standard_normal((n, 4)))
+    assert offsets.shape == (n, 2, 4)
+    weights, means, tril = (v.double().numpy() for v in model.parameters_in_metres(d))
+    for b in range(2):
+        mean = (weights[b, :, None] * means[b]).sum(0)
+        cov = sum(
+            weights[b, k] * (tril[b, k] @ tril[b, k].T + np.outer(means[b, k], means[b, k]))
+            for k in range(3)
+        ) - np.outer(mean, mean)
+        np.testing.assert_allclose(offsets[:, b].mean(0), mean, atol=4e-6)
+        np.testing.assert_allclose(np.cov(offsets[:, b].T), cov, atol=3e-8, rtol=0.03)
+    # one sample per configuration is the diagonal of all samples at all configurations
+    u, z = rng.random(2), rng.standard_normal((2, 4))
+    each = model.sample_each(d, u, z)
+    every = model.sample_offsets(d, u, z)
+    np.testing.assert_allclose(each, np.stack([every[0, 0], every[1, 1]]))
+    # the same random numbers at the same configuration give the same offset
+    again = model.sample_offsets(np.repeat(d[:1], 3, 0), np.full(1, 0.4), np.ones((1, 4)))
+    assert np.allclose(again[0, 0], again[0, 1]) and np.allclose(again[0, 0], again[0, 2])
+
+
+def test_round_trip_and_bad_input(model: ActuationMDN, tmp_path: Path) -> None:
+    back = ActuationMDN.load(model.save(tmp_path / "a.pt"))
+    d = np.zeros((2, 4), dtype=np.float32)
+    for x, y in zip(back.parameters_in_metres(d), model.parameters_in_metres(d), strict=True):
+        assert torch.equal(x, y)
+    with pytest.raises(ValueError, match=r"commanded: expected finite displacements \[B, T=4\]"):
+        model.parameters_in_metres(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"actuation\.n_components=0"):
+        ActuationMDN(n_tendons=4, n_components=0)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        ActuationMDN.load(tmp_path / "absent.pt")
