@@ -29,6 +29,7 @@ actuation:            # tdcr_mdn.training.risk.ActuationTrainSettings
   n_components: 4
   width: 64
   depth: 2
+  memory_widths: [2.5e-4, 5.0e-4, 1.0e-3]  # m: the motion memory of each ensemble member
 
 registry:
   enabled: true

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,8 @@ import pytest
 import torch
 from scipy.stats import multivariate_normal
 
-from tdcr_mdn.models.actuation import ActuationMDN, offset_nll
+from tdcr_mdn.models.actuation import ActuationMDN, advance_memory, motion_memory, offset_nll
+from tdcr_mdn.sim.hysteresis import HysteresisConfig, TendonHysteresis, straight_path
 
 
 @pytest.fixture
@@ -34,7 +36,7 @@ def test_density_is_the_mixture_scipy_computes(model: ActuationMDN) -> None:
     rng = np.random.default_rng(1)
     d = rng.uniform(-0.01, 0.04, (5, 4)).astype(np.float32)
     x = rng.normal(0, 5e-4, (5, 4)).astype(np.float32)
-    weights, means, tril = (v.double().numpy() for v in model.parameters_in_metres(d))
+    weights, means, tril, _ = (v.double().numpy() for v in model.parameters_in_metres(d))
     want = [
         np.log(
             sum(
@@ -57,7 +59,7 @@ def test_shared_random_numbers_sample_the_mixture(model: ActuationMDN) -> None:
     n = 200_000
     offsets = model.sample_offsets(d, rng.random(n), rng.standard_normal((n, 4)))
     assert offsets.shape == (n, 2, 4)
-    weights, means, tril = (v.double().numpy() for v in model.parameters_in_metres(d))
+    weights, means, tril, _ = (v.double().numpy() for v in model.parameters_in_metres(d))
     for b in range(2):
         mean = (weights[b, :, None] * means[b]).sum(0)
         cov = sum(
@@ -87,3 +89,60 @@ def test_round_trip_and_bad_input(model: ActuationMDN, tmp_path: Path) -> None:
         ActuationMDN(n_tendons=4, n_components=0)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         ActuationMDN.load(tmp_path / "absent.pt")
+
+
+def test_motion_memory_is_the_play_operator_of_the_simulated_tendons() -> None:
+    """Against tdcr_mdn.sim.hysteresis (one play band, centred start, no direct share): the
+    effective offset is -width * memory along any commanded path."""
+    width = 4e-4
+    config = HysteresisConfig(
+        name="one band",
+        play_half_widths=(width,),
+        play_weights=(1.0,),
+        direct_weight=0.0,
+        initial_state="centred",
+    )
+    rng = np.random.default_rng(4)
+    path = np.cumsum(rng.normal(0, 3e-4, (60, 2, 4)), axis=0)  # [steps, B=2, T=4] m
+    play = TendonHysteresis(config, 4)
+    play.reset(path[0])
+    memory = np.zeros((2, 4))
+    for before, after in itertools.pairwise(path):
+        play.drive(straight_path(before, after, 1e-5))
+        memory = advance_memory(memory, before, after, width)
+        offset = play.effective(after, rng) - after
+        np.testing.assert_allclose(offset, -width * memory, atol=1e-9)
+    # after a straight move longer than twice the width the memory is the move's sign
+    np.testing.assert_allclose(
+        motion_memory([0.0, 1e-3, 0, 0], [0.0, 0.0, 0, 1e-3], width), [0.0, 1.0, 0.0, -1.0]
+    )
+
+
+def test_the_memory_term_shifts_the_mixture() -> None:
+    torch.manual_seed(1)
+    model = ActuationMDN(n_tendons=4, n_components=2, width=8, memory_width=5e-4).eval()
+    with torch.no_grad():
+        model.memory_head.bias.fill_(0.7)
+    rng = np.random.default_rng(5)
+    d = rng.uniform(0, 0.01, (3, 4)).astype(np.float32)
+    m = rng.uniform(-1, 1, (3, 4)).astype(np.float32)
+    x = rng.normal(0, 1.0, (3, 4)).astype(np.float32)
+    weights, means, tril, gain = (v.double().numpy() for v in model.parameters_in_metres(d))
+    want = [
+        np.log(
+            sum(
+                weights[b, k]
+                * multivariate_normal(means[b, k] + gain[b] * m[b], tril[b, k] @ tril[b, k].T).pdf(
+                    x[b]
+                )
+                for k in range(2)
+            )
+        )
+        for b in range(3)
+    ]
+    got = model.log_prob(*(torch.from_numpy(v) for v in (d, x, m))).detach().double().numpy()
+    np.testing.assert_allclose(got, want, rtol=1e-4)
+    u, z = rng.random(3), rng.standard_normal((3, 4))
+    shifted = model.sample_each(d, u, z, memory=m) - model.sample_each(d, u, z)
+    np.testing.assert_allclose(shifted, gain * m, rtol=1e-5)
+    assert ActuationMDN(**model.config).memory_width == 5e-4

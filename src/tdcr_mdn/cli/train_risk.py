@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-import numpy as np
 from omegaconf import DictConfig
 
 from tdcr_mdn.cli import CONF_DIR, register_configs
@@ -19,8 +18,7 @@ from tdcr_mdn.config import build, to_plain
 from tdcr_mdn.data import load_split
 from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.data.split import dataset_sha256
-from tdcr_mdn.io import atomic_open, atomic_savefig, atomic_write_json
-from tdcr_mdn.models.figures import offsets_figure
+from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.models.network import canonical_json, physical_robot
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.config import RobotSpec
@@ -28,7 +26,13 @@ from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.registry import log_actuation
 from tdcr_mdn.tracking.runs import Tracker, metrics_of, params_of
-from tdcr_mdn.training.risk import ActuationFitSettings, ActuationTrainSettings, train_risk_model
+from tdcr_mdn.training.risk import (
+    ActuationFitSettings,
+    ActuationTrainSettings,
+    summary_record,
+    train_risk_model,
+    write_outputs,
+)
 
 register_configs(
     {"fit": ActuationFitSettings, "actuation": ActuationTrainSettings},
@@ -55,25 +59,27 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             robot_config=robot_config,
             seed=int(cfg.seed),
         )
-        rng = np.random.default_rng(int(cfg.seed))
-        n, t = len(fitted.commanded), model.n_tendons
-        sampled = model.sample_each(fitted.commanded, rng.random(n), rng.standard_normal((n, t)))
-    model.save(cfg.outputs.model)
-    with atomic_open(cfg.outputs.fits, "wb") as f:
-        np.savez(f, allow_pickle=False, **fitted.arrays())
-    usable = fitted.usable(float(cfg.fit.max_residual))
-    fig = offsets_figure(fitted.offsets[usable], sampled[usable], record["training"]["history"])
-    atomic_savefig(fig, cfg.outputs.figure, dpi=110)
-    summary = {**record, "data": {"split": str(split_dir), "sha256": dataset_sha256(split)}}
-    summary["training"] = {k: v for k, v in record["training"].items() if k != "history"}
+    write_outputs(
+        model,
+        fitted,
+        record,
+        model_file=cfg.outputs.model,
+        fits_file=cfg.outputs.fits,
+        figure_file=cfg.outputs.figure,
+        max_residual=float(cfg.fit.max_residual),
+        seed=int(cfg.seed),
+    )
+    data = {"split": str(split_dir), "sha256": dataset_sha256(split)}
+    summary = {**summary_record(record), "data": data}
     atomic_write_json(cfg.outputs.summary, summary)
+    histories = [m["history"] for m in record["training"]["members"]]
     tracker = Tracker.from_config(cfg.tracking)
     if tracker is not None:
-        _log(tracker, cfg, model, summary, record["training"]["history"])
+        _log(tracker, cfg, model, summary, histories)
     return summary
 
 
-def _log(tracker: Tracker, cfg: DictConfig, model: Any, summary: dict, history: dict) -> None:
+def _log(tracker: Tracker, cfg: DictConfig, model: Any, summary: dict, histories: list) -> None:
     """One ``train-risk`` run: params, fit statistics, curves, files, the registered model."""
     tags = {
         T.STAGE: "train-risk",
@@ -84,9 +90,10 @@ def _log(tracker: Tracker, cfg: DictConfig, model: Any, summary: dict, history: 
         blocks = {k: to_plain(cfg[k]) for k in ("fit", "actuation", "robot")}
         tracker.log_params(run_id, params_of({**blocks, "seed": cfg.seed}))
         tracker.log_metrics(run_id, metrics_of(summary["fit"], "risk/fit"))
-        tracker.log_metrics(run_id, metrics_of(summary["training"], "risk/training"))
-        tracker.log_curve(run_id, "risk/train_nll", history["train"])
-        tracker.log_curve(run_id, "risk/val_nll", history["val"])
+        tracker.log_metrics(run_id, {"risk/best_val_nll": summary["training"]["best_val_nll"]})
+        for i, history in enumerate(histories):
+            tracker.log_curve(run_id, f"risk/member{i}/train_nll", history["train"])
+            tracker.log_curve(run_id, f"risk/member{i}/val_nll", history["val"])
         files = [
             (cfg.outputs.summary, None),
             (cfg.outputs.figure, "figures"),

@@ -7,6 +7,7 @@ Layout of a split folder::
     points.npy     float32 [P, 3]        measured points, robot-base frame (m)
     trial.npy      int32   [P]           start-configuration (trial) index of each point
     backbones.npy  float32 [N, M, S, 3]  optional: true backbone of trial m of configuration n (m)
+    starts.npy     float32 [N, M, T]     optional: commanded start of trial m's approach move (m)
     meta.json      format_version, source, robot/sensor/uncertainty configs, seed, counts,
                    arrays: {name: {sha256, shape, dtype}}
 
@@ -40,7 +41,9 @@ _DTYPES = {
     "points": np.dtype(np.float32),
     "trial": np.dtype(np.int32),
     "backbones": np.dtype(np.float32),
+    "starts": np.dtype(np.float32),
 }
+_OPTIONAL = ("backbones", "starts")
 _REQUIRED = ("configs", "offsets", "points", "trial")
 _DERIVED_META = ("format_version", "counts", "arrays")
 _FINITE_CHUNK = 1 << 22  # rows per chunk when scanning a memory-mapped array for NaN/inf
@@ -63,6 +66,8 @@ class DataSplit:
         points: ``[P, 3]`` float32 points in the robot-base frame (m).
         trial: ``[P]`` int32 start-configuration index of each point.
         backbones: ``[N, M, S, 3]`` float32 true backbones (m), or ``None``.
+        starts: ``[N, M, T]`` float32 commanded start of each trial's approach (m), or
+            ``None`` (the motion that led to a capture is what its hysteresis depends on).
         meta: the parsed ``meta.json``.
     """
 
@@ -76,6 +81,7 @@ class DataSplit:
         trial: np.ndarray,
         backbones: np.ndarray | None,
         meta: dict[str, Any],
+        starts: np.ndarray | None = None,
     ) -> None:
         self.path = path
         self.configs = configs
@@ -83,6 +89,7 @@ class DataSplit:
         self.points = points
         self.trial = trial
         self.backbones = backbones
+        self.starts = starts
         self.meta = meta
 
     @property
@@ -213,6 +220,18 @@ def _check_arrays(arrays: dict[str, np.ndarray], n_trials: int | None, where: st
             n_trials = int(backbones.shape[1])
         elif backbones.shape[1] != n_trials:
             fail("backbones", f"has M = {backbones.shape[1]} trials, counts say {n_trials}")
+    starts = arrays.get("starts")
+    if starts is not None:
+        if starts.ndim != 3 or starts.shape[0] != n or starts.shape[2] != configs.shape[1]:
+            fail(
+                "starts", f"shape {starts.shape}, expected [N, M, T] = [{n}, M, {configs.shape[1]}]"
+            )
+        if not _all_finite(starts):
+            fail("starts", "contains NaN or infinite values")
+        if n_trials is None:
+            n_trials = int(starts.shape[1])
+        elif starts.shape[1] != n_trials:
+            fail("starts", f"has M = {starts.shape[1]} trials, counts say {n_trials}")
     if n_trials is None:
         n_trials = int(trial.max()) + 1 if p else 0
     if p:
@@ -269,6 +288,7 @@ def write_split(
     trial: np.ndarray,
     meta: Mapping[str, Any],
     backbones: np.ndarray | None = None,
+    starts: np.ndarray | None = None,
 ) -> None:
     """Write a split folder atomically (temporary folder beside ``path``, fsync, rename).
 
@@ -283,6 +303,8 @@ def write_split(
             are computed here and overwrite any given values; ``counts.n_trials`` may be
             given (otherwise it is M of ``backbones`` or ``max(trial) + 1``).
         backbones: optional ``[N, M, S, 3]`` true backbones (m); stored as float32.
+        starts: optional ``[N, M, T]`` commanded start of each trial's approach move (m);
+            stored as float32.
 
     Raises:
         DataFormatError: the arrays are inconsistent (the message names the array).
@@ -295,7 +317,12 @@ def write_split(
     given_counts = meta.get("counts") or {}
     n_trials = given_counts.get("n_trials") if isinstance(given_counts, Mapping) else None
     arrays = _typed_arrays(
-        configs=configs, offsets=offsets, points=points, trial=trial, backbones=backbones
+        configs=configs,
+        offsets=offsets,
+        points=points,
+        trial=trial,
+        backbones=backbones,
+        starts=starts,
     )
     n_trials = _check_arrays(arrays, None if n_trials is None else int(n_trials), str(path))
     full_meta = _split_meta(meta, given_counts, arrays, n_trials)
@@ -412,7 +439,7 @@ def load_split(path: str | os.PathLike[str], verify_hashes: bool = True) -> Data
     counts = meta["counts"]
     if not isinstance(counts, dict) or not isinstance(meta["arrays"], dict):
         raise DataFormatError(f"{meta_file}: 'counts' and 'arrays' must be objects")
-    names = [*_REQUIRED, *(["backbones"] if "backbones" in meta["arrays"] else [])]
+    names = [*_REQUIRED, *(n for n in _OPTIONAL if n in meta["arrays"])]
     arrays = {n: _load_array(path, n, meta, verify_hashes) for n in names}
     n_trials = counts.get("n_trials")
     if not isinstance(n_trials, int) or n_trials < 0:
@@ -429,5 +456,9 @@ def load_split(path: str | os.PathLike[str], verify_hashes: bool = True) -> Data
                 f"{meta_file}: counts.{key} = {counts.get(key)!r}, arrays give {value}"
             )
     return DataSplit(
-        path, backbones=arrays.get("backbones"), meta=meta, **{n: arrays[n] for n in _REQUIRED}
+        path,
+        backbones=arrays.get("backbones"),
+        starts=arrays.get("starts"),
+        meta=meta,
+        **{n: arrays[n] for n in _REQUIRED},
     )

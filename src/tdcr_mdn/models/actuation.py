@@ -6,9 +6,14 @@ to each capture (``tdcr_mdn.robot.inverse.fit_actuation``) gives one realised ef
 displacement ``d_eff`` per capture; this network learns the conditional distribution of the
 offsets ``delta = d_eff - d`` given ``d``:
 
-    p(delta | d) = sum_k w_k(d) N(delta | mu_k(d), L_k(d) L_k(d)^T)        [T-dimensional]
+    p(delta | d, m) = sum_k w_k(d) N(delta | mu_k(d) + beta(d) * m, L_k(d) L_k(d)^T)   [T-dim]
 
-with ``L_k`` lower triangular, its diagonal exponentiated. Inputs are standardised with
+with ``L_k`` lower triangular, its diagonal exponentiated. ``m`` is the motion memory of
+each tendon (:func:`motion_memory`): the state, in [-1, 1], of a play operator of half-width
+``memory_width`` driven by the commanded displacements (+1: the tendon arrived being pulled,
+-1: being released). Friction makes a tendon lag behind the way it last moved, which the
+per-tendon gain ``beta(d)`` learns; with ``memory_width`` None the term is left out (captures
+whose approach motion is unknown). Inputs are standardised with
 training statistics and offsets divided by a per-tendon scale inside the network, so
 sub-millimetre offsets are numbers of order one; :meth:`parameters` returns metres.
 
@@ -35,6 +40,8 @@ from tdcr_mdn.models.network import ACTIVATIONS, _plain
 
 ACTUATION_FORMAT = "tdcr-mdn/actuation"
 ACTUATION_FORMAT_VERSION = 1
+ENSEMBLE_FORMAT = "tdcr-mdn/actuation-ensemble"
+ENSEMBLE_FORMAT_VERSION = 1
 
 
 def _vector(name: str, value: Sequence[float] | None, n: int, fill: float) -> Tensor:
@@ -56,6 +63,7 @@ class ActuationMDN(nn.Module):
         input_mean, input_scale: ``[T]`` m, standardisation of the commanded displacements.
         offset_scale: ``[T]`` m, the offsets are divided by it inside the network.
         robot_config: the robot the fitted captures came from (kept in the checkpoint).
+        memory_width: half-width of the motion memory's play operator, m (None: no memory).
     """
 
     def __init__(
@@ -69,8 +77,12 @@ class ActuationMDN(nn.Module):
         input_scale: Sequence[float] | None = None,
         offset_scale: Sequence[float] | None = None,
         robot_config: Mapping[str, Any] | None = None,
+        memory_width: float | None = None,
     ) -> None:
         super().__init__()
+        if memory_width is not None and not float(memory_width) > 0:
+            raise ValueError(f"actuation.memory_width={memory_width!r}: must be > 0 m or null")
+        self.memory_width = None if memory_width is None else float(memory_width)
         for name, value in (("n_tendons", n_tendons), ("n_components", n_components)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"actuation.{name}={value!r}: must be an integer >= 1")
@@ -92,6 +104,7 @@ class ActuationMDN(nn.Module):
         self.logits_head = nn.Linear(size, k)
         self.means_head = nn.Linear(size, k * t)
         self.tril_head = nn.Linear(size, k * t * (t + 1) // 2)
+        self.memory_head = nn.Linear(size, t) if self.memory_width is not None else None
         with torch.no_grad():  # start every component as the unit Gaussian, weights equal
             for head in (self.logits_head, self.tril_head):
                 head.weight.mul_(0.1)
@@ -120,12 +133,14 @@ class ActuationMDN(nn.Module):
             "input_scale": self.input_scale.tolist(),
             "offset_scale": self.offset_scale.tolist(),
             "robot_config": self.robot_config,
+            "memory_width": self.memory_width,
         }
 
     # ------------------------------------------------------------------ the mixture
-    def normalised(self, commanded: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """``[B, T]`` m -> ``(logits [B, K], means [B, K, T], scale_tril [B, K, T, T])`` of
-        the offsets divided by ``offset_scale`` (differentiable)."""
+    def normalised(self, commanded: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``[B, T]`` m -> ``(logits [B, K], means [B, K, T], scale_tril [B, K, T, T], gain
+        [B, T])`` of the offsets divided by ``offset_scale`` (differentiable; the memory gain
+        is zero without a memory)."""
         h = self.trunk((commanded - self.input_mean) / self.input_scale)
         b, k, t = h.shape[0], self.n_components, self.n_tendons
         raw = self.tril_head(h).view(b, k, -1)
@@ -133,19 +148,25 @@ class ActuationMDN(nn.Module):
         tril[..., self._rows, self._cols] = raw
         diagonal = torch.diagonal(tril, dim1=-2, dim2=-1)
         tril = tril - torch.diag_embed(diagonal) + torch.diag_embed(torch.exp(diagonal))
-        return self.logits_head(h), self.means_head(h).view(b, k, t), tril
+        gain = self.memory_head(h) if self.memory_head is not None else h.new_zeros(b, t)
+        return self.logits_head(h), self.means_head(h).view(b, k, t), tril, gain
 
-    def log_prob(self, commanded: Tensor, offsets: Tensor) -> Tensor:
-        """``log p(offsets | commanded)``, nats per m^T: ``[B, T]``, ``[B, T]`` m -> ``[B]``."""
-        logits, means, tril = self.normalised(commanded)
+    def log_prob(self, commanded: Tensor, offsets: Tensor, memory: Tensor | None = None) -> Tensor:
+        """``log p(offsets | commanded, memory)``, nats per m^T: ``[B, T]`` m, ``[B, T]`` m,
+        ``[B, T]`` in [-1, 1] (None: no memory) -> ``[B]``."""
+        logits, means, tril, gain = self.normalised(commanded)
         mixture = MixtureSameFamily(
             Categorical(logits=logits), MultivariateNormal(means, scale_tril=tril)
         )
-        return mixture.log_prob(offsets / self.offset_scale) - torch.log(self.offset_scale).sum()
+        x = offsets / self.offset_scale - (0.0 if memory is None else gain * memory)
+        return mixture.log_prob(x) - torch.log(self.offset_scale).sum()
 
-    def parameters_in_metres(self, commanded: Tensor | np.ndarray) -> tuple[Tensor, Tensor, Tensor]:
+    def parameters_in_metres(
+        self, commanded: Tensor | np.ndarray
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """The mixture of ``[B, T]`` m: ``(weights [B, K], means [B, K, T] m, scale_tril
-        [B, K, T, T] m)`` (no gradient)."""
+        [B, K, T, T] m, memory gain [B, T] m)`` (no gradient): the offset at memory ``m`` is
+        the component's sample plus ``gain * m``."""
         d = torch.as_tensor(np.asarray(commanded, dtype=np.float32))
         if d.dim() != 2 or d.shape[1] != self.n_tendons or not bool(torch.isfinite(d).all()):
             raise ValueError(
@@ -153,35 +174,50 @@ class ActuationMDN(nn.Module):
                 f"got {tuple(d.shape)}"
             )
         with torch.inference_mode():
-            logits, means, tril = self.normalised(d.to(self.input_mean))
+            logits, means, tril, gain = self.normalised(d.to(self.input_mean))
             scale = self.offset_scale
-            return torch.softmax(logits, -1), means * scale, tril * scale[:, None]
+            return torch.softmax(logits, -1), means * scale, tril * scale[:, None], gain * scale
 
     def sample_offsets(
-        self, commanded: Tensor | np.ndarray, uniforms: np.ndarray, normals: np.ndarray
+        self,
+        commanded: Tensor | np.ndarray,
+        uniforms: np.ndarray,
+        normals: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> np.ndarray:
         """Offsets ``[S, B, T]`` m of ``S`` samples at ``B`` commanded configurations, each
         sample ``s`` driven by one uniform ``uniforms[s]`` (which component) and one normal
-        vector ``normals[s] [T]`` at every configuration.
+        vector ``normals[s] [T]`` at every configuration, at the motion memory
+        ``memory [S, B, T]`` (None: no memory term).
 
         Sharing the random numbers along a path makes each sample one coherent realisation
         of the robot's actuation (the component is the inverse-CDF pick of ``uniforms[s]``
         under the local weights).
         """
-        weights, means, tril = (x.double().numpy() for x in self.parameters_in_metres(commanded))
+        weights, means, tril, gain = (
+            x.double().numpy() for x in self.parameters_in_metres(commanded)
+        )
         u = np.asarray(uniforms, dtype=np.float64).reshape(-1, 1)  # [S, 1]
         z = np.asarray(normals, dtype=np.float64).reshape(len(u), 1, self.n_tendons)
-        return _pick(weights[None], means[None], tril[None], u, z)
+        out = _pick(weights[None], means[None], tril[None], u, z)
+        return out if memory is None else out + gain[None] * np.asarray(memory)
 
     def sample_each(
-        self, commanded: Tensor | np.ndarray, uniforms: np.ndarray, normals: np.ndarray
+        self,
+        commanded: Tensor | np.ndarray,
+        uniforms: np.ndarray,
+        normals: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> np.ndarray:
-        """One offset ``[B, T]`` m per commanded configuration ``b``, from ``uniforms[b]`` and
-        ``normals[b] [T]``."""
-        weights, means, tril = (x.double().numpy() for x in self.parameters_in_metres(commanded))
+        """One offset ``[B, T]`` m per commanded configuration ``b``, from ``uniforms[b]``,
+        ``normals[b] [T]`` and ``memory[b] [T]`` (None: no memory term)."""
+        weights, means, tril, gain = (
+            x.double().numpy() for x in self.parameters_in_metres(commanded)
+        )
         u = np.asarray(uniforms, dtype=np.float64).reshape(1, -1)  # [1, B]
         z = np.asarray(normals, dtype=np.float64).reshape(1, len(weights), self.n_tendons)
-        return _pick(weights[None], means[None], tril[None], u, z)[0]
+        out = _pick(weights[None], means[None], tril[None], u, z)[0]
+        return out if memory is None else out + gain * np.asarray(memory)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -216,6 +252,77 @@ class ActuationMDN(nn.Module):
         return net.eval()
 
 
+class ActuationEnsemble:
+    """Actuation models that the captures cannot tell apart, used together.
+
+    The captures do not determine everything: every approach move of the data protocol is
+    longer than any plausible play, so the motion memory's width is not identified, and a
+    finite data set leaves statistical doubt. The ensemble holds members trained on
+    resamples of the captures with different memory widths; a risk estimate is made with
+    each, and their spread is the model's own uncertainty.
+
+    Args:
+        members: the trained models (same tendons, same robot).
+    """
+
+    def __init__(self, members: Sequence[ActuationMDN]) -> None:
+        members = list(members)
+        if not members:
+            raise ValueError("an actuation ensemble needs at least one member")
+        if len({m.n_tendons for m in members}) != 1:
+            raise ValueError("actuation ensemble: the members have different tendon counts")
+        self.members = [m.eval() for m in members]
+
+    @property
+    def n_tendons(self) -> int:
+        return self.members[0].n_tendons
+
+    @property
+    def robot_config(self) -> dict[str, Any] | None:
+        return self.members[0].robot_config
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write every member's plain config and weights atomically; return the path."""
+        payload = {
+            "format": ENSEMBLE_FORMAT,
+            "version": ENSEMBLE_FORMAT_VERSION,
+            "members": [
+                {
+                    "config": m.config,
+                    "state_dict": {k: v.detach().cpu() for k, v in m.state_dict().items()},
+                }
+                for m in self.members
+            ],
+        }
+        with atomic_open(path, "wb") as f:
+            torch.save(payload, f)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> ActuationEnsemble:
+        """An ensemble file, or a single model's file (an ensemble of one)."""
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"actuation model {path} does not exist")
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        if payload.get("format") == ACTUATION_FORMAT:
+            return cls([ActuationMDN.load(path)])
+        if payload.get("format") != ENSEMBLE_FORMAT:
+            raise ValueError(
+                f"{path}: not an actuation model file (format {payload.get('format')!r})"
+            )
+        if payload.get("version") != ENSEMBLE_FORMAT_VERSION:
+            raise ValueError(
+                f"{path}: actuation ensemble version {payload.get('version')!r}, "
+                f"this code reads {ENSEMBLE_FORMAT_VERSION}"
+            )
+        members = []
+        for item in payload["members"]:
+            member = ActuationMDN(**item["config"])
+            member.load_state_dict(item["state_dict"])
+            members.append(member)
+        return cls(members)
+
+
 def _pick(
     weights: np.ndarray, means: np.ndarray, tril: np.ndarray, u: np.ndarray, z: np.ndarray
 ) -> np.ndarray:
@@ -230,8 +337,29 @@ def _pick(
     return mean + np.einsum("sbij,sbj->sbi", factor, np.broadcast_to(z, mean.shape))
 
 
-def offset_nll(model: ActuationMDN, commanded: Tensor, offsets: Tensor) -> Tensor:
+def motion_memory(commanded: np.ndarray, starts: np.ndarray, width: float) -> np.ndarray:
+    """The motion memory ``[..., T]`` in [-1, 1] after a straight commanded move from
+    ``starts`` to ``commanded`` (m): ``clip((commanded - starts) / width, -1, 1)``, the
+    state of a play operator of half-width ``width`` that was centred at the start."""
+    return np.clip((np.asarray(commanded) - np.asarray(starts)) / float(width), -1.0, 1.0)
+
+
+def advance_memory(
+    memory: np.ndarray, before: np.ndarray, after: np.ndarray, width: float
+) -> np.ndarray:
+    """The motion memory after a commanded move from ``before`` to ``after`` (m), from
+    ``memory`` before it: a play operator, ``y = clip(y, d - w, d + w)`` with
+    ``memory = (d - y) / w``."""
+    y = np.asarray(before) - width * np.asarray(memory)
+    y = np.clip(y, np.asarray(after) - width, np.asarray(after) + width)
+    return (np.asarray(after) - y) / width
+
+
+def offset_nll(
+    model: ActuationMDN, commanded: Tensor, offsets: Tensor, memory: Tensor | None = None
+) -> Tensor:
     """Mean negative log-likelihood of ``offsets [B, T]`` m given ``commanded [B, T]`` m, in
     nats per sample with the offsets measured in millimetres (readable numbers: the density
     per m^T is ``T log 1000`` nats higher)."""
-    return -(model.log_prob(commanded, offsets).mean() - model.n_tendons * math.log(1e3))
+    log_prob = model.log_prob(commanded, offsets, memory)
+    return -(log_prob.mean() - model.n_tendons * math.log(1e3))

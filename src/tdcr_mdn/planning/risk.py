@@ -19,12 +19,19 @@ For a path the estimate is Monte Carlo over ``n_samples`` realisations of the ac
 3. a sample is one coherent realisation along the whole motion: the same uniform number
    (which mixture component) and the same normal vector at every state, mapped through the
    local mixture, so a sample is a smoothly varying offset, not independent noise per state
-   (the estimate does not grow with the number of states);
+   (the estimate does not grow with the number of states). With a motion memory, each
+   sample also has an unknown history: a straight approach from a start drawn uniformly
+   from the displacement box (as the data protocol approaches its targets), after which
+   the memory follows the commanded motion (a play operator per tendon);
 4. the sample collides when, at some state, some body vertex's linearised signed distance
-   ``s + g . (J delta)`` falls below the clearance.
+   ``s + g . (J delta)`` falls below the clearance;
+5. every member of the actuation ensemble (``ActuationEnsemble``: models the captures
+   cannot tell apart) estimates the rate on the same random numbers.
 
-The estimate is a :class:`~tdcr_mdn.planning.stats.RateEstimate` (colliding samples of
-``n_samples``, Clopper-Pearson interval: the Monte Carlo error, not the model's).
+The estimate is a :class:`~tdcr_mdn.planning.stats.RateEstimate`: ``p`` the members' mean
+rate, the 95 % interval from the lowest to the highest of the members' Clopper-Pearson
+limits (the model's own uncertainty and the Monte Carlo error), the members' rates in
+``members``.
 """
 
 from __future__ import annotations
@@ -36,7 +43,12 @@ from typing import Any
 
 import numpy as np
 
-from tdcr_mdn.models.actuation import ActuationMDN
+from tdcr_mdn.models.actuation import (
+    ActuationEnsemble,
+    ActuationMDN,
+    advance_memory,
+    motion_memory,
+)
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.rollouts import densify_path
 from tdcr_mdn.planning.stats import RateEstimate
@@ -69,19 +81,23 @@ class RiskModel:
     """The robot's collision probability along commanded motions (module docstring).
 
     Args:
-        actuation: the trained offset distribution.
+        actuation: the trained offset distribution (one model or an ensemble).
         robot: the robot whose kinematics the samples go through (the robot the
             captures came from).
         source: where the model came from (for messages and reports).
     """
 
-    def __init__(self, actuation: ActuationMDN, robot: TendonRobot, source: str = "") -> None:
+    def __init__(
+        self, actuation: ActuationEnsemble | ActuationMDN, robot: TendonRobot, source: str = ""
+    ) -> None:
+        if isinstance(actuation, ActuationMDN):
+            actuation = ActuationEnsemble([actuation])
         if actuation.n_tendons != robot.n_tendons:
             raise ValueError(
                 f"risk model {source!r}: {actuation.n_tendons} tendons, the robot has "
                 f"{robot.n_tendons}"
             )
-        self.actuation = actuation.eval()
+        self.actuation = actuation
         self.robot = robot
         self.source = source
 
@@ -104,7 +120,7 @@ class RiskModel:
         if not is_mlflow_uri(reference) and not Path(reference).is_file():
             hint = " (run `make run` or `tdcr-train-risk` first)" if path_or_uri is None else ""
             raise FileNotFoundError(f"risk model {reference} does not exist{hint}")
-        actuation = load_actuation(reference, tracking_uri=tracking_uri)
+        actuation = load_actuation(reference, tracking_uri=tracking_uri)  # an ensemble
         if robot is None:
             if actuation.robot_config is None:
                 raise ValueError(f"risk model {reference}: records no robot; pass robot=")
@@ -141,6 +157,20 @@ class RiskModel:
         gradient = np.einsum("wvk,wvkt->wvt", direction.reshape(*shape, 3), body.jacobian)
         return signed.reshape(shape) - float(clearance), gradient
 
+    def memory(
+        self, states: np.ndarray, starts: np.ndarray, width: float | None
+    ) -> np.ndarray | None:
+        """``[n, W, T]`` motion memory along ``states`` after straight approaches from
+        ``starts [n, T]`` m, for a play of half-width ``width`` (None: no memory)."""
+        if width is None:
+            return None
+        n = len(starts)
+        out = np.empty((n, *states.shape))
+        out[:, 0] = motion_memory(states[0], starts, width)
+        for w in range(1, len(states)):
+            out[:, w] = advance_memory(out[:, w - 1], states[w - 1], states[w], width)
+        return out
+
     # ------------------------------------------------------------------ the estimate
     def collision_probability(
         self,
@@ -172,9 +202,16 @@ class RiskModel:
         b, a = self.margins(body, env, clearance)
         rng = np.random.default_rng(seed)
         n, t = int(n_samples), self.robot.n_tendons
-        offsets = self.actuation.sample_offsets(states, rng.random(n), rng.standard_normal((n, t)))
-        collided = colliding_samples(b, a, offsets)
-        return RateEstimate.from_counts(int(collided.sum()), int(n_samples))
+        uniforms, normals = rng.random(n), rng.standard_normal((n, t))
+        # the unknown history: a straight approach from a start uniform in the box
+        lo, hi = (np.asarray(x, dtype=np.float64) for x in self.robot.displacement_limits)
+        starts = rng.uniform(lo, hi, (n, t))
+        counts = []
+        for member in self.actuation.members:
+            memory = self.memory(states, starts, member.memory_width)
+            offsets = member.sample_offsets(states, uniforms, normals, memory)
+            counts.append(int(colliding_samples(b, a, offsets).sum()))
+        return RateEstimate.from_members(counts, n)
 
 
 def colliding_samples(b: np.ndarray, a: np.ndarray, offsets: np.ndarray) -> np.ndarray:

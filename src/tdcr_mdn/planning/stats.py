@@ -8,9 +8,11 @@ in ``n`` trials with a Clopper-Pearson interval: exact, conservative, never outs
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 from scipy.stats import binomtest
 
 
@@ -42,6 +44,7 @@ class RateEstimate:
         n_unconverged: trials left out because they could not be evaluated (never
             counted as event-free).
         confidence: the interval's level.
+        members: the estimates of the members of an ensemble (empty for one estimate).
     """
 
     p: float
@@ -51,6 +54,7 @@ class RateEstimate:
     k: int
     n_unconverged: int = 0
     confidence: float = 0.95
+    members: tuple[float, ...] = ()
 
     @classmethod
     def from_counts(
@@ -59,6 +63,28 @@ class RateEstimate:
         lower, upper = clopper_pearson(k, n, confidence)
         p = k / n if n > 0 else float("nan")
         return cls(p, lower, upper, int(n), int(k), int(n_unconverged), float(confidence))
+
+    @classmethod
+    def from_members(
+        cls, ks: Sequence[int], n: int, *, n_unconverged: int = 0, confidence: float = 0.95
+    ) -> RateEstimate:
+        """Several estimators' ``k_m`` of ``n`` each (an ensemble on the same samples): ``p``
+        their mean, the interval from the lowest lower to the highest upper limit, so it
+        holds the estimators' disagreement as well as each one's sampling error."""
+        if not ks:
+            raise ValueError("from_members: no estimates")
+        limits = [clopper_pearson(k, n, confidence) for k in ks]
+        p = float(np.mean(ks)) / n if n > 0 else float("nan")
+        return cls(
+            p,
+            min(lo for lo, _ in limits),
+            max(hi for _, hi in limits),
+            int(n),
+            round(float(np.mean(ks))),
+            int(n_unconverged),
+            float(confidence),
+            tuple(k / n if n > 0 else float("nan") for k in ks),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -45,7 +45,7 @@ from tdcr_mdn.sim.hysteresis import HysteresisConfig, effective_displacements
 from tdcr_mdn.sim.sensor import DepthSensor, SensorConfig
 
 _STREAM_ORDER, _STREAM_TRIALS, _STREAM_SPLIT = 1, 2, 3
-CACHE_VERSION = 1  # bump when shard contents change meaning
+CACHE_VERSION = 2  # bump when shard or split contents change meaning (2: splits keep the starts)
 
 
 @dataclass
@@ -418,7 +418,12 @@ def _unpack_shard(stored: dict[str, np.ndarray], indices: np.ndarray) -> list[tu
             continue
         rows = range(k * m, (k + 1) * m)
         clouds = [stored["points"][starts[r] : ends[r]] for r in rows]
-        out.append((int(index), {"clouds": clouds, "backbones": stored["backbones"][k]}))
+        item = {
+            "clouds": clouds,
+            "backbones": stored["backbones"][k],
+            "starts": stored["starts"][k],
+        }
+        out.append((int(index), item))
     return out
 
 
@@ -455,6 +460,11 @@ def _write(
             np.stack([item["backbones"] for _, item in chosen])
             if chosen
             else np.zeros((0, m, 1, 3), np.float32)
+        ),
+        starts=(
+            np.stack([item["starts"] for _, item in chosen])
+            if chosen
+            else np.zeros((0, m, grid.shape[1]), np.float32)
         ),
         meta={
             **dict(meta),

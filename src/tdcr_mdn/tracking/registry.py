@@ -23,7 +23,7 @@ import torch
 from mlflow.models import infer_signature
 from mlflow.pyfunc import PythonModel
 
-from tdcr_mdn.models.actuation import ActuationMDN
+from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
 from tdcr_mdn.models.network import MLFLOW_SCHEMES, MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.runs import resolve_tracking_uri
@@ -49,30 +49,40 @@ class MDNPyfunc(PythonModel):
 
 
 class ActuationPyfunc(PythonModel):
-    """``mlflow.pyfunc`` wrapper around a saved ``ActuationMDN`` (the risk model's core)."""
+    """``mlflow.pyfunc`` wrapper around a saved ``ActuationEnsemble`` (the risk model's core)."""
 
     def load_context(self, context: Any) -> None:
-        self.model = ActuationMDN.load(context.artifacts[ACTUATION_ARTIFACT])
+        self.model = ActuationEnsemble.load(context.artifacts[ACTUATION_ARTIFACT])
 
     def predict(
         self, context: Any, model_input: np.ndarray, params: dict[str, Any] | None = None
     ) -> dict[str, np.ndarray]:
-        """``[B, T]`` commanded displacements (m) -> the offsets' mixture ``{weights [B, K],
-        means [B, K, T] m, scale_tril [B, K, T, T] m}``."""
-        weights, means, tril = self.model.parameters_in_metres(np.asarray(model_input))
-        return {"weights": weights.numpy(), "means": means.numpy(), "scale_tril": tril.numpy()}
+        """``[B, T]`` commanded displacements (m) -> the first member's offset mixture
+        ``{weights [B, K], means [B, K, T] m, scale_tril [B, K, T, T] m, memory_gain
+        [B, T] m}`` (every member: ``unwrap_python_model().model.members``)."""
+        return _actuation_outputs(self.model.members[0], np.asarray(model_input))
+
+
+def _actuation_outputs(model: ActuationMDN, commanded: np.ndarray) -> dict[str, np.ndarray]:
+    weights, means, tril, gain = model.parameters_in_metres(commanded)
+    return {
+        "weights": weights.numpy(),
+        "means": means.numpy(),
+        "scale_tril": tril.numpy(),
+        "memory_gain": gain.numpy(),
+    }
 
 
 def log_actuation(
-    model: ActuationMDN, *, run_id: str, registered_model_name: str | None = None
+    model: ActuationEnsemble, *, run_id: str, registered_model_name: str | None = None
 ) -> Any:
-    """Log an ``ActuationMDN`` into ``run_id`` as the pyfunc model ``model`` (optionally
-    registering it); return MLflow's ModelInfo."""
+    """Log an ``ActuationEnsemble`` into ``run_id`` as the pyfunc model ``model``
+    (optionally registering it); return MLflow's ModelInfo."""
     with tempfile.TemporaryDirectory() as tmp:
         file = model.save(Path(tmp) / "actuation.pt")
-        example = model.input_mean.detach().cpu().numpy()[None].astype(np.float32)
-        weights, means, tril = model.parameters_in_metres(example)
-        outputs = {"weights": weights.numpy(), "means": means.numpy(), "scale_tril": tril.numpy()}
+        first = model.members[0]
+        example = first.input_mean.detach().cpu().numpy()[None].astype(np.float32)
+        outputs = _actuation_outputs(first, example)
         kwargs: dict[str, Any] = {
             "name": "model",
             "python_model": ActuationPyfunc(),
@@ -88,10 +98,10 @@ def log_actuation(
 
 def load_actuation(
     reference: str | os.PathLike[str], *, tracking_uri: str | None = None
-) -> ActuationMDN:
-    """The ``ActuationMDN`` of a file or of an MLflow URI (a logged model or a file)."""
+) -> ActuationEnsemble:
+    """The ``ActuationEnsemble`` of a file or of an MLflow URI (a logged model or a file)."""
     if not is_mlflow_uri(reference):
-        return ActuationMDN.load(reference)
+        return ActuationEnsemble.load(reference)
     if tracking_uri is not None:
         mlflow.set_tracking_uri(resolve_tracking_uri(tracking_uri))
     uri = str(reference)
@@ -104,7 +114,7 @@ def load_actuation(
             except Exception:
                 raise ValueError(f"cannot load an actuation model from {uri!r}: {err}") from err
             if local.is_file():
-                return ActuationMDN.load(local)
+                return ActuationEnsemble.load(local)
         raise ValueError(f"cannot load an actuation model from {uri!r}: {err}") from err
     wrapped = loaded.unwrap_python_model()
     if not isinstance(wrapped, ActuationPyfunc):

@@ -8,7 +8,9 @@ same):
    whose Cosserat body best explains its cloud (``tdcr_mdn.robot.inverse.fit_actuation``);
 2. their offsets from the commanded displacements train an :class:`ActuationMDN`
    (full-batch Adam on the negative log-likelihood, the best epoch on a validation set of
-   whole configurations, early stopping).
+   whole configurations, early stopping). Where the split records each capture's
+   commanded approach (``starts.npy``), the model also learns how the offsets follow the
+   direction of that motion (the motion memory, ``tdcr_mdn.models.actuation``).
 
 :func:`train_risk_model` returns the model and a JSON-ready record of what happened.
 """
@@ -16,6 +18,7 @@ same):
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -24,7 +27,9 @@ import numpy as np
 import torch
 
 from tdcr_mdn.data import DataSplit
-from tdcr_mdn.models.actuation import ActuationMDN, offset_nll
+from tdcr_mdn.io import atomic_open, atomic_savefig
+from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN, motion_memory, offset_nll
+from tdcr_mdn.models.figures import offsets_figure
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.inverse import fit_actuation
 
@@ -62,6 +67,9 @@ class ActuationTrainSettings:
     width: int = 64
     depth: int = 2
     activation: str = "silu"
+    memory_widths: tuple[float, ...] = (2.5e-4, 5e-4, 1e-3)  # m, one member each
+    bootstrap: bool = True  # each member on a resample of the configurations
+    val_seed: int = 0  # which configurations validate (the same for every member)
     lr: float = 1e-3
     weight_decay: float = 0.0
     gradient_clip: float = 1.0
@@ -70,6 +78,11 @@ class ActuationTrainSettings:
     val_fraction: float = 0.15
 
     def __post_init__(self) -> None:
+        self.memory_widths = tuple(float(w) for w in self.memory_widths)
+        if not self.memory_widths or min(self.memory_widths) <= 0:
+            raise ValueError(
+                f"actuation.memory_widths={list(self.memory_widths)}: one or more widths > 0 m"
+            )
         if not 0.0 < self.val_fraction < 0.5:
             raise ValueError(f"actuation.val_fraction={self.val_fraction}: must be in (0, 0.5)")
         if self.max_epochs < 1 or self.patience < 1 or not self.lr > 0:
@@ -89,6 +102,8 @@ class FittedCaptures:
         converged: ``[C]`` bool.
         taut: ``[C, T]`` bool, the tendon carries tension in the fitted shape (a slack
             tendon's effective displacement does not show in the cloud).
+        starts: ``[C, T]`` m, the commanded start of the capture's approach move, or None
+            when the split does not record it.
     """
 
     config: np.ndarray
@@ -98,6 +113,7 @@ class FittedCaptures:
     residual_rms: np.ndarray
     converged: np.ndarray
     taut: np.ndarray
+    starts: np.ndarray | None = None
 
     @property
     def offsets(self) -> np.ndarray:
@@ -122,7 +138,7 @@ class FittedCaptures:
         return self.converged & (self.residual_rms <= max_residual)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return asdict(self)
+        return {k: v for k, v in asdict(self).items() if v is not None}
 
 
 def captures_of(split: DataSplit) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -168,6 +184,9 @@ def fit_captures(
         residual_rms=np.asarray(fit.residual_rms),
         converged=np.asarray(fit.converged, dtype=bool),
         taut=np.asarray(fit.taut, dtype=bool),
+        starts=None
+        if split.starts is None
+        else np.asarray(split.starts, np.float64)[config, trial],
     )
 
 
@@ -179,20 +198,39 @@ def _validation_mask(config: np.ndarray, fraction: float, seed: int) -> np.ndarr
     return np.isin(config, rng.choice(unique, size=n_val, replace=False))
 
 
-def train_actuation(
+def _bootstrap(config: np.ndarray, train: np.ndarray, seed: int) -> np.ndarray:
+    """``[C]`` int repeat counts: a resample with replacement of the training captures'
+    configurations (whole configurations, so their trials stay together); validation
+    captures keep count 1."""
+    rng = np.random.default_rng([seed, 17])
+    unique = np.unique(config[train])
+    drawn = rng.choice(unique, size=len(unique), replace=True)
+    picks = dict(zip(*np.unique(drawn, return_counts=True), strict=True))
+    counts = np.array([picks.get(c, 0) for c in config])
+    return np.where(train, counts, 1)
+
+
+def train_member(
     fitted: FittedCaptures,
     settings: ActuationTrainSettings,
     *,
     usable: np.ndarray,
     robot_config: dict[str, Any] | None,
-    seed: int = 0,
+    seed: int,
+    memory_width: float | None,
+    bootstrap: bool,
 ) -> tuple[ActuationMDN, dict[str, Any]]:
-    """Train the offset network on the ``usable`` captures; return it (its best validation
-    epoch) and ``{history: {train, val}, best_epoch, best_val_nll, ...}`` (NLL in nats per
-    capture, offsets in millimetres)."""
+    """One member: trained on the ``usable`` captures (resampled by configuration when
+    ``bootstrap``), with the motion memory of ``memory_width`` m (None: none); returns it at
+    its best validation epoch and ``{history: {train, val}, best_epoch, best_val_nll, ...}``
+    (NLL in nats per capture, offsets in millimetres)."""
     torch.manual_seed(seed)
     d, offsets = fitted.commanded[usable], fitted.training_offsets(usable, seed)
-    val = _validation_mask(fitted.config[usable], settings.val_fraction, seed)
+    val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
+    repeats = _bootstrap(fitted.config[usable], ~val, seed) if bootstrap else np.ones(len(d), int)
+    memory = None
+    if memory_width is not None:
+        memory = motion_memory(d, fitted.starts[usable], memory_width)
     model = ActuationMDN(
         n_tendons=d.shape[1],
         n_components=settings.n_components,
@@ -203,26 +241,70 @@ def train_actuation(
         input_scale=d[~val].std(0) + 1e-6,
         offset_scale=offsets[~val].std(0) + 1e-7,
         robot_config=robot_config,
+        memory_width=memory_width,
     )
+    rows = {"train": np.repeat(np.flatnonzero(~val), repeats[~val]), "val": np.flatnonzero(val)}
     tensors = {
-        name: (torch.from_numpy(d[m]).float(), torch.from_numpy(offsets[m]).float())
-        for name, m in (("train", ~val), ("val", val))
+        name: tuple(
+            None if x is None else torch.from_numpy(x[r]).float() for x in (d, offsets, memory)
+        )
+        for name, r in rows.items()
     }
     history = _fit_network(model, tensors, settings)
     record = {
         "history": history,
         "best_epoch": int(np.argmin(history["val"])),
         "best_val_nll": float(np.min(history["val"])),
-        "train_captures": int((~val).sum()),
+        "train_captures": len(rows["train"]),
         "val_captures": int(val.sum()),
-        "units": "nll: nats per capture, offsets in millimetres",
+        "memory_width": memory_width,
+        "seed": seed,
     }
     return model.eval(), record
 
 
+def train_actuation(
+    fitted: FittedCaptures,
+    settings: ActuationTrainSettings,
+    *,
+    usable: np.ndarray,
+    robot_config: dict[str, Any] | None,
+    seed: int = 0,
+) -> tuple[ActuationEnsemble, dict[str, Any]]:
+    """The ensemble: one member per ``settings.memory_widths`` (every width when the split
+    records the approach moves; otherwise as many members without memory), each on its
+    own bootstrap resample when ``settings.bootstrap``. Returns it and
+    ``{members: [member records], best_val_nll: the members' mean, ...}``."""
+    widths = (
+        list(settings.memory_widths)
+        if fitted.starts is not None
+        else [None] * len(settings.memory_widths)
+    )
+    members, records = [], []
+    for i, width in enumerate(widths):
+        member, record = train_member(
+            fitted,
+            settings,
+            usable=usable,
+            robot_config=robot_config,
+            seed=seed + 100 * i,
+            memory_width=width,
+            bootstrap=settings.bootstrap and len(widths) > 1,
+        )
+        members.append(member)
+        records.append(record)
+    summary = {
+        "members": records,
+        "best_val_nll": float(np.mean([r["best_val_nll"] for r in records])),
+        "memory_widths": [r["memory_width"] for r in records],
+        "units": "nll: nats per capture, offsets in millimetres",
+    }
+    return ActuationEnsemble(members), summary
+
+
 def _fit_network(
     model: ActuationMDN,
-    data: dict[str, tuple[torch.Tensor, torch.Tensor]],
+    data: dict[str, tuple[torch.Tensor | None, ...]],
     s: ActuationTrainSettings,
 ) -> dict[str, list[float]]:
     """Full-batch Adam with early stopping; the best validation state is restored."""
@@ -294,3 +376,46 @@ def train_risk_model(
         "training": training,
     }
     return model, fitted, record
+
+
+def sampled_offsets(model: ActuationEnsemble, fitted: FittedCaptures, seed: int) -> np.ndarray:
+    """``[C, T]`` m: one sample of the first member per capture (at its commanded
+    displacements and, with a memory, its approach move), for comparing with the fits."""
+    member = model.members[0]
+    rng = np.random.default_rng(seed)
+    n, t = len(fitted.commanded), member.n_tendons
+    memory = None
+    if member.memory_width is not None and fitted.starts is not None:
+        memory = motion_memory(fitted.commanded, fitted.starts, member.memory_width)
+    return member.sample_each(fitted.commanded, rng.random(n), rng.standard_normal((n, t)), memory)
+
+
+def summary_record(record: dict[str, Any]) -> dict[str, Any]:
+    """The training record without the per-epoch curves (for the DVC metrics file)."""
+    training = dict(record["training"])
+    training["members"] = [
+        {k: v for k, v in m.items() if k != "history"} for m in training["members"]
+    ]
+    return {**record, "training": training}
+
+
+def write_outputs(
+    model: ActuationEnsemble,
+    fitted: FittedCaptures,
+    record: dict[str, Any],
+    *,
+    model_file: str | os.PathLike[str],
+    fits_file: str | os.PathLike[str],
+    figure_file: str | os.PathLike[str],
+    max_residual: float,
+    seed: int,
+) -> None:
+    """The trained ensemble, the fitted captures (npz) and the offsets figure (atomic)."""
+    model.save(model_file)
+    with atomic_open(fits_file, "wb") as f:
+        np.savez(f, allow_pickle=False, **fitted.arrays())
+    usable = fitted.usable(max_residual)
+    sampled = sampled_offsets(model, fitted, seed)
+    history = record["training"]["members"][0]["history"]
+    figure = offsets_figure(fitted.offsets[usable], sampled[usable], history)
+    atomic_savefig(figure, figure_file, dpi=110)
