@@ -264,3 +264,130 @@ def test_not_an_npy_file(split_dir: Path) -> None:
     (split_dir / "backbones.npy").write_bytes(b"hello world, not numpy")
     with pytest.raises(DataFormatError, match=r"backbones\.npy: not a readable"):
         load_split(split_dir)
+
+
+# ---------------------------------------------------------------- starts.npy (optional)
+def _with_starts(seed: int = 0, m: int = 3) -> dict:
+    """``_arrays`` plus the commanded approach start of every trial, ``[N, M, T]`` m."""
+    a = _arrays(seed, m=m)
+    rng = np.random.default_rng([seed, 1])
+    a["starts"] = rng.uniform(-0.01, 0.04, size=(len(a["configs"]), m, a["configs"].shape[1]))
+    return a
+
+
+def test_starts_round_trip(tmp_path: Path) -> None:
+    a = _with_starts()
+    write_split(tmp_path / "s", meta=META, **a)
+    split = load_split(tmp_path / "s")
+    assert isinstance(split.starts, np.memmap)
+    assert split.starts.dtype == np.float32 and split.starts.shape == (4, 3, 4)
+    np.testing.assert_array_equal(split.starts, a["starts"].astype(np.float32))
+    record = split.meta["arrays"]["starts"]
+    assert record["shape"] == [4, 3, 4] and record["dtype"] == "<f4"
+    assert record["sha256"] == sha256_file(tmp_path / "s" / "starts.npy")
+    # the other arrays are untouched by the optional one
+    np.testing.assert_allclose(split.backbones, a["backbones"], rtol=1e-6)
+
+
+def test_starts_alone_give_the_trial_count(tmp_path: Path) -> None:
+    """Without backbones or counts, M of starts.npy is the trial count (not max(trial) + 1)."""
+    a = _with_starts(m=5)
+    a["trial"] = np.minimum(a["trial"], 1)  # only trials 0 and 1 have points
+    write_split(tmp_path / "s", meta={"source": "imported"}, **{**a, "backbones": None})
+    split = load_split(tmp_path / "s")
+    assert split.backbones is None and split.starts.shape[1] == 5
+    assert split.n_trials == 5 and split.meta["counts"]["n_trials"] == 5
+
+
+def test_split_without_starts_reads_back_none(split_dir: Path) -> None:
+    split = load_split(split_dir)
+    assert split.starts is None
+    assert "starts" not in split.meta["arrays"]
+    assert not (split_dir / "starts.npy").exists()
+
+
+def _starts_wrong_tendons(a: dict) -> None:
+    a["starts"] = a["starts"][..., :3]
+
+
+def _starts_wrong_n(a: dict) -> None:
+    a["starts"] = a["starts"][:3]
+
+
+def _starts_flat(a: dict) -> None:
+    a["starts"] = a["starts"].reshape(4, -1)
+
+
+def _starts_nan(a: dict) -> None:
+    a["starts"][2, 1, 0] = np.nan
+
+
+def _starts_other_m_than_backbones(a: dict) -> None:
+    a["starts"] = a["starts"][:, :2]
+
+
+@pytest.mark.parametrize(
+    ("damage", "match"),
+    [
+        (
+            _starts_wrong_tendons,
+            r"starts\.npy: shape \(4, 3, 3\), expected \[N, M, T\] = \[4, M, 4\]",
+        ),
+        (_starts_wrong_n, r"starts\.npy: shape \(3, 3, 4\), expected"),
+        (_starts_flat, r"starts\.npy: shape \(4, 12\), expected"),
+        (_starts_nan, r"starts\.npy: contains NaN or infinite"),
+        (_starts_other_m_than_backbones, r"starts\.npy: has M = 2 trials, counts say 3"),
+    ],
+)
+def test_writer_rejects_bad_starts(tmp_path: Path, damage, match: str) -> None:
+    a = _with_starts()
+    damage(a)
+    with pytest.raises(DataFormatError, match=match) as err:
+        write_split(tmp_path / "s", meta=META, **a)
+    assert isinstance(err.value, ValueError)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def starts_dir(tmp_path: Path) -> Path:
+    path = tmp_path / "with-starts"
+    write_split(path, meta=META, **_with_starts())
+    return path
+
+
+def _record_array(split_dir: Path, name: str, array: np.ndarray) -> None:
+    """Replace ``name.npy`` and make meta.json agree with it (shape, dtype, sha256)."""
+    _rewrite_npy(split_dir / f"{name}.npy", array)
+    _edit_meta(
+        split_dir,
+        lambda m: m["arrays"][name].update(shape=list(array.shape), dtype=array.dtype.str),
+    )
+    _fix_hash(split_dir, name)
+
+
+def test_reader_rejects_non_finite_starts(starts_dir: Path) -> None:
+    starts = np.load(starts_dir / "starts.npy")
+    starts[0, 2, 3] = np.inf
+    _record_array(starts_dir, "starts", starts)
+    with pytest.raises(DataFormatError, match=r"with-starts/starts\.npy: contains NaN or inf"):
+        load_split(starts_dir)
+
+
+def test_reader_rejects_wrong_shaped_starts(starts_dir: Path) -> None:
+    _record_array(starts_dir, "starts", np.zeros((4, 3, 2), np.float32))
+    with pytest.raises(
+        DataFormatError, match=r"with-starts/starts\.npy: shape \(4, 3, 2\), expected \[N, M, T\]"
+    ):
+        load_split(starts_dir)
+    _record_array(starts_dir, "starts", np.zeros((4, 2, 4), np.float32))
+    with pytest.raises(DataFormatError, match=r"starts\.npy: has M = 2 trials, counts say 3"):
+        load_split(starts_dir)
+
+
+def test_reader_checks_starts_against_meta(starts_dir: Path) -> None:
+    _rewrite_npy(starts_dir / "starts.npy", np.zeros((4, 3, 3), np.float32))  # meta not updated
+    with pytest.raises(DataFormatError, match=r"starts\.npy: shape \[4, 3, 3\] differs from meta"):
+        load_split(starts_dir)
+    (starts_dir / "starts.npy").unlink()
+    with pytest.raises(DataFormatError, match=r"starts\.npy: file missing \(meta\.json lists it\)"):
+        load_split(starts_dir)
