@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.stats import beta
+from scipy.stats import beta, binomtest
 
 from tdcr_mdn.planning.risk_validation import calibration
 from tdcr_mdn.planning.stats import RateEstimate, clopper_pearson
@@ -53,3 +53,58 @@ def test_calibration_scores() -> None:
     ranked_only = calibration(np.sqrt(p), calibrated)
     assert ranked_only.spearman > 0.95 and ranked_only.ece > 0.1
     assert np.isnan(calibration(np.zeros(10), calibrated[:10]).spearman)  # constant: undefined
+
+
+def _exact(k: int, n: int, confidence: float) -> tuple[float, float]:
+    """scipy's exact binomial interval, and the same from the beta quantiles (no shared code)."""
+    ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")
+    tail = (1 - confidence) / 2
+    lower = 0.0 if k == 0 else beta.ppf(tail, k, n - k + 1)
+    upper = 1.0 if k == n else beta.ppf(1 - tail, k + 1, n - k)
+    assert (ci.low, ci.high) == pytest.approx((lower, upper), abs=1e-9)
+    return ci.low, ci.high
+
+
+@pytest.mark.parametrize(
+    ("ks", "n", "confidence"),
+    [([3, 7, 12], 80, 0.95), ([0, 1], 500, 0.9), ([40, 40, 37], 40, 0.99)],
+)
+def test_from_members_mean_rate_and_the_span_of_the_members_intervals(
+    ks: list[int], n: int, confidence: float
+) -> None:
+    est = RateEstimate.from_members(ks, n, n_unconverged=4, confidence=confidence)
+    limits = [_exact(k, n, confidence) for k in ks]
+    assert est.p == pytest.approx(sum(ks) / len(ks) / n, rel=1e-12)
+    assert est.lower == pytest.approx(min(lo for lo, _ in limits), abs=1e-9)
+    assert est.upper == pytest.approx(max(hi for _, hi in limits), abs=1e-9)
+    assert est.members == pytest.approx(tuple(k / n for k in ks), rel=1e-12)
+    assert (est.n, est.n_unconverged, est.confidence) == (n, 4, confidence)
+    # the interval holds every member's own estimate and interval, and the mean
+    assert all(est.lower <= lo and hi <= est.upper for lo, hi in limits)
+    assert est.lower <= est.p <= est.upper
+    assert est.to_dict()["members"] == est.members
+
+
+def test_from_members_of_one_is_from_counts_and_disagreement_widens() -> None:
+    one, plain = RateEstimate.from_members([9], 120), RateEstimate.from_counts(9, 120)
+    fields = ("p", "lower", "upper", "k", "n", "confidence")
+    assert [getattr(one, f) for f in fields] == [getattr(plain, f) for f in fields]
+    assert one.members == (9 / 120,) and plain.members == ()
+    agree = RateEstimate.from_members([9, 9, 9], 120)
+    disagree = RateEstimate.from_members([2, 9, 16], 120)
+    assert agree.p == disagree.p == pytest.approx(9 / 120)
+    assert (agree.lower, agree.upper) == pytest.approx((plain.lower, plain.upper))
+    assert disagree.lower < agree.lower and disagree.upper > agree.upper
+
+
+def test_from_members_without_trials_or_members() -> None:
+    nothing = RateEstimate.from_members([0, 0, 0], 0, n_unconverged=7)
+    assert np.isnan(nothing.p) and (nothing.lower, nothing.upper) == (0.0, 1.0)
+    assert nothing.n == 0 and nothing.n_unconverged == 7
+    assert len(nothing.members) == 3 and all(np.isnan(m) for m in nothing.members)
+    with pytest.raises(ValueError, match="from_members: no estimates"):
+        RateEstimate.from_members([], 10)
+    with pytest.raises(ValueError, match=r"k=11, n=10: need 0 <= k <= n"):
+        RateEstimate.from_members([3, 11], 10)
+    with pytest.raises(ValueError, match="k=1, n=0"):
+        RateEstimate.from_members([0, 1], 0)
