@@ -10,7 +10,14 @@ import pytest
 import torch
 from scipy.stats import multivariate_normal
 
-from tdcr_mdn.models.actuation import ActuationMDN, advance_memory, motion_memory, offset_nll
+from tdcr_mdn.models import MixtureDensityNetwork
+from tdcr_mdn.models.actuation import (
+    ActuationEnsemble,
+    ActuationMDN,
+    advance_memory,
+    motion_memory,
+    offset_nll,
+)
 from tdcr_mdn.sim.hysteresis import HysteresisConfig, TendonHysteresis, straight_path
 
 
@@ -146,3 +153,111 @@ def test_the_memory_term_shifts_the_mixture() -> None:
     shifted = model.sample_each(d, u, z, memory=m) - model.sample_each(d, u, z)
     np.testing.assert_allclose(shifted, gain * m, rtol=1e-5)
     assert ActuationMDN(**model.config).memory_width == 5e-4
+
+
+ROBOT = {"name": "test robot", "length": 0.2, "tendons": [{"offset": 0.008}] * 4}
+
+
+def _member(seed: int, memory_width: float | None, **kwargs) -> ActuationMDN:
+    """A member with perturbed weights (so a weight lost in the file shows)."""
+    torch.manual_seed(seed)
+    net = ActuationMDN(
+        n_tendons=4,
+        input_mean=[0.01, 0.0, 0.005, 0.01],
+        input_scale=[0.01, 0.02, 0.01, 0.015],
+        offset_scale=[3e-4, 2e-4, 4e-4, 5e-4],
+        robot_config=ROBOT,
+        memory_width=memory_width,
+        **kwargs,
+    )
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return net.eval()
+
+
+def _assert_same_member(a: ActuationMDN, b: ActuationMDN) -> None:
+    assert a.config == b.config
+    sa, sb = a.state_dict(), b.state_dict()
+    assert sa.keys() == sb.keys()
+    for key in sa:
+        assert torch.equal(sa[key], sb[key]), key
+    rng = np.random.default_rng(8)
+    d = rng.uniform(-0.01, 0.04, (6, 4)).astype(np.float32)
+    for x, y in zip(a.parameters_in_metres(d), b.parameters_in_metres(d), strict=True):
+        assert torch.equal(x, y)
+    u, z, m = rng.random(5), rng.standard_normal((5, 4)), rng.uniform(-1, 1, (5, 6, 4))
+    np.testing.assert_array_equal(
+        a.sample_offsets(d, u, z, None if a.memory_width is None else m),
+        b.sample_offsets(d, u, z, None if b.memory_width is None else m),
+    )
+
+
+def test_ensemble_round_trip_keeps_every_member(tmp_path: Path) -> None:
+    members = [
+        _member(0, 2.5e-4, n_components=3, width=16, depth=2),
+        _member(1, 1e-3, n_components=2, width=8, depth=1, activation="tanh"),
+        _member(2, None, n_components=1, width=4, depth=1),
+    ]
+    file = ActuationEnsemble(members).save(tmp_path / "ensemble.pt")
+    assert file == tmp_path / "ensemble.pt" and file.is_file()
+    back = ActuationEnsemble.load(file)
+    assert len(back.members) == 3
+    assert [m.memory_width for m in back.members] == [2.5e-4, 1e-3, None]
+    assert back.n_tendons == 4 and back.robot_config == ROBOT
+    for loaded, original in zip(back.members, members, strict=True):
+        assert not loaded.training
+        _assert_same_member(loaded, original)
+    # the members differ from one another: the file did not store one member three times
+    d = np.full((1, 4), 0.01, np.float32)
+    means = [m.parameters_in_metres(d)[1][0, 0] for m in back.members]
+    assert not torch.allclose(means[0], means[1])
+
+
+def test_a_single_model_file_loads_as_an_ensemble_of_one(tmp_path: Path) -> None:
+    single = _member(3, 5e-4, n_components=2, width=8, depth=1)
+    back = ActuationEnsemble.load(single.save(tmp_path / "single.pt"))
+    assert isinstance(back, ActuationEnsemble) and len(back.members) == 1
+    _assert_same_member(back.members[0], single)
+    assert back.robot_config == ROBOT and back.n_tendons == 4
+    with pytest.raises(ValueError, match=r"not an actuation model file"):
+        ActuationMDN.load(ActuationEnsemble([single]).save(tmp_path / "ensemble.pt"))
+
+
+def test_ensemble_files_that_are_not_ensembles_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match=r"actuation model .*absent\.pt does not exist"):
+        ActuationEnsemble.load(tmp_path / "absent.pt")
+    network = MixtureDensityNetwork(4, 2, width=4, depth=1).save(tmp_path / "mdn.pt")
+    with pytest.raises(
+        ValueError, match=r"mdn\.pt: not an actuation model file \(format 'tdcr-mdn/network'\)"
+    ):
+        ActuationEnsemble.load(network)
+    file = ActuationEnsemble([_member(4, None, width=4, depth=1)]).save(tmp_path / "e.pt")
+    payload = torch.load(file, weights_only=True)
+    torch.save({**payload, "version": payload["version"] + 1}, tmp_path / "newer.pt")
+    with pytest.raises(ValueError, match=r"newer\.pt: actuation ensemble version 2, this code"):
+        ActuationEnsemble.load(tmp_path / "newer.pt")
+    torch.save({**payload, "members": []}, tmp_path / "empty.pt")
+    with pytest.raises(ValueError, match="at least one member"):
+        ActuationEnsemble.load(tmp_path / "empty.pt")
+    single = torch.load(
+        _member(5, None, width=4, depth=1).save(tmp_path / "s.pt"), weights_only=True
+    )
+    torch.save({**single, "version": 99}, tmp_path / "single-newer.pt")
+    with pytest.raises(ValueError, match=r"actuation format version 99"):
+        ActuationEnsemble.load(tmp_path / "single-newer.pt")
+
+
+def test_ensemble_members_must_agree_on_the_tendons(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="at least one member"):
+        ActuationEnsemble([])
+    three = ActuationMDN(n_tendons=3, n_components=1, width=4, depth=1)
+    with pytest.raises(ValueError, match="different tendon counts"):
+        ActuationEnsemble([_member(6, None, width=4, depth=1), three])
+    # a file whose member weights do not fit its config is not loaded silently
+    file = ActuationEnsemble([_member(7, 5e-4, width=4, depth=1)]).save(tmp_path / "e.pt")
+    payload = torch.load(file, weights_only=True)
+    payload["members"][0]["config"]["width"] = 8
+    torch.save(payload, tmp_path / "mismatch.pt")
+    with pytest.raises(RuntimeError, match="size mismatch"):
+        ActuationEnsemble.load(tmp_path / "mismatch.pt")
