@@ -17,7 +17,13 @@ from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import sha256_file
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
-from tdcr_mdn.sim.protocol import Lab, generate_dataset, simulate_trials
+from tdcr_mdn.sim.protocol import (
+    _STREAM_TRIALS,
+    Lab,
+    displacement_grid,
+    generate_dataset,
+    simulate_trials,
+)
 from tdcr_mdn.sim.sensor import SensorConfig
 from tests.helpers.configs import compose_config
 
@@ -188,3 +194,56 @@ def test_data_schema_names_the_field_and_the_key() -> None:
         build(DataPreset, {"n_starts": 3}, field="data")
     with pytest.raises(ConfigCompositionException, match=r"data\.starts"):
         compose_config("simulate", "data=nano", "data.starts=3")
+
+
+def test_splits_keep_the_commanded_approach_starts(robot, sensor, reference) -> None:
+    """starts.npy [N, M, T]: for each target, M distinct feasible grid points other than the
+    target, drawn from the target's own seeded stream; simulating the trials from them
+    again gives the stored backbones (the approach they record is the one commanded)."""
+    lo, hi = (np.asarray(v, dtype=np.float64) for v in robot.displacement_limits)
+    grid = displacement_grid(lo, hi, SMALL.grid_points)
+    hysteresis = build(HysteresisConfig, _plain("uncertainty", "hysteresis"), field="uncertainty")
+    lab = Lab(robot, hysteresis, sensor)
+    ok = np.concatenate(
+        [
+            np.logical_and(*lab.feasible(grid[i : i + SMALL.feasibility_batch])[:2])
+            for i in range(0, len(grid), SMALL.feasibility_batch)
+        ]
+    )
+    feasible = np.flatnonzero(ok)
+    assert 1 + SMALL.n_starts < len(feasible) < len(grid)  # some grid points are dropped
+    for name in ("train", "test"):
+        split = load_split(reference / name)
+        n, m, t = split.n_configs, SMALL.n_starts, split.n_tendons
+        assert split.starts.shape == (n, m, t) and split.starts.dtype == np.float32
+        assert split.meta["arrays"]["starts"]["shape"] == [n, m, t]
+        assert np.all(split.starts >= lo - 1e-7) and np.all(split.starts <= hi + 1e-7)
+        indices = np.asarray(split.meta["grid_indices"])
+        np.testing.assert_allclose(split.configs, grid[indices], atol=1e-7)
+        for i, index in enumerate(indices):
+            starts = split.starts[i].astype(np.float64)
+            # start rows are feasible grid points, all different and none the target
+            on_grid = np.abs(starts[:, None] - grid[None]).max(-1) < 1e-7  # [M, G]
+            assert on_grid.sum(1).tolist() == [1] * m
+            picked = on_grid.argmax(1)
+            assert set(picked) <= set(feasible) and index not in picked
+            assert len(set(picked)) == m
+            # the draw of the protocol: the target's trial stream, uniform without replacement
+            seed = np.random.SeedSequence(SMALL.seed, spawn_key=(_STREAM_TRIALS, int(index)))
+            rng = np.random.default_rng(seed)
+            drawn = rng.choice(feasible[feasible != index], size=m, replace=False)
+            assert picked.tolist() == drawn.tolist()
+            again = simulate_trials(
+                lab, grid[index][None], grid[drawn][None], [rng], SMALL.path_step
+            )
+            np.testing.assert_allclose(again["backbones"][0], split.backbones[i], atol=2e-6)
+    # the backbones tell the approach apart: the same draws with every move reversed (from
+    # the start mirrored about the target) shift the effective displacements, so the shapes
+    train = load_split(reference / "train")
+    index = int(train.meta["grid_indices"][0])
+    seed = np.random.SeedSequence(SMALL.seed, spawn_key=(_STREAM_TRIALS, index))
+    rng = np.random.default_rng(seed)
+    rng.choice(feasible[feasible != index], size=SMALL.n_starts, replace=False)
+    mirrored = 2 * grid[index] - train.starts[0].astype(np.float64)
+    other = simulate_trials(lab, grid[index][None], mirrored[None], [rng], SMALL.path_step)
+    assert np.abs(other["backbones"][0] - train.backbones[0]).max() > 1e-4
