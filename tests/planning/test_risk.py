@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from tdcr_mdn.models.actuation import ActuationMDN
+from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
 from tdcr_mdn.planning.cavity import make_obstacle
 from tdcr_mdn.planning.risk import RiskModel, colliding_samples
 from tdcr_mdn.planning.risk_validation import body_clearance
@@ -20,8 +20,11 @@ from tdcr_mdn.threads import compute_threads
 from tests.helpers.robot_configs import robot_cfg
 
 
-def gaussian_actuation(sigma: float, mean: float = 0.0, robot_config=None) -> ActuationMDN:
-    """Offsets ~ N(mean, sigma^2 I) whatever the command: one component, constant."""
+def gaussian_actuation(
+    sigma: float, mean: float = 0.0, robot_config=None, memory_width: float | None = None
+) -> ActuationMDN:
+    """Offsets ~ N(mean, sigma^2 I) whatever the command: one component, constant; with a
+    ``memory_width``, plus ``sigma`` times the motion memory (in [-1, 1])."""
     model = ActuationMDN(
         n_tendons=4,
         n_components=1,
@@ -29,12 +32,16 @@ def gaussian_actuation(sigma: float, mean: float = 0.0, robot_config=None) -> Ac
         depth=1,
         offset_scale=[sigma] * 4,
         robot_config=robot_config,
+        memory_width=memory_width,
     )
     with torch.no_grad():
-        for head in (model.logits_head, model.means_head, model.tril_head):
-            head.weight.zero_()
-            head.bias.zero_()
+        for head in (model.logits_head, model.means_head, model.tril_head, model.memory_head):
+            if head is not None:
+                head.weight.zero_()
+                head.bias.zero_()
         model.means_head.bias.fill_(mean / sigma)
+        if model.memory_head is not None:
+            model.memory_head.bias.fill_(1.0)
     return model.eval()
 
 
@@ -84,6 +91,33 @@ def test_linearised_decisions_match_the_exact_bodies(robot, env, near_contact) -
     assert (linear != exact).mean() <= 0.05, (linear.mean(), exact.mean())
     est = risk.collision_probability(near_contact, env, n_samples=n, seed=3)
     assert est.p == linear.mean() and est.lower <= est.p <= est.upper and est.n == n
+
+
+def test_pruning_changes_no_sample(robot, env, near_contact) -> None:
+    """The estimate asks the surface only about vertices near it (near_vertices): per
+    member, exactly the counts of colliding_samples on every vertex's margins, on motions
+    into, near and clear of the sphere, with and without clearance."""
+    members = [gaussian_actuation(3e-4), gaussian_actuation(3e-4, 1e-4, memory_width=1e-3)]
+    risk, n = RiskModel(ActuationEnsemble(members), robot), 200
+    near_some = inside_some = False
+    for shift, clearance in ((0.0, 0.0), (0.0, 2e-3), (0.015, 0.0), (-0.01, 1e-3)):
+        path = near_contact + np.array([shift, 0.0, 0.0, 0.0])
+        states = densify_path(robot, path)
+        body = risk.linearised_body(states)
+        offsets = risk.sample_offsets(states, n, seed=5)
+        reach = np.max([np.abs(o).max(axis=0) for o in offsets], axis=0)
+        near = risk.near_vertices(body, env, clearance, reach)
+        b, a = risk.margins(body, env, clearance)
+        pruned_b, pruned_a = risk.pruned_margins(body, env, clearance, reach)
+        assert np.array_equal(pruned_b[near], b[near]) and np.array_equal(pruned_a[near], a[near])
+        worst = (np.abs(a) * reach[:, None, :]).sum(-1)  # what colliding_samples skips
+        assert (b[~near] > worst[~near]).all()
+        full = [int(colliding_samples(b, a, o).sum()) for o in offsets]
+        est = risk.collision_probability(path, env, clearance=clearance, n_samples=n, seed=5)
+        assert est.members == tuple(k / n for k in full), (shift, clearance, full, est)
+        near_some |= 0 < near.mean() < 1
+        inside_some |= bool((b[near] < 0).any()) and 0 < min(full) < n
+    assert near_some and inside_some, "the motions should be partly near the sphere"
 
 
 def test_deterministic_model_agrees_with_the_deterministic_robot(robot, env, near_contact) -> None:

@@ -12,20 +12,35 @@ For a path the estimate is Monte Carlo over ``n_samples`` realisations of the ac
 
 1. the motion is sampled densely (``densify_path``: the nominal body moves at most
    ``max_body_step`` between checked states, the waypoints included);
-2. at every checked state the nominal body mesh, its Jacobian with respect to the
-   effective displacements (forward differences: one batched solve per tendon) and its
-   signed distance to the environment (positive in free space, with the direction of
-   steepest increase) are computed once;
+2. at every checked state the nominal body mesh and its Jacobian with respect to the
+   effective displacements (forward differences: one batched solve per tendon) are
+   computed once;
 3. a sample is one coherent realisation along the whole motion: the same uniform number
    (which mixture component) and the same normal vector at every state, mapped through the
    local mixture, so a sample is a smoothly varying offset, not independent noise per state
    (the estimate does not grow with the number of states). With a motion memory, each
    sample also has an unknown history: a straight approach from a start drawn uniformly
    from the displacement box (as the data protocol approaches its targets), after which
-   the memory follows the commanded motion (a play operator per tendon);
-4. the sample collides when, at some state, some body vertex's linearised signed distance
-   ``s + g . (J delta)`` falls below the clearance;
-5. every member of the actuation ensemble (``ActuationEnsemble``: models the captures
+   the memory follows the commanded motion (a play operator per tendon). Every member's
+   offsets are drawn first; ``reach [W, T]``, the largest ``|offset|`` of any sample of any
+   member per state and tendon, bounds how far vertex ``v`` can move to first order:
+   ``move = sum_t |J[v, :, t]| reach[t]``;
+4. the vertices that may come within the clearance get their signed distance to the
+   environment (positive in free space, with the direction of steepest increase: one
+   closest-point query and one free-side test per vertex); the others are proven clear
+   and never asked about. The proof: the body is cut once into compact parts (radius
+   about :data:`PART_RADIUS` on the first state's shape); at every state each part's
+   centre (its vertices' mean) gets one distance query and one free-side test. The ball
+   about a free centre with radius its distance holds no surface, so a vertex inside it
+   is free, and distance is 1-Lipschitz, so the vertex's distance is at least
+   ``lower = distance(centre) - |vertex - centre|``; a vertex with
+   ``lower - clearance - move`` above 1 um (spare for open3d's float32) can come within the
+   clearance under no sample. Each is a vertex the test of step 5 would skip anyway, so
+   the estimate equals the one on every vertex's margin (:meth:`RiskModel.margins`);
+5. the sample collides when, at some state, some body vertex's linearised signed distance
+   ``s + g . (J delta)`` falls below the clearance (vertices whose margin exceeds the
+   largest drop any sample can make are skipped: :func:`colliding_samples`);
+6. every member of the actuation ensemble (``ActuationEnsemble``: models the captures
    cannot tell apart) estimates the rate on the same random numbers.
 
 The estimate is a :class:`~tdcr_mdn.planning.stats.RateEstimate`: ``p`` the members' mean
@@ -58,6 +73,8 @@ from tdcr_mdn.tracking.registry import is_mlflow_uri, load_actuation
 DEFAULT_PATH = Path("models") / "risk" / "actuation.pt"
 """Where ``make run`` writes the trained actuation model (relative to the project root)."""
 JACOBIAN_STEP = 1e-5  # m of tendon displacement in the forward differences
+PART_RADIUS = 2e-2  # m, the body parts' target radius (their centres bound vertex distances)
+_SLACK = 1e-6  # m, spare over open3d's float32 distances before a vertex is called clear
 
 
 @dataclass
@@ -145,17 +162,46 @@ class RiskModel:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(b [W, V], a [W, V, T])``: a vertex is within ``clearance`` of the environment
         (or not in free space) when ``b + a . delta < 0`` for the offset ``delta``."""
-        points = body.vertices.reshape(-1, 3)
-        distance = env.clearance(points)
-        free = env.is_free(points, 0.0)
-        signed = np.where(free, distance, -distance)
-        away = points - env.closest_points(points)  # from the surface towards the point
-        norm = np.linalg.norm(away, axis=1, keepdims=True)
-        direction = np.divide(away, norm, out=np.zeros_like(away), where=norm > 0)
-        direction *= np.where(free, 1.0, -1.0)[:, None]  # steepest increase of the signed distance
-        shape = body.vertices.shape[:2]
-        gradient = np.einsum("wvk,wvkt->wvt", direction.reshape(*shape, 3), body.jacobian)
-        return signed.reshape(shape) - float(clearance), gradient
+        w, v, _, t = body.jacobian.shape
+        b, a = _exact_margins(
+            env, body.vertices.reshape(-1, 3), body.jacobian.reshape(-1, 3, t), clearance
+        )
+        return b.reshape(w, v), a.reshape(w, v, t)
+
+    def pruned_margins(
+        self, body: LinearisedBody, env: Environment, clearance: float, reach: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`margins` where a vertex may come within ``clearance`` under offsets no
+        larger than ``reach [W, T]`` m (:meth:`near_vertices`); ``b = inf``, ``a = 0``
+        elsewhere, where :meth:`margins` gives ``b`` above the most ``a . delta`` can drop.
+        """
+        near = self.near_vertices(body, env, clearance, reach)
+        b = np.full(near.shape, np.inf)
+        a = np.zeros(body.jacobian.shape[:2] + body.jacobian.shape[3:])
+        b[near], a[near] = _exact_margins(env, body.vertices[near], body.jacobian[near], clearance)
+        return b, a
+
+    def near_vertices(
+        self, body: LinearisedBody, env: Environment, clearance: float, reach: np.ndarray
+    ) -> np.ndarray:
+        """``[W, V]`` bool: False where vertex ``v`` at state ``w`` is proven to stay farther
+        than ``clearance`` from the environment, and free, for every offset ``delta`` with
+        ``|delta_t| <= reach[w, t]``, to first order (by the part centres: module docstring).
+        """
+        vertices = body.vertices
+        parts = _parts(vertices[0], PART_RADIUS)
+        owner = np.empty(vertices.shape[1], dtype=np.int64)
+        for g, members in enumerate(parts):
+            owner[members] = g
+        centres = np.stack([vertices[:, members].mean(axis=1) for members in parts], axis=1)
+        flat = centres.reshape(-1, 3)  # [W * G, 3]
+        distance = env.clearance(flat).reshape(centres.shape[:2])
+        free = env.inside(flat).reshape(centres.shape[:2])  # with distance > 0: is_free
+        spread = vertices - centres[:, owner]  # [W, V, 3]
+        lower = distance[:, owner] - np.sqrt(np.einsum("wvk,wvk->wv", spread, spread))
+        column = np.sqrt(np.einsum("wvkt,wvkt->wvt", body.jacobian, body.jacobian))
+        move = np.einsum("wvt,wt->wv", column, reach)  # the most J delta moves the vertex
+        return ~(free[:, owner] & (lower - float(clearance) - move > _SLACK))
 
     def memory(
         self, states: np.ndarray, starts: np.ndarray, width: float | None
@@ -199,19 +245,27 @@ class RiskModel:
         body = self.linearised_body(states)
         if not body.converged.all():
             return RateEstimate.from_counts(0, 0, n_unconverged=int(n_samples))
-        b, a = self.margins(body, env, clearance)
+        offsets = self.sample_offsets(states, n_samples, seed)
+        reach = np.max([np.abs(o).max(axis=0) for o in offsets], axis=0)  # [W, T]
+        b, a = self.pruned_margins(body, env, clearance, reach)
+        counts = [int(colliding_samples(b, a, o).sum()) for o in offsets]
+        return RateEstimate.from_members(counts, int(n_samples))
+
+    def sample_offsets(self, states: np.ndarray, n_samples: int, seed: int) -> list[np.ndarray]:
+        """Every member's ``[S, W, T]`` m offsets along ``states [W, T]``, all on the same
+        random numbers of ``seed``: the uniforms, the normals, then the approach starts
+        (uniform in the displacement box)."""
         rng = np.random.default_rng(seed)
         n, t = int(n_samples), self.robot.n_tendons
         uniforms, normals = rng.random(n), rng.standard_normal((n, t))
         # the unknown history: a straight approach from a start uniform in the box
         lo, hi = (np.asarray(x, dtype=np.float64) for x in self.robot.displacement_limits)
         starts = rng.uniform(lo, hi, (n, t))
-        counts = []
+        out = []
         for member in self.actuation.members:
             memory = self.memory(states, starts, member.memory_width)
-            offsets = member.sample_offsets(states, uniforms, normals, memory)
-            counts.append(int(colliding_samples(b, a, offsets).sum()))
-        return RateEstimate.from_members(counts, n)
+            out.append(member.sample_offsets(states, uniforms, normals, memory))
+        return out
 
 
 def colliding_samples(b: np.ndarray, a: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -233,3 +287,37 @@ def colliding_samples(b: np.ndarray, a: np.ndarray, offsets: np.ndarray) -> np.n
         change = np.einsum("swt,wt->sw", offsets[:, w], a[w, v])  # [S, n]
         collided |= (b[w, v][None, :] + change < 0).any(axis=1)
     return collided
+
+
+def _exact_margins(
+    env: Environment, points: np.ndarray, jacobian: np.ndarray, clearance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(b [N], a [N, T])`` of vertices ``points [N, 3]`` m with Jacobians ``[N, 3, T]``:
+    the signed distance less ``clearance`` and its gradient with respect to the offsets
+    (one closest-point query: the distance is the length to the closest point)."""
+    if not len(points):
+        return np.zeros(0), np.zeros((0, jacobian.shape[-1]))
+    away = points - env.closest_points(points)  # from the surface towards the point
+    distance = np.linalg.norm(away, axis=1)
+    free = (distance > 0) & env.inside(points)  # env.is_free(points, 0.0)
+    signed = np.where(free, distance, -distance)
+    direction = np.divide(
+        away, distance[:, None], out=np.zeros_like(away), where=distance[:, None] > 0
+    )
+    direction *= np.where(free, 1.0, -1.0)[:, None]  # steepest increase of the signed distance
+    return signed - float(clearance), np.einsum("nk,nkt->nt", direction, jacobian)
+
+
+def _parts(reference: np.ndarray, radius: float) -> list[np.ndarray]:
+    """Vertex indices of compact parts of a shape ``[V, 3]``: split at the median of the
+    widest axis until every part lies within ``radius`` of its mean (or has <= 4 vertices)."""
+    todo, parts = [np.arange(len(reference))], []
+    while todo:
+        index = todo.pop()
+        pts = reference[index]
+        if len(index) <= 4 or np.linalg.norm(pts - pts.mean(axis=0), axis=1).max() <= radius:
+            parts.append(index)
+            continue
+        order = index[np.argsort(pts[:, int(np.argmax(np.ptp(pts, axis=0)))], kind="stable")]
+        todo += [order[: len(index) // 2], order[len(index) // 2 :]]
+    return parts
