@@ -13,8 +13,8 @@ For a path the estimate is Monte Carlo over ``n_samples`` realisations of the ac
 1. the motion is sampled densely (``densify_path``: the nominal body moves at most
    ``max_body_step`` between checked states, the waypoints included);
 2. at every checked state the nominal body mesh and its Jacobian with respect to the
-   effective displacements (forward differences: one batched solve per tendon) are
-   computed once;
+   effective displacements (forward differences: one batched solve per tendon,
+   warm-started from the nominal shapes) are computed once;
 3. a sample is one coherent realisation along the whole motion: the same uniform number
    (which mixture component) and the same normal vector at every state, mapped through the
    local mixture, so a sample is a smoothly varying offset, not independent noise per state
@@ -146,16 +146,21 @@ class RiskModel:
 
     # ------------------------------------------------------------------ the body
     def linearised_body(self, states: np.ndarray) -> LinearisedBody:
-        """Nominal body and its Jacobian at ``[W, T]`` commanded displacements (m)."""
+        """Nominal body and its Jacobian at ``[W, T]`` commanded displacements (m): the
+        nominal shapes solved, then one batched solve per tendon, ``JACOBIAN_STEP`` away
+        and warm-started from them (a step of 1e-5 m takes a Newton step or two)."""
         d = np.asarray(states, dtype=np.float64)
         w, t = d.shape
-        steps = np.concatenate([np.zeros((1, t)), JACOBIAN_STEP * np.eye(t)])  # [1 + T, T]
-        batch = (d[None, :, :] + steps[:, None, :]).reshape(-1, t)
-        sol = self.robot.solve_displacements(batch, check_limits=False)
-        vertices = np.asarray(self.robot.body_vertices(sol)).reshape(1 + t, w, -1, 3)
-        ok = np.asarray(sol.converged.detach().cpu().numpy(), dtype=bool).reshape(1 + t, w)
-        jacobian = (vertices[1:] - vertices[:1]) / JACOBIAN_STEP  # [T, W, V, 3]
-        return LinearisedBody(d, vertices[0], np.moveaxis(jacobian, 0, -1), ok.all(axis=0))
+        nominal = self.robot.solve_displacements(d, check_limits=False)
+        shifted = (d[None, :, :] + JACOBIAN_STEP * np.eye(t)[:, None, :]).reshape(-1, t)
+        init = nominal[np.tile(np.arange(w), t)]  # [T * W], tendon by tendon
+        sol = self.robot.solve_displacements(shifted, init=init, check_limits=False)
+        base = np.asarray(self.robot.body_vertices(nominal))  # [W, V, 3]
+        moved = np.asarray(self.robot.body_vertices(sol)).reshape(t, w, *base.shape[1:])
+        ok = np.asarray(nominal.converged.detach().cpu().numpy(), dtype=bool)
+        ok &= np.asarray(sol.converged.detach().cpu().numpy(), dtype=bool).reshape(t, w).all(0)
+        jacobian = (moved - base[None]) / JACOBIAN_STEP  # [T, W, V, 3]
+        return LinearisedBody(d, base, np.moveaxis(jacobian, 0, -1), ok)
 
     def margins(
         self, body: LinearisedBody, env: Environment, clearance: float
