@@ -35,3 +35,15 @@ def test_atomic_save_npy_round_trip_and_hash(tmp_path):
 def test_atomic_open_rejects_append_mode(tmp_path):
     with pytest.raises(ValueError, match="mode='a'"), atomic_open(tmp_path / "x", "a"):
         pass
+
+
+def test_json_is_strict_non_finite_floats_become_null(tmp_path):
+    file = tmp_path / "report.json"
+    atomic_write_json(
+        file, {"p": float("nan"), "rates": (1.0, np.float64("inf"), -np.inf), "n": 3, "s": "NaN"}
+    )
+    text = file.read_text()
+    assert "NaN" not in text.replace('"NaN"', "") and "Infinity" not in text
+    # the strict parser refuses bare NaN; this file passes it
+    back = json.loads(text, parse_constant=lambda c: pytest.fail(f"bare {c} in JSON"))
+    assert back == {"p": None, "rates": [1.0, None, None], "n": 3, "s": "NaN"}

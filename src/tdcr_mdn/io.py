@@ -10,6 +10,7 @@ import contextlib
 import fcntl
 import hashlib
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -54,9 +55,23 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
         f.write(text)
 
 
+def json_ready(obj: Any) -> Any:
+    """``obj`` with every non-finite float (NaN, inf) as None: strict JSON, which bare
+    ``NaN`` is not (DVC, browsers and ``jq`` refuse it); tuples become lists."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    return obj
+
+
 def atomic_write_json(path: str | os.PathLike[str], obj: Any, *, indent: int = 2) -> None:
-    """Write ``obj`` as JSON (sorted keys, trailing newline) to ``path`` atomically."""
-    atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n")
+    """Write ``obj`` as strict JSON (sorted keys, trailing newline; non-finite floats as
+    null, :func:`json_ready`) to ``path`` atomically."""
+    text = json.dumps(json_ready(obj), indent=indent, sort_keys=True, allow_nan=False)
+    atomic_write_text(path, text + "\n")
 
 
 def atomic_save_npy(path: str | os.PathLike[str], array: np.ndarray) -> str:

@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 from tdcr_mdn.cli import risk, simulate, train_risk
 from tdcr_mdn.data import load_split, write_split
 from tdcr_mdn.data.split import dataset_sha256
+from tdcr_mdn.io import json_ready
 from tdcr_mdn.models import MixtureDensityNetwork
 from tdcr_mdn.models.actuation import ActuationEnsemble
 from tdcr_mdn.threads import compute_threads
@@ -138,7 +139,7 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
         np.mean([m["best_val_nll"] for m in members])
     )
     report = json.loads((root / "reports" / "risk_model.json").read_text())
-    assert report == json.loads(json.dumps(summary))
+    assert report == json_ready(summary)
     with np.load(root / "models" / "risk" / "fitted_captures.npz") as fits:
         config, trial = fits["config"], fits["trial"]
         assert {(int(c), int(t)) for c, t in zip(config, trial, strict=True)} == captures
@@ -195,7 +196,7 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     result = risk.run(risk_cfg)
     metrics_file = root / "reports" / "risk.json"
     written = json.loads(metrics_file.read_text())
-    assert written == json.loads(json.dumps(result))
+    assert written == json_ready(result)  # NaN (e.g. a constant Spearman) as null
     keys = {"pooled", "environments", "model_uri", "risk_model", "n_paths", "definition"}
     assert set(written) == keys
     assert written["model_uri"] == str(mdn)
