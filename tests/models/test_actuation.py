@@ -238,7 +238,7 @@ def test_ensemble_files_that_are_not_ensembles_are_refused(tmp_path: Path) -> No
     with pytest.raises(ValueError, match=r"newer\.pt: actuation ensemble version 2, this code"):
         ActuationEnsemble.load(tmp_path / "newer.pt")
     torch.save({**payload, "members": []}, tmp_path / "empty.pt")
-    with pytest.raises(ValueError, match="at least one member"):
+    with pytest.raises(ValueError, match=r"empty\.pt: an actuation ensemble file without members"):
         ActuationEnsemble.load(tmp_path / "empty.pt")
     single = torch.load(
         _member(5, None, width=4, depth=1).save(tmp_path / "s.pt"), weights_only=True
@@ -259,5 +259,31 @@ def test_ensemble_members_must_agree_on_the_tendons(tmp_path: Path) -> None:
     payload = torch.load(file, weights_only=True)
     payload["members"][0]["config"]["width"] = 8
     torch.save(payload, tmp_path / "mismatch.pt")
-    with pytest.raises(RuntimeError, match="size mismatch"):
+    with pytest.raises(ValueError, match=r"(?s)mismatch\.pt: member 0 does not match .*size mismatch"):
         ActuationEnsemble.load(tmp_path / "mismatch.pt")
+
+
+def test_unreadable_files_are_refused_naming_the_file(tmp_path: Path) -> None:
+    (tmp_path / "bytes.pt").write_bytes(b"not a torch file at all")
+    with pytest.raises(ValueError, match=r"bytes\.pt: not a readable actuation model file"):
+        ActuationEnsemble.load(tmp_path / "bytes.pt")
+    file = ActuationEnsemble([_member(8, None, width=4, depth=1)]).save(tmp_path / "e.pt")
+    (tmp_path / "cut.pt").write_bytes(file.read_bytes()[: file.stat().st_size // 2])
+    for load in (ActuationEnsemble.load, ActuationMDN.load):
+        with pytest.raises(ValueError, match=r"cut\.pt: not a readable actuation model file"):
+            load(tmp_path / "cut.pt")
+    torch.save([1, 2, 3], tmp_path / "list.pt")
+    with pytest.raises(ValueError, match=r"list\.pt: not an actuation model file \(holds a list"):
+        ActuationEnsemble.load(tmp_path / "list.pt")
+    single = torch.load(
+        _member(9, None, width=4, depth=1).save(tmp_path / "s.pt"), weights_only=True
+    )
+    single["config"]["depth"] = 3
+    torch.save(single, tmp_path / "deeper.pt")
+    with pytest.raises(ValueError, match=r"deeper\.pt: the model does not match"):
+        ActuationMDN.load(tmp_path / "deeper.pt")
+    payload = torch.load(file, weights_only=True)
+    payload["support"] = torch.zeros(5, 3, dtype=torch.float64)
+    torch.save(payload, tmp_path / "support.pt")
+    with pytest.raises(ValueError, match=r"support\.pt: .*support must be finite \[N, 4\]"):
+        ActuationEnsemble.load(tmp_path / "support.pt")

@@ -24,6 +24,7 @@ whole shape (``tdcr_mdn.planning.risk.RiskModel``). Checkpoints hold plain value
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -235,9 +236,7 @@ class ActuationMDN(nn.Module):
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> ActuationMDN:
         """The network of a :meth:`save` file (eval mode)."""
-        if not Path(path).is_file():
-            raise FileNotFoundError(f"actuation model {path} does not exist")
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        payload = _read_payload(path)
         if payload.get("format") != ACTUATION_FORMAT:
             raise ValueError(
                 f"{path}: not an actuation model file (format {payload.get('format')!r})"
@@ -247,9 +246,7 @@ class ActuationMDN(nn.Module):
                 f"{path}: actuation format version {payload.get('version')!r}, "
                 f"this code reads {ACTUATION_FORMAT_VERSION}"
             )
-        net = cls(**payload["config"])
-        net.load_state_dict(payload["state_dict"])
-        return net.eval()
+        return _build_member(path, payload, "the model")
 
 
 class ActuationEnsemble:
@@ -263,15 +260,28 @@ class ActuationEnsemble:
 
     Args:
         members: the trained models (same tendons, same robot).
+        support: ``[N, T]`` m, the commanded displacements of the captures they were
+            trained on (the training support a planner stays in), or None (unknown).
     """
 
-    def __init__(self, members: Sequence[ActuationMDN]) -> None:
+    def __init__(self, members: Sequence[ActuationMDN], support: Any = None) -> None:
         members = list(members)
         if not members:
             raise ValueError("an actuation ensemble needs at least one member")
         if len({m.n_tendons for m in members}) != 1:
             raise ValueError("actuation ensemble: the members have different tendon counts")
+        if len({json.dumps(m.robot_config, sort_keys=True) for m in members}) != 1:
+            raise ValueError("actuation ensemble: the members were trained for different robots")
         self.members = [m.eval() for m in members]
+        self.support = None
+        if support is not None:
+            d = np.asarray(support, dtype=np.float64)
+            if d.ndim != 2 or d.shape[1] != self.n_tendons or not np.isfinite(d).all():
+                raise ValueError(
+                    f"actuation ensemble: support must be finite [N, {self.n_tendons}] m, "
+                    f"got shape {d.shape}"
+                )
+            self.support = d
 
     @property
     def n_tendons(self) -> int:
@@ -294,6 +304,8 @@ class ActuationEnsemble:
                 for m in self.members
             ],
         }
+        if self.support is not None:
+            payload["support"] = torch.as_tensor(self.support)
         with atomic_open(path, "wb") as f:
             torch.save(payload, f)
         return Path(path)
@@ -301,9 +313,7 @@ class ActuationEnsemble:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> ActuationEnsemble:
         """An ensemble file, or a single model's file (an ensemble of one)."""
-        if not Path(path).is_file():
-            raise FileNotFoundError(f"actuation model {path} does not exist")
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        payload = _read_payload(path)
         if payload.get("format") == ACTUATION_FORMAT:
             return cls([ActuationMDN.load(path)])
         if payload.get("format") != ENSEMBLE_FORMAT:
@@ -315,12 +325,47 @@ class ActuationEnsemble:
                 f"{path}: actuation ensemble version {payload.get('version')!r}, "
                 f"this code reads {ENSEMBLE_FORMAT_VERSION}"
             )
-        members = []
-        for item in payload["members"]:
-            member = ActuationMDN(**item["config"])
-            member.load_state_dict(item["state_dict"])
-            members.append(member)
-        return cls(members)
+        items = payload.get("members")
+        if not isinstance(items, list) or not items:
+            raise ValueError(f"{path}: an actuation ensemble file without members")
+        members = [_build_member(path, item, f"member {i}") for i, item in enumerate(items)]
+        support = payload.get("support")
+        try:
+            return cls(members, None if support is None else support.double().numpy())
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None
+
+
+def _read_payload(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The dict a :meth:`ActuationMDN.save` / :meth:`ActuationEnsemble.save` file holds;
+    FileNotFoundError or ValueError naming ``path`` otherwise."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"actuation model {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # truncated, not a torch file, unsafe pickle
+        raise ValueError(
+            f"{path}: not a readable actuation model file ({type(err).__name__}: {err})"
+        ) from err
+    if not isinstance(payload, dict):
+        raise ValueError(
+            f"{path}: not an actuation model file (holds a {type(payload).__name__}, "
+            "expected the dict tdcr-train-risk writes)"
+        )
+    return payload
+
+
+def _build_member(path: str | os.PathLike[str], item: Mapping[str, Any], what: str) -> Any:
+    """``ActuationMDN(**config)`` with ``state_dict`` loaded; ValueError naming ``path``."""
+    try:
+        net = ActuationMDN(**item["config"])
+        net.load_state_dict(item["state_dict"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as err:
+        raise ValueError(
+            f"{path}: {what} does not match this code's actuation model "
+            f"({type(err).__name__}: {err})"
+        ) from err
+    return net.eval()
 
 
 def _pick(
