@@ -8,41 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
-from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
+from tdcr_mdn.models.actuation import ActuationEnsemble
 from tdcr_mdn.planning.cavity import make_obstacle
 from tdcr_mdn.planning.risk import RiskModel, colliding_samples
 from tdcr_mdn.planning.risk_validation import body_clearance
 from tdcr_mdn.planning.rollouts import BodyCollider, densify_path, simulated_collision_rate
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.threads import compute_threads
+from tests.helpers.risk import gaussian_actuation
 from tests.helpers.robot_configs import robot_cfg
-
-
-def gaussian_actuation(
-    sigma: float, mean: float = 0.0, robot_config=None, memory_width: float | None = None
-) -> ActuationMDN:
-    """Offsets ~ N(mean, sigma^2 I) whatever the command: one component, constant; with a
-    ``memory_width``, plus ``sigma`` times the motion memory (in [-1, 1])."""
-    model = ActuationMDN(
-        n_tendons=4,
-        n_components=1,
-        width=4,
-        depth=1,
-        offset_scale=[sigma] * 4,
-        robot_config=robot_config,
-        memory_width=memory_width,
-    )
-    with torch.no_grad():
-        for head in (model.logits_head, model.means_head, model.tril_head, model.memory_head):
-            if head is not None:
-                head.weight.zero_()
-                head.bias.zero_()
-        model.means_head.bias.fill_(mean / sigma)
-        if model.memory_head is not None:
-            model.memory_head.bias.fill_(1.0)
-    return model.eval()
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -137,9 +112,10 @@ def test_the_estimate_does_not_depend_on_the_waypoint_count(robot, env, near_con
     assert abs(coarse.p - dense.p) < 0.03 and coarse.lower <= dense.upper
 
 
-def test_load_save_and_bad_input(robot, tmp_path: Path, env) -> None:
+def test_load_save_and_bad_input(robot, tmp_path: Path, env, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # a project where `make run` has not trained the model yet
     with pytest.raises(FileNotFoundError, match=r"risk model .* does not exist \(run `make run`"):
-        RiskModel.load()  # no model trained in the test's working directory
+        RiskModel.load()
     file = gaussian_actuation(3e-4, robot_config=robot_cfg()).save(tmp_path / "a.pt")
     loaded = RiskModel.load(file)
     assert loaded.robot.n_tendons == 4 and loaded.source == str(file)

@@ -196,6 +196,7 @@ def plan_prm(
     seed: int = 1,
     simplify: bool = False,
     n_waypoints: int | None = None,
+    max_neighbors: int = 10,
 ) -> PlannedPath:
     """Plan from ``start`` to ``goal`` in the box ``[lower, upper]`` with OMPL's PRM.
 
@@ -208,6 +209,8 @@ def plan_prm(
         seed: OMPL's random seed (> 0; OMPL's RNG is process-global).
         simplify: shorten the path with OMPL's simplifier (logged).
         n_waypoints: interpolate the path to at least this many waypoints.
+        max_neighbors: roadmap neighbours each new milestone tries to connect to (OMPL's
+            default is 10; fewer keeps expensive motion checks affordable).
 
     Returns:
         :class:`PlannedPath`.
@@ -233,10 +236,22 @@ def plan_prm(
             raise ValueError(f"task {name} configuration is not valid (not in free space)")
     if int(seed) <= 0:
         raise ValueError(f"seed={seed}: OMPL needs a positive seed")
+    if int(max_neighbors) < 1:
+        raise ValueError(f"max_neighbors={max_neighbors}: must be >= 1")
 
     guarded = _GuardedValidity(validity)
     result = _solve_with_ompl(
-        start, goal, lower, upper, guarded, planner, time_limit, int(seed), simplify, n_waypoints
+        start,
+        goal,
+        lower,
+        upper,
+        guarded,
+        planner,
+        time_limit,
+        int(seed),
+        simplify,
+        n_waypoints,
+        int(max_neighbors),
     )
     if guarded.error is not None:
         # Raised here with the callback's traceback as text, so no frame holding OMPL
@@ -261,6 +276,7 @@ def _solve_with_ompl(
     seed: int,
     simplify: bool,
     n_waypoints: int | None,
+    max_neighbors: int = 10,
 ) -> PlannedPath:
     dim = lower.size
     level = ou.getLogLevel()
@@ -290,7 +306,10 @@ def _solve_with_ompl(
     for i in range(dim):
         s[i], g[i] = float(start[i]), float(goal[i])
     setup.setStartAndGoalStates(s, g)
-    setup.setPlanner(og.PRM(si, planner == "PRMstar"))
+    prm = og.PRM(si, planner == "PRMstar")
+    if planner == "PRM":  # PRM* sets its own, growing neighbour count
+        prm.setMaxNearestNeighbors(int(max_neighbors))
+    setup.setPlanner(prm)
     t0 = time.perf_counter()
     try:
         status = setup.solve(float(time_limit))

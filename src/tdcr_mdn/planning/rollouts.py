@@ -80,6 +80,7 @@ class DenseMotion:
         vertices: ``[W', V, 3]`` m, the nominal body at each state (NaN where the nominal
             solve did not converge).
         start: the nominal solution at ``path[0]`` (batch 1), a warm start for rollouts.
+        within_limits: ``[W']`` bool, the nominal solve stays within the tension limit.
     """
 
     states: np.ndarray
@@ -87,6 +88,7 @@ class DenseMotion:
     fraction: np.ndarray
     vertices: np.ndarray
     start: RodSolution
+    within_limits: np.ndarray
 
     @property
     def waypoints(self) -> np.ndarray:
@@ -180,7 +182,8 @@ def dense_motion(robot: TendonRobot, path: Any, max_body_step: float = 1e-3) -> 
         solution = _cat([solution[kept], solved])[order]
         bodies = np.concatenate([bodies[kept], robot.body_vertices(solved)])[order]
     segment = np.ceil(u).astype(np.int64)  # u in (k - 1, k]: on the move to path[k]
-    return DenseMotion(_at(p, u), segment, u - segment + 1.0, bodies, solution[0])
+    within = _numpy(solution.within_limits).astype(bool)
+    return DenseMotion(_at(p, u), segment, u - segment + 1.0, bodies, solution[0], within)
 
 
 def _respaced(

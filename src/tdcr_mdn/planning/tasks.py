@@ -27,9 +27,7 @@ from typing import Any
 import numpy as np
 
 from tdcr_mdn.config import build
-from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.prm import ConfigurationValidity
-from tdcr_mdn.planning.validation import body_collisions, body_edges
 
 
 @dataclass(frozen=True)
@@ -198,36 +196,6 @@ def _draw_pairs(
     return tasks
 
 
-def robot_feasibility(
-    robot: Any, env: Environment, *, require_feasible: bool, require_free_body: bool
-) -> Callable[[np.ndarray], np.ndarray] | None:
-    """The ``feasible`` test of :func:`generate_tasks` for the simulated robot.
-
-    Args:
-        robot: a :class:`tdcr_mdn.robot.TendonRobot`.
-        env: the environment (robot-base frame).
-        require_feasible: the rod solution converges within the robot's tension limit.
-        require_free_body: the nominal body mesh (no hysteresis) is free in ``env``.
-
-    Returns:
-        ``d [B, T] m -> bool [B]``, or None when neither test is asked for.
-    """
-    if not (require_feasible or require_free_body):
-        return None
-    edges = body_edges(robot.body_faces())
-
-    def feasible(d: np.ndarray) -> np.ndarray:
-        sol = robot.solve_displacements(d)
-        ok = sol.converged.detach().cpu().numpy().astype(bool)
-        if require_feasible:
-            ok &= sol.within_limits.detach().cpu().numpy().astype(bool)
-        if require_free_body:
-            ok &= ~body_collisions(env, robot.body_vertices(sol), edges)
-        return ok
-
-    return feasible
-
-
 @dataclass
 class TaskSetConfig:
     """Where a plan's tasks come from (``tasks:`` of ``conf/plan.yaml``; registered as the
@@ -239,18 +207,16 @@ class TaskSetConfig:
         seed: seeds the generation.
         min_separation: least distance between a generated start and goal, m of
             displacement.
-        require_feasible: generated starts and goals are reachable by the robot within its
-            tension limit.
-        require_free_body: the robot's nominal body mesh (no hysteresis) is free at
-            generated starts and goals.
+
+    Starts and goals, generated or read, must pass the planning rule's endpoint test
+    (``endpoints_valid``: the robot rests there, so its body keeps a clearance larger than
+    the hysteresis spread) where the rule has one.
     """
 
     file: str | None = None
     n_tasks: int = 6
     seed: int = 0
     min_separation: float = 0.0
-    require_feasible: bool = True
-    require_free_body: bool = True
 
 
 def make_tasks(
@@ -259,28 +225,21 @@ def make_tasks(
     lower: Any,
     upper: Any,
     *,
-    robot: Any,
-    env: Environment,
+    n_tendons: int,
 ) -> list[Task]:
     """The task set of a plan: read from ``settings.file`` (and checked) or generated.
 
     Args:
         settings: :class:`TaskSetConfig` (or the ``tasks:`` block).
         validity, lower, upper: the planning rule and the ``[T]`` displacement limits, m.
-        robot: the simulated robot (tendon count; feasibility of generated tasks).
-        env: the environment.
+        n_tendons: the robot's tendon count (the task file's columns).
     """
     settings = build(TaskSetConfig, settings, field="tasks")
     if settings.file is not None:
-        tasks = load_tasks(settings.file, robot.n_tendons)
+        tasks = load_tasks(settings.file, n_tendons)
         check_tasks(tasks, validity, lower, upper, source=f"tasks file {settings.file}")
         return tasks
-    feasible = robot_feasibility(
-        robot,
-        env,
-        require_feasible=settings.require_feasible,
-        require_free_body=settings.require_free_body,
-    )
+    feasible = getattr(validity, "endpoints_valid", None)
     return generate_tasks(
         validity,
         lower,
@@ -321,13 +280,16 @@ def check_tasks(
                     f"{source}: task {task.name!r}: {which}[{k}]={float(d[k])!r} m is outside "
                     f"the displacement limits [{float(lo[k])!r}, {float(hi[k])!r}] m of tendon {k}"
                 )
-        ok = np.asarray(validity.states_valid(np.stack([task.start, task.goal])), dtype=bool)
+        test = getattr(validity, "endpoints_valid", validity.states_valid)
+        ok = np.asarray(test(np.stack([task.start, task.goal])), dtype=bool)
         for which, valid in zip(("start", "goal"), ok, strict=True):
             if not valid:
                 raise ValueError(
                     f"{source}: task {task.name!r}: the {which} configuration "
-                    f"{getattr(task, which).tolist()} is not valid (a component mean of its "
-                    "predicted mixture is not in free space with the planner's clearance)"
+                    f"{getattr(task, which).tolist()} is not valid under the planning rule "
+                    "(outside the training support, over the tension limit, or the nominal "
+                    "body or a mixture mean too near the surface: an endpoint's body must "
+                    "keep more than the hysteresis spread)"
                 )
 
 

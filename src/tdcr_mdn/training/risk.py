@@ -299,7 +299,7 @@ def train_actuation(
         "memory_widths": [r["memory_width"] for r in records],
         "units": "nll: nats per capture, offsets in millimetres",
     }
-    return ActuationEnsemble(members), summary
+    return ActuationEnsemble(members, support=np.unique(fitted.commanded[usable], axis=0)), summary
 
 
 def _fit_network(
