@@ -30,7 +30,7 @@ STRAIGHT = np.linspace([0.1, 0.5], [0.9, 0.5], 7)
 def _run(method, seed, n_iterations=12):
     return optimize_trajectory(
         STRAIGHT,
-        bound_fn=_planted_bound,
+        objective=_planted_bound,
         validity=VALIDITY,
         lower=LOWER,
         upper=UPPER,
@@ -44,7 +44,7 @@ def _run(method, seed, n_iterations=12):
 
 def test_bo_lowers_the_bound_never_gets_worse_and_stays_valid():
     result = _run("bo", seed=0)
-    assert result.final_bound < 0.8 * result.initial_bound
+    assert result.final < 0.8 * result.initial
     assert np.all(np.diff(result.history) <= 0)
     assert result.accepted.any()
     np.testing.assert_allclose(result.waypoints[[0, -1]], STRAIGHT[[0, -1]])
@@ -69,7 +69,7 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="method"):
         optimize_trajectory(
             STRAIGHT,
-            bound_fn=_planted_bound,
+            objective=_planted_bound,
             validity=VALIDITY,
             lower=LOWER,
             upper=UPPER,
@@ -77,5 +77,5 @@ def test_bad_arguments():
         )
     with pytest.raises(ValueError, match="N >= 3"):
         optimize_trajectory(
-            STRAIGHT[:2], bound_fn=_planted_bound, validity=VALIDITY, lower=LOWER, upper=UPPER
+            STRAIGHT[:2], objective=_planted_bound, validity=VALIDITY, lower=LOWER, upper=UPPER
         )

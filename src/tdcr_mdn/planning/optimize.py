@@ -1,26 +1,35 @@
-"""Lowering a trajectory's point bound by moving one waypoint at a time.
+"""Lowering a trajectory's objective by moving one waypoint at a time.
 
-The objective is a waypoint bound ``bound_fn`` (in the plan stage the point bound of the
-model's prediction, :func:`tdcr_mdn.planning.point_bound`) and the trajectory's paper
-form ``1 - prod(1 - p)`` (:func:`tdcr_mdn.planning.bound.trajectory_point_bound`).
-Bayesian optimisation, one waypoint per iteration: each iteration picks an
-intermediate waypoint (with probability proportional to its bound), samples candidate
-replacements in a box of half-width ``radius`` around it, keeps the valid ones, scores
-them with a GP surrogate of the log bound (botorch ``SingleTaskGP``) and the
-probability-of-improvement acquisition against the waypoint's current bound, checks
-the best candidate's motions to its neighbours, evaluates its bound (the only bound
-computed in the iteration) and keeps it if the bound improves. Replacing waypoint
-``t`` changes the trajectory bound ``1 - prod(1 - p)`` (and the union form ``sum p``)
-only through ``p_t``, so neither ever gets worse.
+The objective (``tdcr_mdn.planning.objectives``) is the robot's collision probability
+along the motion (:class:`~tdcr_mdn.planning.objectives.RobotRiskObjective`, the default)
+or the paper's point bound in its trajectory form ``1 - prod(1 - p)``
+(:class:`~tdcr_mdn.planning.objectives.PointBoundObjective`, paper mode). Each iteration
+picks an intermediate waypoint (with probability proportional to its share of the
+objective; uniformly when no waypoint has any), samples candidate replacements in a box of
+half-width ``radius`` around it, keeps the valid ones and then, by ``method``:
 
-``method="random"`` is the baseline with the same loop and evaluation count: the
-candidate is drawn at random among the valid ones instead of by the acquisition.
+``"bo"``
+    Bayesian optimisation: a GP surrogate of the log objective (botorch ``SingleTaskGP``,
+    on the data the objective says are comparable: every configuration for the point
+    bound, the moves of this waypoint between its current neighbours for the risk) ranks
+    the candidates by the probability of improvement over the current value; the best
+    candidate whose motions to its neighbours are valid is evaluated (one evaluation).
+``"random"``
+    the baseline with the same loop and the same evaluation count: a random valid
+    candidate instead of the acquisition's.
+``"exhaustive"``
+    evaluate every candidate (up to ``exhaustive_candidates``) and take the best whose
+    motions are valid: the same iterations as BO with many more evaluations, a fair
+    competitor where evaluations are cheap (the point bound costs milliseconds).
+
+A move is kept only if the objective drops, so it never gets worse. The loop stops early
+once the objective is 0 (nothing left to lower).
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,11 +42,11 @@ from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
 from gpytorch.mlls import ExactMarginalLogLikelihood
 
-from tdcr_mdn.planning.bound import trajectory_point_bound
+from tdcr_mdn.planning.objectives import PointBoundObjective, Score
 from tdcr_mdn.planning.prm import ConfigurationValidity
 
-METHODS = ("bo", "random")
-# Bounds below this are treated as equal in the GP's log scale.
+METHODS = ("bo", "random", "exhaustive")
+# Objective values below this are treated as equal in the GP's log scale.
 _LOG_FLOOR = 1e-12
 
 
@@ -47,31 +56,40 @@ class OptimizationResult:
 
     Attributes:
         waypoints: ``[N, T]`` m, the optimised trajectory (same endpoints).
-        waypoint_bounds: ``[N]`` bound of each waypoint (``bound_fn``: the point bound in
-            the plan stage).
-        history: ``[n_iterations + 1]`` trajectory bound ``1 - prod(1 - p)`` before the
-            first iteration and after each one (non-increasing).
-        accepted: ``[n_iterations]`` whether the iteration replaced its waypoint.
-        n_evaluations: bound evaluations made by the iterations (one per iteration that
-            found a valid candidate).
-        method: ``"bo"`` or ``"random"``.
+        score: its :class:`~tdcr_mdn.planning.objectives.Score` (``values``: the point
+            bounds per waypoint in paper mode).
+        history: ``[iterations run + 1]`` the objective before the first iteration and
+            after each one (non-increasing).
+        accepted: ``[iterations run]`` whether the iteration replaced its waypoint.
+        n_evaluations: objective evaluations made by the iterations.
+        method: ``"bo"``, ``"random"`` or ``"exhaustive"``.
+        objective: the objective's name (``"p_robot"`` or ``"point_bound"``).
+        picked: the waypoint each iteration moved (or tried to).
     """
 
     waypoints: np.ndarray
-    waypoint_bounds: np.ndarray
+    score: Score
     history: np.ndarray
     accepted: np.ndarray
     n_evaluations: int
     method: str
+    objective: str
     picked: list[int] = field(default_factory=list)
 
     @property
-    def initial_bound(self) -> float:
+    def initial(self) -> float:
         return float(self.history[0])
 
     @property
-    def final_bound(self) -> float:
+    def final(self) -> float:
         return float(self.history[-1])
+
+    @property
+    def waypoint_bounds(self) -> np.ndarray:
+        """``[N]`` the waypoints' point bounds (paper mode only)."""
+        if self.objective != "point_bound":
+            raise AttributeError(f"waypoint_bounds: the objective is {self.objective!r}")
+        return self.score.values
 
 
 class _Surrogate:
@@ -125,7 +143,7 @@ class _Surrogate:
 def optimize_trajectory(
     waypoints: Any,
     *,
-    bound_fn: Callable[[np.ndarray], Any],
+    objective: Any,
     validity: ConfigurationValidity,
     lower: Any,
     upper: Any,
@@ -136,27 +154,30 @@ def optimize_trajectory(
     max_motion_checks: int = 16,
     refit_every: int = 5,
     max_fit_iterations: int = 50,
+    exhaustive_candidates: int | None = None,
     seed: int = 0,
-    initial_bounds: Any = None,
+    initial: Score | None = None,
 ) -> OptimizationResult:
-    """Lower the trajectory's bound ``1 - prod(1 - p)`` by replacing intermediate waypoints.
+    """Lower ``objective`` by replacing intermediate waypoints (module docstring).
 
     Args:
         waypoints: ``[N, T]`` m, a valid trajectory (N >= 3; endpoints stay fixed).
-        bound_fn: ``d [B, T] m -> [B]`` waypoint bounds (e.g. the point bound of the
-            model's prediction).
+        objective: a ``tdcr_mdn.planning.objectives`` objective, or a ``d [B, T] -> [B]``
+            waypoint bound function (paper mode).
         validity: state and motion validity (the trajectory must stay valid).
         lower, upper: ``[T]`` displacement limits, m.
-        n_iterations: iterations (each evaluates at most one bound).
+        n_iterations: iterations (``bo``/``random``: at most one evaluation each).
         n_candidates: candidates sampled around the picked waypoint per iteration.
         radius: half-width of the sampling box, m of displacement.
-        method: ``"bo"`` (GP + probability of improvement) or ``"random"`` (baseline).
+        method: ``"bo"``, ``"random"`` (baseline) or ``"exhaustive"`` (baseline).
         max_motion_checks: candidates tried, best first, until one has valid motions.
         refit_every: GP hyperparameters are refitted every this many iterations (in
             between the GP is conditioned on the new data with the last ones).
         max_fit_iterations: L-BFGS iterations per hyperparameter fit.
+        exhaustive_candidates: candidates ``"exhaustive"`` evaluates per iteration (None:
+            all valid ones).
         seed: seeds the waypoint choice, the candidates and the GP fit.
-        initial_bounds: ``[N]`` bounds of ``waypoints`` if already known.
+        initial: the score of ``waypoints`` if already known.
 
     Returns:
         :class:`OptimizationResult`.
@@ -164,54 +185,66 @@ def optimize_trajectory(
     path, lower, upper = _checked_problem(
         waypoints, lower, upper, method, radius, n_candidates, n_iterations
     )
-    bounds = (
-        np.asarray(bound_fn(path), dtype=np.float64)
-        if initial_bounds is None
-        else np.array(initial_bounds, dtype=np.float64)
-    ).reshape(len(path))
-    search = _Search(path, bounds, lower, upper - lower)
+    if callable(objective) and not hasattr(objective, "evaluate"):
+        objective = PointBoundObjective(objective)
+    search = _Search(objective, path, initial or objective.evaluate(path), lower, upper - lower)
     rng = np.random.default_rng(seed)
-    history = [float(trajectory_point_bound(bounds))]
-    accepted: list[bool] = []
-    picked: list[int] = []
-    inner = np.arange(1, len(path) - 1)
+    history, accepted, picked = [search.score.total], [], []
     surrogate = _Surrogate(refit_every, max_fit_iterations, seed=seed * 100_003)
     for _ in range(int(n_iterations)):
-        t = _pick_waypoint(rng, bounds, inner)
+        if search.score.total <= 0.0:
+            break
+        t = _pick_waypoint(rng, search.score.weights, len(path))
         picked.append(t)
         cands = _valid_candidates(rng, path[t], radius, int(n_candidates), lower, upper, validity)
-        order = search.candidate_order(cands, t, surrogate if method == "bo" else None, rng)
-        chosen = _first_connected(
-            cands[order[: int(max_motion_checks)]], validity, path[t - 1], path[t + 1]
-        )
-        accepted.append(chosen is not None and search.try_waypoint(t, chosen, bound_fn))
-        history.append(float(trajectory_point_bound(bounds)))
+        if method == "exhaustive":
+            kept = search.best_of(t, cands[:exhaustive_candidates], validity, max_motion_checks)
+        else:
+            order = search.candidate_order(cands, t, surrogate if method == "bo" else None, rng)
+            chosen = _first_connected(
+                cands[order[: int(max_motion_checks)]], validity, path[t - 1], path[t + 1]
+            )
+            kept = chosen is not None and search.try_waypoint(t, chosen)
+        accepted.append(kept)
+        history.append(search.score.total)
     return OptimizationResult(
         waypoints=path,
-        waypoint_bounds=bounds,
+        score=search.score,
         history=np.asarray(history),
         accepted=np.asarray(accepted, dtype=bool),
         n_evaluations=search.n_evaluations,
         method=method,
+        objective=objective.name,
         picked=picked,
     )
 
 
-@dataclass
 class _Search:
-    """A trajectory under optimisation (``path [N, T]`` m and its waypoint ``bounds [N]``,
-    both updated in place) and the surrogate's data: normalised displacements
-    ``(d - lower) / span`` and log bounds of every evaluated configuration."""
+    """A trajectory under optimisation (``path [N, T]`` m, updated in place, and its
+    score) and the surrogate's data: normalised displacements ``(d - lower) / span`` and
+    log objective values, in the data sets the objective calls comparable."""
 
-    path: np.ndarray
-    bounds: np.ndarray
-    lower: np.ndarray
-    span: np.ndarray
-    n_evaluations: int = 0
+    def __init__(
+        self, objective: Any, path: np.ndarray, score: Score, lower: np.ndarray, span: np.ndarray
+    ) -> None:
+        self.objective, self.path, self.score = objective, path, score
+        self.lower, self.span = lower, span
+        self.n_evaluations = 0
+        self.data: dict[Hashable, tuple[list[np.ndarray], list[float]]] = {}
 
-    def __post_init__(self) -> None:
-        self.train_x = list((self.path - self.lower) / self.span)
-        self.train_y = list(np.log(self.bounds + _LOG_FLOOR))
+    def _data(self, t: int) -> tuple[list[np.ndarray], list[float]]:
+        key = self.objective.surrogate_key(self.path, t)
+        if key not in self.data:
+            inner = range(len(self.path)) if key is None else [t]
+            self.data[key] = (
+                [(self.path[i] - self.lower) / self.span for i in inner],
+                [self._log(self.objective.surrogate_value(self.score, i)) for i in inner],
+            )
+        return self.data[key]
+
+    @staticmethod
+    def _log(value: float) -> float:
+        return float(np.log(value + _LOG_FLOOR))
 
     def candidate_order(
         self,
@@ -222,30 +255,59 @@ class _Search:
     ) -> np.ndarray:
         """Indices of ``candidates [C, T]``, best first: by probability of improving
         waypoint ``t`` under the surrogate, or at random without one."""
-        # A flat data set (e.g. every bound at the floor) gives the GP nothing to rank
-        # by; the iteration then falls back to a random order, like the baseline.
-        if surrogate is not None and len(candidates) and np.ptp(self.train_y) > 1e-9:
+        xs, ys = self._data(t)
+        # A flat data set (e.g. every value at the floor, or one point) gives the GP
+        # nothing to rank by; the iteration then falls back to a random order.
+        if surrogate is not None and len(candidates) and len(ys) > 1 and np.ptp(ys) > 1e-9:
             pi = surrogate.probability_of_improvement(
-                np.asarray(self.train_x),
-                np.asarray(self.train_y),
+                np.asarray(xs),
+                np.asarray(ys),
                 (candidates - self.lower) / self.span,
-                best=float(np.log(self.bounds[t] + _LOG_FLOOR)),
+                best=self._log(self.objective.surrogate_value(self.score, t)),
             )
             return np.argsort(-pi, kind="stable")
         return rng.permutation(len(candidates))
 
-    def try_waypoint(
-        self, t: int, candidate: np.ndarray, bound_fn: Callable[[np.ndarray], Any]
-    ) -> bool:
-        """Evaluate ``candidate``'s bound and replace waypoint ``t`` if it is lower."""
-        p_new = float(np.asarray(bound_fn(candidate[None]), dtype=np.float64).reshape(1)[0])
-        self.n_evaluations += 1
-        self.train_x.append((candidate - self.lower) / self.span)
-        self.train_y.append(np.log(p_new + _LOG_FLOOR))
-        if p_new < self.bounds[t]:
-            self.path[t] = candidate
-            self.bounds[t] = p_new
+    def _record(self, t: int, candidates: np.ndarray, scores: list[Score]) -> None:
+        xs, ys = self._data(t)
+        self.n_evaluations += len(scores)
+        for c, s in zip(candidates, scores, strict=True):
+            xs.append((c - self.lower) / self.span)
+            ys.append(self._log(self.objective.surrogate_value(s, t)))
+
+    def _move(self, t: int, candidate: np.ndarray, score: Score) -> None:
+        self.path[t] = candidate
+        self.score = score
+        self.objective.accept(self.path, t, candidate)
+
+    def try_waypoint(self, t: int, candidate: np.ndarray) -> bool:
+        """Evaluate the trajectory with ``candidate`` at ``t``; keep it if it is lower."""
+        (new,) = self.objective.replaced(self.path, self.score, t, candidate[None])
+        self._record(t, candidate[None], [new])
+        if new.total < self.score.total:
+            self._move(t, candidate, new)
             return True
+        return False
+
+    def best_of(
+        self, t: int, candidates: np.ndarray, validity: ConfigurationValidity, max_checks: int
+    ) -> bool:
+        """Evaluate every candidate at ``t``; move to the lowest one (if lower than now)
+        whose motions are valid, trying at most ``max_checks`` in order."""
+        if not len(candidates):
+            return False
+        scores = self.objective.replaced(self.path, self.score, t, candidates)
+        self._record(t, candidates, scores)
+        totals = np.array([s.total for s in scores])
+        for i in np.argsort(totals, kind="stable")[: int(max_checks)]:
+            if totals[i] >= self.score.total:
+                return False
+            c = candidates[i]
+            if validity.motion_valid(self.path[t - 1], c) and validity.motion_valid(
+                c, self.path[t + 1]
+            ):
+                self._move(t, c, scores[i])
+                return True
         return False
 
 
@@ -277,10 +339,15 @@ def _checked_problem(
     return path, lower, upper
 
 
-def _pick_waypoint(rng: np.random.Generator, bounds: np.ndarray, inner: np.ndarray) -> int:
-    """An intermediate waypoint, drawn with probability proportional to its bound."""
-    weights = bounds[inner] + 1e-300
-    return int(rng.choice(inner, p=weights / weights.sum()))
+def _pick_waypoint(rng: np.random.Generator, weights: np.ndarray, n: int) -> int:
+    """An intermediate waypoint of ``n``, drawn with probability proportional to its
+    weight (uniformly when none has any)."""
+    inner = np.arange(1, n - 1)
+    w = np.asarray(weights, dtype=np.float64)[inner]
+    if not w.sum() > 0:
+        return int(rng.choice(inner))
+    w = w + 1e-300
+    return int(rng.choice(inner, p=w / w.sum()))
 
 
 def _valid_candidates(

@@ -70,8 +70,10 @@ class RateEstimate:
     ) -> RateEstimate:
         """Several estimators' ``k_m`` of ``n`` each (an ensemble on the same samples): ``p``
         their mean, the interval from the lowest lower to the highest upper limit, so it
-        holds the estimators' disagreement as well as each one's sampling error."""
-        if not ks:
+        holds the estimators' disagreement as well as each one's sampling error; ``k`` is
+        the members' mean count rounded to an integer (``p`` is the exact mean)."""
+        ks = [int(k) for k in np.asarray(ks).reshape(-1)]
+        if len(ks) == 0:
             raise ValueError("from_members: no estimates")
         limits = [clopper_pearson(k, n, confidence) for k in ks]
         p = float(np.mean(ks)) / n if n > 0 else float("nan")

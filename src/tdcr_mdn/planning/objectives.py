@@ -1,0 +1,242 @@
+"""What the trajectory optimiser lowers: the paper's point bound or the robot's risk.
+
+An objective scores a whole trajectory (``[N, T]`` m, endpoints fixed) and the trajectory
+with one intermediate waypoint replaced; :func:`tdcr_mdn.planning.optimize_trajectory`
+moves one waypoint at a time and keeps a move when the score drops.
+
+:class:`PointBoundObjective` (paper mode)
+    the waypoints' point bounds ``p_t`` (:func:`tdcr_mdn.planning.point_bound`: a bound on
+    the probability that a point drawn from the predicted mixture is not free) and the
+    paper's trajectory form ``1 - prod(1 - p_t)``. A waypoint's bound depends on that
+    configuration alone, so the surrogate learns one function over all evaluations.
+:class:`RobotRiskObjective` (the default)
+    ``P_robot`` of the commanded motion (:class:`tdcr_mdn.planning.risk.RiskModel`): the
+    probability that the body comes within the clearance of the environment somewhere
+    along the motion. Every evaluation uses the same random numbers (common random
+    numbers), so two trajectories are compared on the same realisations of the robot and
+    their difference is not Monte Carlo noise; the number reported for a trajectory comes
+    from a fresh estimate with other random numbers (the optimum of noisy scores is biased
+    low). Replacing waypoint ``t`` changes the motions ``t - 1 -> t -> t + 1`` (and the
+    motion memory after them), so the surrogate learns the score for the current
+    neighbours of ``t`` only. The dense states, linearised bodies, margins and the
+    samples' offsets of every segment are cached; an evaluation computes the two new
+    segments and drives the memory along the whole path.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tdcr_mdn.planning.bound import trajectory_point_bound
+from tdcr_mdn.planning.environment import Environment
+from tdcr_mdn.planning.risk import colliding_samples
+from tdcr_mdn.planning.rollouts import densify_path
+
+OBJECTIVES = ("p_robot", "point_bound")
+
+
+@dataclass
+class Score:
+    """A trajectory's score.
+
+    Attributes:
+        total: the trajectory objective (lower is better).
+        weights: ``[N]`` each waypoint's share of it (which waypoint to move next).
+        values: ``[N]`` the point bounds (point bound) or ``[N - 1]`` per-segment first
+            collisions among the samples (risk).
+    """
+
+    total: float
+    weights: np.ndarray
+    values: np.ndarray
+
+
+class PointBoundObjective:
+    """The paper's objective (module docstring).
+
+    Args:
+        bound_fn: ``d [B, T] m -> [B]`` waypoint point bounds.
+    """
+
+    name = "point_bound"
+
+    def __init__(self, bound_fn: Callable[[np.ndarray], Any]) -> None:
+        self.bound_fn = bound_fn
+
+    def _bounds(self, d: np.ndarray) -> np.ndarray:
+        return np.asarray(self.bound_fn(np.atleast_2d(d)), dtype=np.float64).reshape(len(d))
+
+    def evaluate(self, path: np.ndarray, values: Any = None) -> Score:
+        """The score of ``path [N, T]`` (``values``: its waypoint bounds, if known)."""
+        bounds = self._bounds(path) if values is None else np.array(values, dtype=np.float64)
+        return Score(float(trajectory_point_bound(bounds)), bounds.copy(), bounds)
+
+    def replaced(
+        self, path: np.ndarray, score: Score, t: int, candidates: np.ndarray
+    ) -> list[Score]:
+        """The scores of ``path`` with waypoint ``t`` replaced by each of ``candidates``."""
+        new = self._bounds(candidates)
+        out = []
+        for p in new:
+            bounds = score.values.copy()
+            bounds[t] = p
+            out.append(Score(float(trajectory_point_bound(bounds)), bounds.copy(), bounds))
+        return out
+
+    def surrogate_key(self, path: np.ndarray, t: int) -> Hashable:
+        """The point bound is a function of the configuration alone: one data set."""
+        return None
+
+    def surrogate_value(self, score: Score, t: int) -> float:
+        """What the surrogate models: the bound at waypoint ``t``."""
+        return float(score.values[t])
+
+    def accept(self, path: np.ndarray, t: int, candidate: np.ndarray) -> None:
+        """A move was kept (nothing is cached)."""
+
+
+@dataclass
+class _Segment:
+    """One straight motion's checked states (the end included, the start not), margins
+    ``b [S, V]``, ``a [S, V, T]`` and every member's base offsets ``[S_samples, S, T]`` and
+    memory gains ``[S, T]`` at them."""
+
+    states: np.ndarray
+    b: np.ndarray
+    a: np.ndarray
+    base: list[np.ndarray]
+    gain: list[np.ndarray]
+    converged: bool
+
+
+class RobotRiskObjective:
+    """``P_robot`` of the commanded motion (module docstring).
+
+    Args:
+        risk: the trained risk model (:class:`tdcr_mdn.planning.risk.RiskModel`).
+        env: the environment.
+        clearance: m, the margin the body keeps (as in ``collision_probability``).
+        n_samples: realisations per evaluation (the same for every evaluation).
+        seed: seeds the realisations.
+        max_body_step: m, the most the nominal body moves between checked states.
+    """
+
+    name = "p_robot"
+
+    def __init__(
+        self,
+        risk: Any,
+        env: Environment,
+        *,
+        clearance: float = 0.0,
+        n_samples: int = 256,
+        seed: int = 0,
+        max_body_step: float = 1e-3,
+    ) -> None:
+        if not clearance >= 0 or int(n_samples) < 1:
+            raise ValueError(f"clearance={clearance} (>= 0 m), n_samples={n_samples} (>= 1)")
+        self.risk, self.env = risk, env
+        self.clearance, self.max_body_step = float(clearance), float(max_body_step)
+        rng = np.random.default_rng(seed)
+        n, t = int(n_samples), risk.robot.n_tendons
+        self.uniforms, self.normals = rng.random(n), rng.standard_normal((n, t))
+        lo, hi = (np.asarray(x, dtype=np.float64) for x in risk.robot.displacement_limits)
+        self.starts = rng.uniform(lo, hi, (n, t))
+        self._cache: dict[tuple[bytes, bytes], _Segment] = {}
+        self._first: dict[bytes, _Segment] = {}
+
+    # -------------------------------------------------------------- segments
+    def _solved(self, states: np.ndarray) -> _Segment:
+        body = self.risk.linearised_body(states)
+        base, gain = [], []
+        for member in self.risk.actuation.members:
+            base.append(member.sample_offsets(states, self.uniforms, self.normals, None))
+            gain.append(member.parameters_in_metres(states)[3].double().numpy())
+        # a memory is in [-1, 1]: no sample's offset exceeds |base| + |gain| on any path
+        reach = np.max(
+            [np.abs(o).max(axis=0) + np.abs(g) for o, g in zip(base, gain, strict=True)], axis=0
+        )
+        b, a = self.risk.pruned_margins(body, self.env, self.clearance, reach)
+        return _Segment(states, b, a, base, gain, bool(body.converged.all()))
+
+    def _segment(self, start: np.ndarray, end: np.ndarray) -> _Segment:
+        key = (start.tobytes(), end.tobytes())
+        if key not in self._cache:
+            states = densify_path(self.risk.robot, np.stack([start, end]), self.max_body_step)
+            self._cache[key] = self._solved(states[1:])
+        return self._cache[key]
+
+    def _start(self, point: np.ndarray) -> _Segment:
+        key = point.tobytes()
+        if key not in self._first:
+            self._first[key] = self._solved(point[None])
+        return self._first[key]
+
+    def _forget(self, path: np.ndarray) -> None:
+        """Keep the cached segments of ``path`` only (bounded memory)."""
+        keep = {(a.tobytes(), b.tobytes()) for a, b in itertools.pairwise(path)}
+        self._cache = {k: v for k, v in self._cache.items() if k in keep}
+
+    # -------------------------------------------------------------- scores
+    def evaluate(self, path: np.ndarray, values: Any = None) -> Score:
+        """The score of ``path [N, T]``: ``total`` the members' mean colliding fraction
+        (1 where the nominal rod cannot be solved), ``weights`` the collisions first met on
+        the motions into and out of each waypoint."""
+        p = np.asarray(path, dtype=np.float64)
+        parts = [self._start(p[0])] + [self._segment(a, b) for a, b in itertools.pairwise(p)]
+        n = len(self.uniforms)
+        if not all(s.converged for s in parts):
+            first = np.full(len(parts) - 1, float(n))
+            return Score(1.0, _waypoint_weights(first), first)
+        states = np.concatenate([s.states for s in parts])
+        bounds = np.cumsum([0] + [len(s.states) for s in parts])
+        firsts, rates = np.zeros(len(parts) - 1), []
+        for m, member in enumerate(self.risk.actuation.members):
+            memory = self.risk.memory(states, self.starts, member.memory_width)
+            hit = np.zeros(n, dtype=bool)
+            for j, seg in enumerate(parts):
+                offsets = seg.base[m]
+                if memory is not None:
+                    offsets = offsets + seg.gain[m][None] * memory[:, bounds[j] : bounds[j + 1]]
+                new = colliding_samples(seg.b, seg.a, offsets) & ~hit
+                hit |= new
+                firsts[max(j - 1, 0)] += new.sum()  # the start state counts to the first motion
+            rates.append(hit.mean())
+        return Score(float(np.mean(rates)), _waypoint_weights(firsts), firsts)
+
+    def replaced(
+        self, path: np.ndarray, score: Score, t: int, candidates: np.ndarray
+    ) -> list[Score]:
+        """The scores of ``path`` with waypoint ``t`` replaced by each of ``candidates``."""
+        out = []
+        for c in np.atleast_2d(candidates):
+            trial = path.copy()
+            trial[t] = c
+            out.append(self.evaluate(trial))
+            self._forget(np.concatenate([path, trial[t - 1 : t + 2]]))
+        return out
+
+    def surrogate_key(self, path: np.ndarray, t: int) -> Hashable:
+        """The score of moving ``t`` depends on its neighbours: one data set per them."""
+        return (t, path[t - 1].tobytes(), path[t + 1].tobytes())
+
+    def surrogate_value(self, score: Score, t: int) -> float:
+        return score.total
+
+    def accept(self, path: np.ndarray, t: int, candidate: np.ndarray) -> None:
+        """``path`` (already updated) is the trajectory now: drop other segments."""
+        self._forget(path)
+
+
+def _waypoint_weights(first: np.ndarray) -> np.ndarray:
+    """``[N]`` from per-segment counts ``[N - 1]``: waypoint ``t`` gets the motions into and
+    out of it."""
+    w = np.zeros(len(first) + 1)
+    w[:-1] += first
+    w[1:] += first
+    return w

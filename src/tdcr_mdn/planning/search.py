@@ -1,0 +1,71 @@
+"""The search settings of a plan: what the optimisers lower and how they are compared."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from tdcr_mdn.planning.objectives import OBJECTIVES
+from tdcr_mdn.planning.optimize import METHODS
+
+
+@dataclass
+class SearchSettings:
+    """What the optimisers lower and how they are compared (``planner.search``).
+
+    Attributes:
+        objective: ``"p_robot"`` (the robot's collision probability along the motion,
+            the default) or ``"point_bound"`` (the paper's trajectory bound, paper mode).
+        methods: the optimisers run on every task (``bo`` and the baselines ``random``,
+            ``exhaustive``).
+        seeds: optimiser seeds per task (each method from the same initial trajectory).
+        risk_samples: realisations per ``P_robot`` evaluation of the objective (the same
+            ones for every evaluation of a run: common random numbers).
+        risk_clearance: m, the clearance of the ``P_robot`` objective.
+        max_body_step: m, the dense states of the ``P_robot`` objective.
+        exhaustive_candidates: candidates ``exhaustive`` evaluates per iteration, per
+            objective (None: all).
+        solvability_time_limit: s, the long-budget PRM run on a task the planner did not
+            solve, to tell unsolvable tasks from failures (0: not run).
+    """
+
+    objective: str = "p_robot"
+    methods: tuple[str, ...] = ("bo", "random", "exhaustive")
+    seeds: int = 1
+    risk_samples: int = 256
+    risk_clearance: float = 0.0
+    max_body_step: float = 1e-3
+    exhaustive_candidates: dict[str, Any] = field(
+        default_factory=lambda: {"point_bound": None, "p_robot": 8}
+    )
+    solvability_time_limit: float = 60.0
+
+    def __post_init__(self) -> None:
+        self.methods = tuple(str(m) for m in self.methods)
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"planner.search.objective={self.objective!r}: allowed {OBJECTIVES}")
+        unknown = sorted(set(self.methods) - set(METHODS))
+        if unknown or "bo" not in self.methods:
+            raise ValueError(
+                f"planner.search.methods={list(self.methods)}: unknown {unknown}; allowed "
+                f"{METHODS}, and 'bo' (the baselines are compared with it) must be one"
+            )
+        for name, ok, allowed in (
+            ("seeds", int(self.seeds) >= 1, ">= 1"),
+            ("risk_samples", int(self.risk_samples) >= 1, ">= 1"),
+            ("risk_clearance", self.risk_clearance >= 0, ">= 0 m"),
+            ("max_body_step", self.max_body_step > 0, "> 0 m"),
+            ("solvability_time_limit", self.solvability_time_limit >= 0, ">= 0 s (0: off)"),
+        ):
+            if not ok:
+                raise ValueError(
+                    f"planner.search.{name}={getattr(self, name)!r}: must be {allowed}"
+                )
+        counts = dict(self.exhaustive_candidates)
+        for key, value in counts.items():
+            if key not in OBJECTIVES or not (value is None or int(value) >= 1):
+                raise ValueError(
+                    f"planner.search.exhaustive_candidates.{key}={value!r}: keys are "
+                    f"{OBJECTIVES}, values null (every candidate) or >= 1"
+                )
+        self.exhaustive_candidates = counts
