@@ -1,12 +1,16 @@
-# tdcr-plan: plan (PRM), compute the point bounds (the paper's bound on the probability that
-# a point drawn from a waypoint's predicted mixture lies outside free space; not the robot's
-# collision probability), lower them (BO and the random baseline) and validate (Monte Carlo
-# tests of the point bound, simulated robot) every task of a task set in one environment.
+# tdcr-plan: plan (PRM under the robot's validity rule), lower the robot's collision
+# probability P_robot along the motion (default; planner.search.objective=point_bound: the
+# paper's mode) with BO and the baselines, and score every trajectory with both quantities:
+# the point bound (the paper's bound on the probability that a point drawn from a waypoint's
+# predicted mixture lies outside free space; not the robot's collision probability) and
+# P_robot, validated by Monte Carlo (point bound) and the simulated robot (P_robot).
 #   tdcr-plan                                        # the sweep's selected model, env=cavity
 #   tdcr-plan env=collapse tasks.n_tasks=20          # a real chest mesh (../shared/data)
+#   tdcr-plan planner.search.objective=point_bound   # paper mode: BO lowers the point bound
 #   tdcr-plan env=mesh env.path=my.stl env.scale=0.001 checkpoint.uri=models:/tdcr-mdn/3
 #   tdcr-plan checkpoint.k=5                         # the sweep's model with K = 5
 #   tdcr-plan tasks.file=tasks.json                  # your own tasks (JSON or CSV)
+#   make plan-study                                  # the README's study (3 meshes, 5 seeds)
 defaults:
   - /schema/checkpoint@checkpoint
   - /schema/validation@validation
@@ -31,15 +35,15 @@ checkpoint:           # which trained MDN (tdcr_mdn.config.CheckpointConfig)
   k: null             # with uri null: the sweep's model with k components (null: the selected)
   registry: tdcr-mdn  # registered model whose latest version is used without a sweep summary
 fast_predictor: true  # fused numpy forward pass (tdcr_mdn.models.fast) for the many small queries
+risk_model: ${paths.models_dir}/risk/actuation.pt  # the whole-shape risk model (tdcr-train-risk):
+                      # a file or an MLflow URI (models:/tdcr-risk/1)
 
 tasks:               # tdcr_mdn.planning.tasks.TaskSetConfig (schema/tasks)
   file: null         # JSON or CSV task file (tdcr_mdn.planning.tasks); null: generate
-  n_tasks: 6         # generated tasks (start and goal valid, straight line not); 6 keep `make
-                     # run` within ~4 min on 2 cores; the study uses tasks.n_tasks=20
+  n_tasks: 6         # generated tasks (start and goal pass the endpoint rule, the straight line
+                     # is not valid); 6 keep `make run` in budget; the study uses 20
   seed: 0
   min_separation: 0.01     # m of displacement between start and goal
-  require_feasible: true   # start and goal reachable by the robot within its tension limit
-  require_free_body: true  # the robot's nominal body mesh (no hysteresis) is free at start and goal
 
 validation:          # tdcr_mdn.planning.validation.ValidationSettings (schema/validation)
   mc_samples: 10000        # plain Monte Carlo points per waypoint (exact binomial tests)
@@ -50,10 +54,12 @@ validation:          # tdcr_mdn.planning.validation.ValidationSettings (schema/v
   importance_below: 1.0e-3   # point bounds below this are importance-sampled
   importance_scale: 2.5      # proposal: each component widened this many times ...
   importance_defensive: 0.2  # ... mixed with this share of the component itself
-  n_rollouts: 50           # simulated-robot rollouts per trajectory
-  rollout_trajectories: [initial, bo]
+  n_rollouts: 50           # simulated-robot rollouts per trajectory, along the whole motion
+  rollout_trajectories: [initial, bo]   # of initial, bo, random, exhaustive (seed 0)
   path_step: 1.0e-4        # m, commanded-path sampling for the hysteresis
-  body_clearance: 0.0      # m, margin of the body mesh from the surface
+  body_clearance: 0.0      # m, margin of the body from the surface (rollouts and P_robot)
+  risk_samples: 1000       # risk-model realisations per trajectory's reported P_robot
+  max_body_step: 1.0e-3    # m, the body moves at most this between checked states
   seed: 0
 
 figures:             # tdcr_mdn.planning.figures.FigureSettings (schema/figures)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from tdcr_mdn.tracking.artifacts import SweepJob, SweepSummary, resolve_model
 from tdcr_mdn.tracking.runs import Tracker
 from tests.helpers.configs import compose_config
 from tests.helpers.paths import CONF_DIR
+from tests.helpers.risk import save_gaussian_risk
 
 SMALL = [
     "tasks.n_tasks=2",
@@ -32,6 +34,9 @@ SMALL = [
     "validation.importance_samples=2000",
     "validation.importance_below=1.0",  # every waypoint: the tiny model's bounds are large
     "validation.n_rollouts=3",
+    "validation.risk_samples=200",
+    "planner.search.risk_samples=64",
+    "planner.search.solvability_time_limit=5.0",
     "+env.sections=32",
     "+env.arc_points=16",
     "+env.obstacle_subdivisions=1",
@@ -91,40 +96,68 @@ def tiny_model(tmp_path_factory) -> Path:
         torch.set_num_threads(threads)
 
 
+@pytest.fixture(scope="module")
+def tiny_risk(tmp_path_factory) -> Path:
+    """A risk model of Gaussian offsets (0.3 mm) whose training support covers the robot's
+    displacement range (a 4-D grid, 5 mm apart)."""
+    robot_cfg = OmegaConf.to_container(compose_config("plan").robot, resolve=True)
+    lo, hi = (t.numpy() for t in TendonRobot.from_config(robot_cfg).displacement_limits)
+    axes = [np.arange(a, b + 1e-9, 0.005) for a, b in zip(lo, hi, strict=True)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(lo))
+    return save_gaussian_risk(tmp_path_factory.mktemp("risk") / "actuation.pt", robot_cfg, grid)
+
+
 def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
-    tiny_model, tmp_path, monkeypatch
+    tiny_model, tiny_risk, tmp_path, monkeypatch
 ):
     # setup_mlflow exports the store's URI; monkeypatch takes it back after the test
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
-    cfg = _compose(tmp_path, [f"checkpoint.uri={tiny_model}", *SMALL])
+    cfg = _compose(tmp_path, [f"checkpoint.uri={tiny_model}", f"risk_model={tiny_risk}", *SMALL])
     summary = run(cfg)
     report = json.loads((tmp_path / "reports" / "plan.json").read_text())
-    assert report["n_tasks"] == 2 and report["tasks_solved"] >= 1
-    assert report["success_rate"] == report["tasks_solved"] / 2
-    bound = report["point_bound"]
-    assert bound["bo"]["mean"] <= bound["initial"]["mean"] + 1e-12
-    assert bound["random"]["mean"] <= bound["initial"]["mean"] + 1e-12
-    union = report["point_bound_sum"]
-    assert union["initial"]["mean"] >= bound["initial"]["mean"] - 1e-15
-    assert report["monte_carlo"]["bo"]["waypoints"] >= 6 * report["tasks_solved"]
+    solved = report["tasks_solved"]
+    assert report["n_tasks"] == 2 and solved >= 1 and report["objective"] == "p_robot"
+    assert report["tasks_solvable"] + report["tasks_undecided"] <= 2
+    assert report["success_rate"] == solved / report["tasks_solvable"]
+    table = report["table"]
+    assert set(table) == {"initial", "bo", "random", "exhaustive"}
+    for row in table.values():
+        assert row["point_bound_sum"]["mean"] >= row["point_bound"]["mean"] - 1e-15
+        assert 0.0 <= row["p_robot"]["mean"] <= 1.0
+    assert table["bo"]["simulated"]["n_rollouts"] + table["bo"]["simulated"]["n_unconverged"] == (
+        3 * solved
+    )
+    assert table["random"]["simulated"] is None  # rolled out: initial and bo
+    for other in ("random", "exhaustive"):
+        test = report["comparisons"][f"bo_vs_{other}"]
+        assert test["n_pairs"] == solved
+        assert test["a_lower"] + test["b_lower"] + test["ties"] == solved
+    assert report["endpoints"]["spread"]["n"] == 4 and report["endpoints"]["least_margin"] > 0
     mc = report["monte_carlo"]["all"]
-    assert mc["trajectories"] == 3 * report["tasks_solved"] and mc["alpha"] == 0.05
+    assert mc["trajectories"] == 4 * solved and mc["alpha"] == 0.05
     assert 0.0 <= mc["binomial"]["p_value"] <= 1.0 and mc["binomial"]["method"] == "exact binomial"
-    assert mc["importance_waypoints"] == mc["waypoints"] and mc["importance"]["p_value"] is not None
-    assert set(report["collision_rate"]) == {"initial", "bo"}
     assert report["timing"]["point_bound_ms_per_config"]["mean"] > 0
-    assert "bound" not in report and "collision_bound" not in json.dumps(report)
+    text = json.dumps(report)
+    assert "collision_bound" not in text and "collision_rate" not in text
     out = tmp_path / "reports" / "plan"
     tasks = json.loads((out / "tasks.json").read_text())["tasks"]
     assert len(tasks) == 2
-    for name in (t["name"] for t in tasks):
-        record = json.loads((out / "tasks" / f"{name}.json").read_text())
-        if record["solved"]:
-            for suffix in ("point_bound.png", "scene.png", "scene.html"):
-                assert (out / f"{name}_{suffix}").stat().st_size > 1000
-            assert "plotly" in (out / f"{name}_scene.html").read_text(encoding="utf-8")
-            rollouts = record["rollouts"]["initial"]
-            assert rollouts["n_rollouts"] == 3 and len(rollouts["waypoint_rates"]) >= 6
+    records = [json.loads((out / "tasks" / f"{t['name']}.json").read_text()) for t in tasks]
+    for record in records:
+        if not record["solved"]:
+            continue
+        name = record["task"]["name"]
+        for suffix in ("objective.png", "scene.png", "scene.html"):
+            assert (out / f"{name}_{suffix}").stat().st_size > 1000
+        assert "plotly" in (out / f"{name}_scene.html").read_text(encoding="utf-8")
+        for method in ("bo", "random", "exhaustive"):
+            traj = record["trajectories"][method]
+            history = traj["objective_history"]
+            assert all(b <= a for a, b in itertools.pairwise(history))
+            assert traj["waypoints"][0] == record["trajectories"]["initial"]["waypoints"][0]
+        rollout = record["rollouts"]["initial"]
+        assert rollout["n"] + rollout["n_unconverged"] == 3 and 0 <= rollout["k"] <= rollout["n"]
+    solved_record = next(r for r in records if r["solved"])
 
     mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
     client = MlflowClient()
@@ -133,22 +166,29 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
     parents = [r for r in runs if r.data.tags.get("tdcr.stage") == "plan"]
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
     assert len(parents) == 1 and len(children) == 2
-    assert parents[0].data.metrics["plan/tasks_solved"] == report["tasks_solved"]
-    child = next(c for c in children if c.data.metrics["plan/solved"] == 1.0)
-    for key in ("plan/point_bound/initial", "plan/point_bound/bo",
-                "plan/point_bound/random", "plan/point_bound_sum/bo", "plan/collision_rate/bo",
-                "plan/monte_carlo/bo/binomial_p_value",
+    assert parents[0].data.metrics["plan/tasks_solved"] == solved
+    assert parents[0].data.params["risk_model"] == str(tiny_risk)
+    name = solved_record["task"]["name"]
+    child = next(c for c in children if c.data.params["task"] == name)
+    for key in ("plan/point_bound/initial", "plan/point_bound/bo", "plan/p_robot/exhaustive",
+                "plan/p_robot/bo", "plan/point_bound_sum/bo", "plan/simulated/bo",
+                "plan/monte_carlo/bo/binomial_p_value", "plan/solvable",
                 "plan/planning_time_s", "plan/optimization_time_s/bo"):  # fmt: skip
         assert key in child.data.metrics
+    assert (
+        child.data.metrics["plan/p_robot/bo"] == solved_record["trajectories"]["bo"]["p_robot"]["p"]
+    )
     assert "plan/monte_carlo/all/binomial/p_value" in parents[0].data.metrics
-    history = client.get_metric_history(child.info.run_id, "plan/point_bound_history/bo")
-    assert len(history) == 4  # initial + 3 iterations
+    history = client.get_metric_history(child.info.run_id, "plan/objective_history/bo")
+    assert [h.value for h in sorted(history, key=lambda h: h.step)] == pytest.approx(
+        solved_record["trajectories"]["bo"]["objective_history"]
+    )
     artifacts = {a.path for a in client.list_artifacts(child.info.run_id, "figures")}
     assert any(p.endswith("_scene.html") for p in artifacts)
 
     again = run(cfg)  # every task is finished: skipped, same numbers, no new runs
     assert again["skipped_finished"] == 2
-    assert again["point_bound"] == summary["point_bound"]
+    assert again["table"] == summary["table"]
     runs = client.search_runs([exp.experiment_id])
     assert len(runs) == 3
 
@@ -168,14 +208,14 @@ def test_model_for_another_robot_is_refused(tiny_model, tmp_path):
         run(three)
 
 
-def test_task_file_with_an_invalid_goal_is_refused(tiny_model, tmp_path):
+def test_task_file_with_an_invalid_goal_is_refused(tiny_model, tiny_risk, tmp_path):
     file = tmp_path / "tasks.json"
     outside = [0.0, 0.0, 0.0, 0.0]
     file.write_text(
         json.dumps([{"name": "home", "start": outside, "goal": [0.04, -0.01, -0.01, 0.04]}])
     )
     cfg = _compose(tmp_path, [f"checkpoint.uri={tiny_model}", "tracking.enabled=false",
-                              f"tasks.file={file}"])  # fmt: skip
+                              f"risk_model={tiny_risk}", f"tasks.file={file}"])  # fmt: skip
     with pytest.raises(ValueError, match=r"task 'home'"):
         run(cfg)
 

@@ -8,18 +8,22 @@ import torch
 import trimesh
 
 from tdcr_mdn.models import MixtureDensityNetwork
-from tdcr_mdn.planning import Environment
+from tdcr_mdn.planning import Environment, RiskModel
 from tdcr_mdn.planning.cache import (
     environment_sha256,
     network_sha256,
     plan_keys,
     read_task_record,
+    risk_model_sha256,
     task_record_file,
     write_task_record,
 )
 from tdcr_mdn.planning.pipeline import PlanContext, cached_task
 from tdcr_mdn.planning.prm import PlannedPath
 from tdcr_mdn.planning.tasks import Task
+from tdcr_mdn.robot import TendonRobot
+from tests.helpers.risk import gaussian_risk
+from tests.helpers.robot_configs import robot_cfg
 
 BLOCKS = {
     "robot": {"name": "tdcr_4tendon", "length": 0.2},
@@ -122,13 +126,18 @@ def test_task_records_round_trip_through_the_cache(tmp_path):
 
 def _unsolving_context(calls: list) -> PlanContext:
     def plan(start, goal, **kwargs):
-        calls.append((start, goal))
+        calls.append(kwargs.get("time_limit"))
         return PlannedPath(np.zeros((0, 4)), False, "Timeout", 0.5, 7, 9, False)
+
+    class _Validity:
+        def endpoint_margins(self, configurations):
+            return np.full(len(configurations), 0.005), np.full(len(configurations), 0.002)
 
     return PlanContext(
         env=_env(),
         predict=None,
-        validity=None,
+        risk=None,
+        validity=_Validity(),
         lower=np.full(4, -0.01),
         upper=np.full(4, 0.04),
         plan=plan,
@@ -140,11 +149,29 @@ def test_cached_task_runs_once_then_reuses_the_record(tmp_path):
     calls: list = []
     ctx, task = _unsolving_context(calls), _tasks()[0]
     record, fresh = cached_task(task, ctx, index=0, key="k1", cache_dir=tmp_path)
-    assert fresh and len(calls) == 1 and record["key"] == "k1" and not record["solved"]
+    # unsolved: a second, long-budget run decides solvability
+    assert fresh and calls == [None, 60.0] and record["key"] == "k1" and not record["solved"]
+    assert record["planning"]["solvable"] is False
+    assert record["endpoints"] == {"clearance": [0.005] * 2, "spread": [0.002] * 2}
     assert read_task_record(tmp_path, task, "k1") == record
     again, fresh = cached_task(task, ctx, index=0, key="k1", cache_dir=tmp_path)
-    assert not fresh and len(calls) == 1 and again == record
+    assert not fresh and len(calls) == 2 and again == record
     _, fresh = cached_task(task, ctx, index=0, key="k1", cache_dir=tmp_path, force=True)
-    assert fresh and len(calls) == 2
+    assert fresh and len(calls) == 4
     _, fresh = cached_task(task, ctx, index=0, key="k2", cache_dir=tmp_path)
-    assert fresh and len(calls) == 3
+    assert fresh and len(calls) == 6
+
+
+def test_keys_follow_the_risk_model_weights_and_support(tmp_path):
+    robot = TendonRobot.from_config(robot_cfg())
+    support = np.random.default_rng(0).uniform(0.0, 0.02, (30, 4))
+    risk = gaussian_risk(robot, sigma=3e-4, support=support)
+    keys = _keys(risk=risk)
+    assert keys != _keys() and keys == _keys(risk=gaussian_risk(robot, 3e-4, support=support))
+    # the same model from its file: the key names the weights, not the source
+    file = risk.actuation.save(tmp_path / "actuation.pt")
+    assert _keys(risk=RiskModel.load(file, robot=robot)) == keys
+    assert risk_model_sha256(risk) == risk_model_sha256(RiskModel.load(file, robot=robot))
+    assert _keys(risk=gaussian_risk(robot, 4e-4, support=support)) != keys
+    assert _keys(risk=gaussian_risk(robot, 3e-4, support=support[1:])) != keys
+    assert _keys(risk=gaussian_risk(robot, 3e-4)) != keys

@@ -1,7 +1,5 @@
-"""``tdcr-plan``: plan, optimise and validate trajectories under shape uncertainty.
-
-    tdcr-plan                                    # the sweep's selected model, env=cavity
-    tdcr-plan env=mesh env.path=my.stl checkpoint.uri=models:/tdcr-mdn/3 tasks.file=tasks.csv
+"""``tdcr-plan``: plan, lower the robot's collision probability (or, in paper mode, the point
+bound) and validate trajectories in one environment (usage: ``conf/plan.yaml``).
 
 Writes ``reports/plan.json`` (DVC metrics), ``reports/plan/`` and an MLflow parent run per
 task set with a child per task; finished tasks come from ``outputs.cache``.
@@ -24,6 +22,7 @@ from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.planning import pipeline, report
 from tdcr_mdn.planning.cache import PlanKeys, plan_keys
 from tdcr_mdn.planning.figures import FigureSettings
+from tdcr_mdn.planning.risk import RiskModel
 from tdcr_mdn.planning.tasks import TaskSetConfig, make_tasks
 from tdcr_mdn.planning.validation import ValidationSettings
 from tdcr_mdn.robot import TendonRobot
@@ -34,8 +33,7 @@ from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import load_model, resolve_model
 from tdcr_mdn.tracking.runs import Tracker, metrics_of, params_of
 
-# the schemas of the config groups this app composes
-register_configs(
+register_configs(  # the schemas of the config groups this app composes
     {"validation": ValidationSettings, "tasks": TaskSetConfig, "figures": FigureSettings},
     robot=RobotSpec,
     uncertainty=HysteresisConfig,
@@ -52,13 +50,14 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         )
         network = load_model(ref.uri, tracking_uri=cfg.tracking.uri)
         pipeline.check_network(network, ref.uri, to_plain(cfg.robot), robot.n_tendons)
+        risk = RiskModel.load(cfg.risk_model, robot=robot, tracking_uri=cfg.tracking.uri)
         env, planner = (instantiate(cfg[k], _convert_="all") for k in ("env", "planner"))
         ctx = pipeline.build_context(
-            network, env, robot, planner, cfg.uncertainty, cfg.validation, cfg.fast_predictor
+            network, risk, env, robot, planner, cfg.uncertainty, cfg.validation, cfg.fast_predictor
         )
-        tasks = make_tasks(cfg.tasks, ctx.validity, ctx.lower, ctx.upper, robot=robot, env=env)
+        tasks = make_tasks(cfg.tasks, ctx.validity, ctx.lower, ctx.upper, n_tendons=robot.n_tendons)
         blocks = {k: to_plain(cfg[k]) for k in ("robot", "uncertainty", "planner", "validation")}
-        keys = plan_keys(tasks, network=network, env=env, **blocks)
+        keys = plan_keys(tasks, network=network, env=env, risk=risk, **blocks)
         parent = _open_parent(tracker, cfg, keys, ref.uri, env.name)
         out, children = cfg.outputs, partial(_log_task, tracker, parent) if parent else None
         with tracker.finishing(parent) if parent else contextlib.nullcontext():
@@ -90,6 +89,7 @@ def _open_parent(
     if created:
         params = {k: to_plain(cfg[k]) for k in ("env", "planner", "tasks", "validation")}
         params.update(model={"uri": uri, "sha256": keys.model_sha256})
+        params.update(risk_model=str(cfg.risk_model))
         params.update(uncertainty={"name": cfg.uncertainty.name})
         tracker.log_params(parent, params_of(params))
     return parent

@@ -26,7 +26,7 @@ from tdcr_mdn.io import atomic_write_json, read_json
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.tasks import Task
 
-CACHE_VERSION = 1  # bump when a task record changes meaning
+CACHE_VERSION = 2  # bump when a task record changes meaning
 KEY_LENGTH = 16
 
 
@@ -46,6 +46,18 @@ def network_sha256(network: Any) -> str:
     for name, tensor in sorted(network.state_dict().items()):
         h.update(name.encode())
         h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def risk_model_sha256(risk: Any) -> str:
+    """Hex sha256 over a risk model's actuation members (:func:`network_sha256` each) and
+    its training support."""
+    h = hashlib.sha256()
+    for member in risk.actuation.members:
+        h.update(network_sha256(member).encode())
+    support = getattr(risk.actuation, "support", None)
+    if support is not None:
+        h.update(np.ascontiguousarray(support, dtype=np.float64).tobytes())
     return h.hexdigest()
 
 
@@ -78,6 +90,7 @@ def common_key(
     *,
     model_sha256: str,
     env_sha256: str,
+    risk_sha256: str | None = None,
     robot: Mapping[str, Any],
     uncertainty: Mapping[str, Any],
     planner: Mapping[str, Any],
@@ -88,12 +101,14 @@ def common_key(
     Args:
         model_sha256: :func:`network_sha256` of the model.
         env_sha256: :func:`environment_sha256` of the environment.
+        risk_sha256: :func:`risk_model_sha256` of the risk model.
         robot, uncertainty, planner, validation: the plain (resolved) config blocks.
     """
     common = {
         "version": CACHE_VERSION,
         "model": model_sha256,
         "env": env_sha256,
+        "risk": risk_sha256,
         "robot": robot,
         "uncertainty": uncertainty,
         "planner": planner,
@@ -112,6 +127,7 @@ def plan_keys(
     *,
     network: Any,
     env: Environment,
+    risk: Any = None,
     robot: Mapping[str, Any],
     uncertainty: Mapping[str, Any],
     planner: Mapping[str, Any],
@@ -123,12 +139,14 @@ def plan_keys(
         tasks: the task set.
         network: the model (``MixtureDensityNetwork``).
         env: the environment.
+        risk: the risk model (``RiskModel``), or None.
         robot, uncertainty, planner, validation: the plain (resolved) config blocks.
     """
     model = network_sha256(network)
     common = common_key(
         model_sha256=model,
         env_sha256=environment_sha256(env),
+        risk_sha256=None if risk is None else risk_model_sha256(risk),
         robot=robot,
         uncertainty=uncertainty,
         planner=planner,

@@ -31,13 +31,24 @@ from tdcr_mdn.io import atomic_savefig, atomic_write_text
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.plotting import equal_axes_3d
 
-COLORS = {"initial": "#7f7f7f", "bo": "#1f77b4", "random": "#ff7f0e"}
-LABELS = {"initial": "PRM (initial)", "bo": "Bayesian optimisation", "random": "random search"}
+COLORS = {"initial": "#7f7f7f", "bo": "#1f77b4", "random": "#ff7f0e", "exhaustive": "#2ca02c"}
+LABELS = {
+    "initial": "PRM (initial)",
+    "bo": "Bayesian optimisation",
+    "random": "random search",
+    "exhaustive": "exhaustive candidates",
+}
+OBJECTIVE_LABELS = {
+    "point_bound": r"trajectory point bound $1 - \prod_t (1 - p_t)$",
+    "p_robot": r"$P_\mathrm{robot}$ (optimiser's common random numbers)",
+}
 
 
-def point_bound_history_figure(histories: Mapping[str, Sequence[float]], title: str = "") -> Any:
-    """Trajectory point bound (paper form) after each iteration, one line per method.
-    Returns a matplotlib Figure."""
+def objective_history_figure(
+    histories: Mapping[str, Sequence[float]], objective: str = "point_bound", title: str = ""
+) -> Any:
+    """The optimised objective (``point_bound``: the paper form; ``p_robot``) after each
+    iteration, one line per method. Returns a matplotlib Figure."""
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     positive = True
     for name, history in histories.items():
@@ -46,8 +57,8 @@ def point_bound_history_figure(histories: Mapping[str, Sequence[float]], title: 
         ax.plot(np.arange(len(h)), h, color=COLORS.get(name), label=LABELS.get(name, name), lw=1.8)
     if positive:
         ax.set_yscale("log")
-    ax.set_xlabel("iteration (point-bound evaluations)")
-    ax.set_ylabel(r"trajectory point bound $1 - \prod_t (1 - p_t)$")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(OBJECTIVE_LABELS.get(objective, objective))
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
@@ -266,47 +277,47 @@ def _ellipsoid_traces(name: str, gmm: Any, n_std: float, min_weight: float) -> l
 
 
 def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
-    """Per solved task: trajectory point bound (paper form) before/after (BO, random) and
-    the simulated robot's collision rates."""
+    """Per solved task and trajectory (initial and each method's seed 0): the trajectory
+    point bound (paper form), ``P_robot`` and the simulated robot's collision rate."""
     solved = [r for r in records if r.get("solved")]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     x = np.arange(len(solved))
     names = [r["task"]["name"] for r in solved]
-    ax = axes[0]
-    for offset, name in zip((-0.27, 0.0, 0.27), ("initial", "bo", "random"), strict=True):
-        values = [r["trajectories"][name]["point_bound"] for r in solved]
-        ax.bar(x + offset, values, width=0.27, color=COLORS[name], label=LABELS[name])
-    ax.set_ylabel(r"trajectory point bound $1 - \prod_t (1 - p_t)$")
-    ax.set_yscale("log")
-    ax.set_xticks(x, names, rotation=90, fontsize=7)
-    ax.legend(fontsize=8)
-    ax = axes[1]
-    rolled = [
-        n for n in ("initial", "bo", "random") if any(n in r.get("rollouts", {}) for r in solved)
-    ]
-    width = 0.8 / max(len(rolled), 1)
-    for j, name in enumerate(rolled):
-        values = [
-            r["rollouts"][name]["collision_rate"] if name in r.get("rollouts", {}) else np.nan
-            for r in solved
-        ]
-        ax.bar(
-            x + (j - (len(rolled) - 1) / 2) * width,
-            values,
-            width=width,
-            color=COLORS[name],
-            label=LABELS[name],
-        )
-    ax.set_ylabel("simulated-robot collision rate")
-    ax.set_ylim(0, 1)
-    ax.set_xticks(x, names, rotation=90, fontsize=7)
-    ax.legend(fontsize=8)
+    trajectories = [n for n in COLORS if any(n in r["trajectories"] for r in solved)]
+    width = 0.8 / max(len(trajectories), 1)
+    panels = (
+        (r"trajectory point bound $1 - \prod_t (1 - p_t)$", "point_bound", True),
+        (r"$P_\mathrm{robot}$ (risk model)", "p_robot", False),
+        ("simulated-robot collision rate", "simulated", False),
+    )
+    for ax, (label, value, log_scale) in zip(axes, panels, strict=True):
+        for j, name in enumerate(trajectories):
+            values = [_summary_value(r, name, value) for r in solved]
+            offset = (j - (len(trajectories) - 1) / 2) * width
+            ax.bar(x + offset, values, width=width, color=COLORS[name], label=LABELS[name])
+        ax.set_ylabel(label)
+        if log_scale:
+            ax.set_yscale("log")
+        else:
+            ax.set_ylim(0, 1)
+        ax.set_xticks(x, names, rotation=90, fontsize=7)
+    axes[0].legend(fontsize=8)
     fig.tight_layout()
     return fig
 
 
+def _summary_value(record: Mapping[str, Any], name: str, quantity: str) -> float:
+    """A trajectory's ``point_bound``, ``p_robot`` or ``simulated`` rate (NaN: absent)."""
+    if name not in record["trajectories"]:
+        return float("nan")
+    if quantity == "simulated":
+        return float(record.get("rollouts", {}).get(name, {}).get("p", np.nan))
+    value = record["trajectories"][name][quantity]
+    return float(value["p"] if quantity == "p_robot" else value)
+
+
 # ---------------------------------------------------------------------- files of a plan
-FIGURE_SUFFIXES = ("point_bound.png", "scene.png", "scene.html")
+FIGURE_SUFFIXES = ("objective.png", "scene.png", "scene.html")
 
 
 @dataclass
@@ -336,7 +347,7 @@ class FigureSettings:
 
 
 def task_figure_files(out_dir: str | os.PathLike[str], name: str) -> list[Path]:
-    """The figure files of task ``name``: ``<name>_point_bound.png``, ``_scene.png``,
+    """The figure files of task ``name``: ``<name>_objective.png``, ``_scene.png``,
     ``_scene.html``."""
     return [Path(out_dir) / f"{name}_{suffix}" for suffix in FIGURE_SUFFIXES]
 
@@ -372,9 +383,11 @@ def task_figures(
     if not redraw and all(f.is_file() for f in files):
         return files
     traj = record["trajectories"]
-    fig = point_bound_history_figure(
-        {m: traj[m]["point_bound_history"] for m in ("bo", "random")},
-        title=f"{name}: trajectory point bound, {env.name}",
+    objective = record.get("objective", "point_bound")
+    fig = objective_history_figure(
+        {m: t["objective_history"] for m, t in traj.items() if "objective_history" in t},
+        objective,
+        title=f"{name}: optimised objective, {env.name}",
     )
     atomic_savefig(fig, files[0], dpi=120)
     plt.close(fig)
@@ -384,14 +397,20 @@ def task_figures(
         sol = robot.solve_displacements(wp, check_limits=False)
         backbones[m] = sol.positions.detach().cpu().numpy()
     mixtures = {m: predict(wp) for m, wp in waypoints.items()}
-    bounds = ", ".join(f"{m} {traj[m]['point_bound']:.3g}" for m in ("initial", "bo", "random"))
+    bounds = ", ".join(
+        f"{m} {t['point_bound']:.3g} / {t['p_robot']['p']:.3g}" for m, t in traj.items()
+    )
     fig = scene_figure(
-        env, backbones, mixtures["bo"], n_std=n_std, title=f"{name} (point bound {bounds})"
+        env,
+        backbones,
+        mixtures["bo"],
+        n_std=n_std,
+        title=f"{name} (point bound / P_robot: {bounds})",
     )
     atomic_savefig(fig, files[1], dpi=120)
     plt.close(fig)
     html = scene_plotly(
-        env, backbones, mixtures, n_std=n_std, title=f"{name}: point bound {bounds}"
+        env, backbones, mixtures, n_std=n_std, title=f"{name}: point bound / P_robot {bounds}"
     ).to_html(include_plotlyjs=plotlyjs if isinstance(plotlyjs, str) else bool(plotlyjs))
     atomic_write_text(files[2], html)
     return files

@@ -1,15 +1,23 @@
 """One planning task from start to end, and a whole task set.
 
-:func:`run_task` plans the nominal trajectory with the PRM, computes its point bounds
-(the probability that a point drawn from a waypoint's predicted mixture lies outside
-free space is at most this; :func:`tdcr_mdn.planning.point_bound`), lowers the paper's
-trajectory form of them with Bayesian optimisation and with the random-local-search
-baseline (same iteration count, same initial trajectory and bounds), tests the point
-bounds of the initial and the optimised trajectories against Monte Carlo and drives the
-simulated robot along them. It returns a plain record
-(JSON-ready: lists, floats); ``tdcr_mdn.planning.report`` turns records into the DVC
-metrics and the tasks' metrics. :func:`cached_task` reuses the record of a task that has
-already finished (``tdcr_mdn.planning.cache``); :func:`run_tasks` does a whole task set.
+:func:`run_task` plans the nominal trajectory with the PRM under the robot's validity rule
+(:class:`~tdcr_mdn.planning.validity.RobotValidity`: the nominal body along every motion,
+the tension limit, the training support), decides solvability with a long-budget run
+when the planner fails, and lowers the search objective (``p_robot``, the robot's
+collision probability along the motion, or the paper's ``point_bound``;
+``tdcr_mdn.planning.objectives``) with Bayesian optimisation and the baselines (random
+local search with the same evaluation count, exhaustive evaluation of the candidates),
+each for ``seeds`` optimiser seeds from the same initial trajectory. Every trajectory is
+then scored with both quantities: its point bounds (the probability that a point drawn
+from a waypoint's predicted mixture lies outside free space is at most this:
+:func:`tdcr_mdn.planning.point_bound`, both trajectory forms) and ``P_robot`` (a fresh
+estimate on other random numbers than the optimisation's), and the chosen trajectories
+are checked: the point bounds against Monte Carlo, and the simulated robot driven along
+the whole motion (:func:`~tdcr_mdn.planning.simulated_collision_rate`). It returns a
+plain record (JSON-ready: lists, floats); ``tdcr_mdn.planning.report`` turns records
+into the DVC metrics and the tasks' metrics. :func:`cached_task` reuses the record of a
+task that has already finished (``tdcr_mdn.planning.cache``); :func:`run_tasks` does a
+whole task set.
 
 Everything comes in as arguments (:class:`PlanContext`, built by :func:`build_context`);
 nothing here reads configs or the tracker.
@@ -38,13 +46,12 @@ from tdcr_mdn.planning.bound import (
 from tdcr_mdn.planning.cache import read_task_record, write_task_record
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.figures import FigureSettings, task_figures, write_summary_figure
-from tdcr_mdn.planning.prm import ConfigurationValidity, MixtureValidity
+from tdcr_mdn.planning.objectives import PointBoundObjective, RobotRiskObjective
+from tdcr_mdn.planning.rollouts import simulated_collision_rate
+from tdcr_mdn.planning.search import SearchSettings
 from tdcr_mdn.planning.tasks import Task
-from tdcr_mdn.planning.validation import (
-    ValidationSettings,
-    monte_carlo_check,
-    simulate_rollouts,
-)
+from tdcr_mdn.planning.validation import ValidationSettings, monte_carlo_check
+from tdcr_mdn.planning.validity import RobotValidity
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 
 log = logging.getLogger(__name__)
@@ -52,29 +59,34 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class PlanContext:
-    """What a task needs: the environment, the model, the robot and the planner.
+    """What a task needs: the environment, the models, the robot and the planner.
 
     Attributes:
         env: the environment (robot-base frame).
         predict: ``d [B, T] m -> GaussianMixture`` (the MDN's prediction).
-        validity: the planning rule (e.g. ``MixtureValidity``).
+        risk: the risk model (``RiskModel``): ``P_robot`` and the endpoints' spread.
+        validity: the planning rule (:class:`RobotValidity`).
         lower, upper: ``[T]`` displacement limits, m.
         plan: ``(start, goal, *, lower, upper, validity) -> PlannedPath`` (partial plan_prm).
-        optimize: ``(waypoints, *, bound_fn, validity, lower, upper, method,
-            initial_bounds, seed) -> OptimizationResult`` (partial optimize_trajectory).
+        optimize: ``(waypoints, *, objective, validity, lower, upper, method, seed, ...)
+            -> OptimizationResult`` (partial optimize_trajectory).
+        search: :class:`SearchSettings`.
         robot: the simulated robot (``TendonRobot``) for the rollouts, or None.
         hysteresis: its tendon hysteresis.
         validation: :class:`ValidationSettings`.
-        optimizer_seed: base seed of the optimisers (task ``i`` uses ``optimizer_seed + i``).
+        optimizer_seed: base seed of the optimisers (task ``i``, seed ``s`` use
+            ``optimizer_seed + i + 10007 s``).
     """
 
     env: Environment
     predict: Callable[[np.ndarray], Any]
-    validity: ConfigurationValidity
+    risk: Any
+    validity: RobotValidity
     lower: np.ndarray
     upper: np.ndarray
     plan: Callable[..., Any]
     optimize: Callable[..., Any]
+    search: SearchSettings = field(default_factory=SearchSettings)
     robot: Any = None
     hysteresis: HysteresisConfig | None = None
     validation: ValidationSettings = field(default_factory=ValidationSettings)
@@ -83,6 +95,20 @@ class PlanContext:
     def point_bound(self, configurations: np.ndarray) -> np.ndarray:
         """Waypoint point bounds of the model's prediction: ``[B, T]`` m -> ``[B]``."""
         return point_bound(self.predict(np.atleast_2d(configurations)), self.env)
+
+    def objective(self, index: int, seed: int) -> Any:
+        """The search objective of task ``index``, optimiser seed ``seed``."""
+        if self.search.objective == "point_bound":
+            return PointBoundObjective(self.point_bound)
+        crn = np.random.SeedSequence(self.optimizer_seed, spawn_key=(index, seed, 1))
+        return RobotRiskObjective(
+            self.risk,
+            self.env,
+            clearance=self.search.risk_clearance,
+            n_samples=self.search.risk_samples,
+            seed=int(crn.generate_state(1)[0]),
+            max_body_step=self.search.max_body_step,
+        )
 
 
 def predictor(network: Any, *, fast: bool = True) -> Callable[[np.ndarray], Any]:
@@ -135,6 +161,7 @@ def check_network(
 
 def build_context(
     network: Any,
+    risk: Any,
     env: Environment,
     robot: Any,
     planner: Mapping[str, Any],
@@ -142,16 +169,19 @@ def build_context(
     validation: ValidationSettings | Mapping[str, Any],
     fast_predictor: bool = True,
 ) -> PlanContext:
-    """Wire the model, the planning rule, the planner, the optimiser and the validation.
+    """Wire the models, the planning rule, the planner, the optimisers and the validation.
 
     Args:
-        network: the MDN (``MixtureDensityNetwork``) planned with.
+        network: the MDN (``MixtureDensityNetwork``): the point bound, the mixture rule.
+        risk: the risk model (``RiskModel``): ``P_robot``, the endpoints' spread, the
+            training support.
         env: the environment (robot-base frame).
-        robot: the simulated robot (``TendonRobot``): displacement limits, rollouts.
+        robot: the simulated robot (``TendonRobot``): limits, validity, rollouts.
         planner: the instantiated ``planner:`` group (``conf/planner/``): ``prm`` and
             ``optimizer``, the partial ``plan_prm`` and ``optimize_trajectory`` (the
-            optimizer's ``seed`` is the base seed: task ``i`` uses ``seed + i``), and
-            ``validity``, the ``clearance`` and ``resolution`` (m) of :class:`MixtureValidity`.
+            optimizer's ``seed`` is the base seed), ``validity``
+            (:meth:`RobotValidity.from_settings`)
+            and ``search`` (:class:`SearchSettings`).
         uncertainty: the robot's tendon hysteresis for the rollouts (``uncertainty:``), or
             None for no rollouts.
         validation: :class:`ValidationSettings` (or the ``validation:`` block).
@@ -161,7 +191,7 @@ def build_context(
     if missing:
         raise ValueError(
             f"planner: missing {missing}; a planner group has prm and optimizer (partial "
-            "plan_prm and optimize_trajectory) and validity (clearance, resolution)"
+            "plan_prm and optimize_trajectory), validity and search"
         )
     optimize = planner["optimizer"]
     predict = predictor(network, fast=fast_predictor)
@@ -172,11 +202,15 @@ def build_context(
     return PlanContext(
         env=env,
         predict=predict,
-        validity=MixtureValidity(predict, env, **planner.get("validity", {})),
+        risk=risk,
+        validity=RobotValidity.from_settings(
+            robot, env, predict, risk, planner.get("validity", {})
+        ),
         lower=lower,
         upper=upper,
         plan=planner["prm"],
         optimize=optimize,
+        search=build(SearchSettings, planner.get("search", {}), field="planner.search"),
         robot=robot,
         hysteresis=hysteresis,
         validation=build(ValidationSettings, validation, field="validation"),
@@ -191,8 +225,42 @@ def _ensure_three_waypoints(waypoints: np.ndarray) -> np.ndarray:
     return np.stack([waypoints[0], 0.5 * (waypoints[0] + waypoints[-1]), waypoints[-1]])
 
 
+def _planning_record(path: Any, wall_s: float) -> dict[str, Any]:
+    return {
+        "status": str(path.status),
+        "time_s": float(path.planning_time),
+        "wall_s": wall_s,
+        "roadmap_vertices": int(path.roadmap_vertices),
+        "roadmap_edges": int(path.roadmap_edges),
+        "simplified": bool(path.simplified),
+        "n_waypoints": len(path.waypoints),
+    }
+
+
+def _solvability(task: Task, ctx: PlanContext) -> dict[str, Any]:
+    """The long-budget run on a task the planner did not solve (another seed)."""
+    limit = ctx.search.solvability_time_limit
+    if limit <= 0:
+        return {"solvable": None}
+    seed = int(getattr(ctx.plan, "keywords", {}).get("seed", 1)) + 1
+    long = ctx.plan(
+        task.start,
+        task.goal,
+        lower=ctx.lower,
+        upper=ctx.upper,
+        validity=ctx.validity,
+        time_limit=limit,
+        seed=seed,
+    )
+    return {
+        "solvable": bool(long.solved),
+        "solvability_status": str(long.status),
+        "solvability_time_s": float(long.planning_time),
+    }
+
+
 def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
-    """Plan, compute the point bounds, optimise (BO and random) and validate one task.
+    """Plan, optimise (every method and seed), score and validate one task.
 
     Args:
         task: the start and goal.
@@ -200,100 +268,133 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
         index: the task's position in its set (seeds the optimisers and the validation).
 
     Returns:
-        A JSON-ready record: ``task``, ``solved``, ``planning`` (PRM status, time, roadmap),
-        and when solved ``trajectories`` (``initial``/``bo``/``random``: ``waypoints``
-        ``[N][T]`` m, ``waypoint_point_bounds``, the trajectory's ``point_bound`` (the
-        paper's ``1 - prod(1 - p)``) and ``point_bound_sum`` (the union bound
-        ``min(1, sum p)``); the optimisers' ``point_bound_history`` (paper form),
-        acceptances, evaluation counts and times), ``point_bound_ms_per_config``,
-        ``monte_carlo`` (:meth:`MonteCarloCheck.to_dict`) and ``rollouts`` per
-        validated trajectory.
+        A JSON-ready record: ``task``, ``solved``, ``planning`` (PRM status, time,
+        roadmap; ``solvable``: solved, or solved by the long-budget run), ``endpoints``
+        (the nominal body's clearance and the hysteresis spread at start and goal, m),
+        and when solved ``trajectories`` (``initial`` and each method's seed-0 result:
+        ``waypoints`` ``[N][T]`` m, ``waypoint_point_bounds``, the trajectory's
+        ``point_bound`` (the paper's ``1 - prod(1 - p)``) and ``point_bound_sum`` (the
+        union bound ``min(1, sum p)``), ``p_robot`` (a RateEstimate dict); the
+        optimisers' ``objective_history``, acceptances, evaluation counts and times),
+        ``seeds`` (every method's results for every seed, without waypoints),
+        ``point_bound_ms_per_config``, ``monte_carlo`` (:meth:`MonteCarloCheck.to_dict`)
+        and ``rollouts`` (the simulated robot's RateEstimate dict) per validated trajectory.
     """
     t0 = time.perf_counter()
     path = ctx.plan(task.start, task.goal, lower=ctx.lower, upper=ctx.upper, validity=ctx.validity)
     record: dict[str, Any] = {
         "task": task.to_dict(),
         "solved": bool(path.solved),
-        "planning": {
-            "status": str(path.status),
-            "time_s": float(path.planning_time),
-            "wall_s": time.perf_counter() - t0,
-            "roadmap_vertices": int(path.roadmap_vertices),
-            "roadmap_edges": int(path.roadmap_edges),
-            "simplified": bool(path.simplified),
-            "n_waypoints": len(path.waypoints),
-        },
+        "objective": ctx.search.objective,
+        "planning": _planning_record(path, time.perf_counter() - t0),
+        "endpoints": _endpoints(task, ctx),
     }
     if not path.solved:
+        record["planning"].update(_solvability(task, ctx))
         log.info("task %s: no path (%s)", task.name, path.status)
         return record
+    record["planning"]["solvable"] = True
     waypoints = _ensure_three_waypoints(np.asarray(path.waypoints, dtype=np.float64))
     t_bound = time.perf_counter()
     initial_bounds = ctx.point_bound(waypoints)
     record["point_bound_ms_per_config"] = 1e3 * (time.perf_counter() - t_bound) / len(waypoints)
-    trajectories, final = _optimized_trajectories(waypoints, initial_bounds, ctx, index)
-    record["trajectories"] = trajectories
+    trajectories, seeds, final = _optimized_trajectories(waypoints, initial_bounds, ctx, index)
+    record["trajectories"], record["seeds"] = trajectories, seeds
     t_mc = time.perf_counter()
     record["monte_carlo"] = _monte_carlo_checks(final, trajectories, ctx, index)
     record["monte_carlo_s"] = time.perf_counter() - t_mc
     record["rollouts"] = {}
-    settings = ctx.validation
-    if ctx.robot is not None and ctx.hysteresis is not None and settings.n_rollouts > 0:
+    if ctx.robot is not None and ctx.hysteresis is not None and ctx.validation.n_rollouts > 0:
         t_roll = time.perf_counter()
         record["rollouts"] = _rollouts(final, ctx, index)
         record["rollouts_s"] = time.perf_counter() - t_roll
     record["wall_s"] = time.perf_counter() - t0
     log.info(
-        "task %s: trajectory point bound %.4g -> BO %.4g / random %.4g%s",
+        "task %s: P_robot %s; point bound %s%s",
         task.name,
-        trajectories["initial"]["point_bound"],
-        trajectories["bo"]["point_bound"],
-        trajectories["random"]["point_bound"],
-        "".join(
-            f", collision rate {k} {v['collision_rate']:.2f}" for k, v in record["rollouts"].items()
-        ),
+        " / ".join(f"{k} {v['p_robot']['p']:.3g}" for k, v in trajectories.items()),
+        " / ".join(f"{k} {v['point_bound']:.3g}" for k, v in trajectories.items()),
+        "".join(f", simulated {k} {v['p']:.3g}" for k, v in record["rollouts"].items()),
     )
     return record
 
 
-def _optimized_trajectories(
-    waypoints: np.ndarray, initial_bounds: np.ndarray, ctx: PlanContext, index: int
-) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray]]:
-    """The initial trajectory and its BO and random-search optimisations: their records
-    and their waypoints ``[N, T]`` m, by trajectory name."""
-    trajectories: dict[str, dict[str, Any]] = {"initial": _point_bounds(waypoints, initial_bounds)}
-    final = {"initial": waypoints}
-    for method in ("bo", "random"):
-        t_opt = time.perf_counter()
-        result = ctx.optimize(
-            waypoints,
-            bound_fn=ctx.point_bound,
-            validity=ctx.validity,
-            lower=ctx.lower,
-            upper=ctx.upper,
-            method=method,
-            initial_bounds=initial_bounds,
-            seed=ctx.optimizer_seed + index,
-        )
-        trajectories[method] = {
-            **_point_bounds(result.waypoints, result.waypoint_bounds),
-            "point_bound_history": result.history.tolist(),
-            "accepted": result.accepted.tolist(),
-            "n_evaluations": int(result.n_evaluations),
-            "time_s": time.perf_counter() - t_opt,
-        }
-        final[method] = result.waypoints
-    return trajectories, final
+def _endpoints(task: Task, ctx: PlanContext) -> dict[str, list[float]]:
+    """The nominal body's signed clearance and the hysteresis spread at start and goal."""
+    clearance, spread = ctx.validity.endpoint_margins(np.stack([task.start, task.goal]))
+    return {
+        "clearance": [float(v) for v in clearance],
+        "spread": [float(v) for v in spread],
+    }
 
 
-def _point_bounds(waypoints: np.ndarray, bounds: np.ndarray) -> dict[str, Any]:
-    """A trajectory's ``waypoints``, ``waypoint_point_bounds`` and both trajectory forms."""
+def _scored(waypoints: np.ndarray, bounds: Any, ctx: PlanContext, index: int) -> dict[str, Any]:
+    """A trajectory's ``waypoints``, point bounds (both forms) and ``P_robot`` (fresh
+    random numbers, the same for every trajectory of the task: paired comparisons)."""
+    bounds = np.asarray(ctx.point_bound(waypoints) if bounds is None else bounds, dtype=float)
+    settings = ctx.validation
+    seed = np.random.SeedSequence(settings.seed, spawn_key=(index, 7)).generate_state(1)[0]
+    risk = ctx.risk.collision_probability(
+        waypoints,
+        ctx.env,
+        clearance=settings.body_clearance,
+        n_samples=settings.risk_samples,
+        seed=int(seed),
+        max_body_step=settings.max_body_step,
+    )
     return {
         "waypoints": waypoints.tolist(),
         "waypoint_point_bounds": bounds.tolist(),
         "point_bound": float(trajectory_point_bound(bounds)),
         "point_bound_sum": float(trajectory_point_bound_sum(bounds)),
+        "p_robot": risk.to_dict(),
     }
+
+
+def _optimized_trajectories(
+    waypoints: np.ndarray, initial_bounds: np.ndarray, ctx: PlanContext, index: int
+) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]], dict[str, np.ndarray]]:
+    """The initial trajectory and every method's optimisation for every seed: the records
+    of the initial and the seed-0 trajectories, every seed's results, and the waypoints
+    ``[N, T]`` m of the initial and seed-0 trajectories, by name."""
+    trajectories: dict[str, Any] = {"initial": _scored(waypoints, initial_bounds, ctx, index)}
+    final = {"initial": waypoints}
+    seeds: dict[str, list[dict[str, Any]]] = {}
+    search = ctx.search
+    for method in search.methods:
+        seeds[method] = []
+        for s in range(int(search.seeds)):
+            objective = ctx.objective(index, s)
+            initial = None
+            if search.objective == "point_bound":
+                initial = objective.evaluate(waypoints, initial_bounds)
+            t_opt = time.perf_counter()
+            result = ctx.optimize(
+                waypoints,
+                objective=objective,
+                validity=ctx.validity,
+                lower=ctx.lower,
+                upper=ctx.upper,
+                method=method,
+                initial=initial,
+                exhaustive_candidates=search.exhaustive_candidates.get(search.objective),
+                seed=ctx.optimizer_seed + index + 10007 * s,
+            )
+            elapsed = time.perf_counter() - t_opt
+            scored = _scored(result.waypoints, None, ctx, index)
+            run = {
+                **scored,
+                "seed": s,
+                "objective": result.objective,
+                "objective_history": result.history.tolist(),
+                "accepted": result.accepted.tolist(),
+                "n_evaluations": int(result.n_evaluations),
+                "time_s": elapsed,
+            }
+            seeds[method].append({k: v for k, v in run.items() if k != "waypoints"})
+            if s == 0:
+                trajectories[method], final[method] = run, result.waypoints
+    return trajectories, seeds, final
 
 
 def _monte_carlo_checks(
@@ -321,24 +422,28 @@ def _monte_carlo_checks(
 def _rollouts(
     final: Mapping[str, np.ndarray], ctx: PlanContext, index: int
 ) -> dict[str, dict[str, Any]]:
-    """The simulated robot driven along each trajectory of ``rollout_trajectories``."""
+    """The simulated robot driven along the whole motion of each trajectory of
+    ``rollout_trajectories`` (that was run)."""
     settings = ctx.validation
     rollouts = {}
+    # The same seed for every trajectory of the task: paired rollouts (the same starts
+    # and initial hysteresis states), so before/after differ by the trajectory only.
+    seed = int(np.random.SeedSequence(settings.seed, spawn_key=(index,)).generate_state(1)[0])
     for name in settings.rollout_trajectories:
-        # The same seed for every trajectory of the task: paired rollouts (the same
-        # initial hysteresis states), so before/after differ by the trajectory only.
-        rng = np.random.default_rng(np.random.SeedSequence(settings.seed, spawn_key=(index,)))
-        result = simulate_rollouts(
+        if name not in final:
+            continue
+        rate = simulated_collision_rate(
             ctx.robot,
-            ctx.hysteresis,
-            ctx.env,
             final[name],
+            ctx.env,
+            ctx.hysteresis,
             n_rollouts=settings.n_rollouts,
-            rng=rng,
-            path_step=settings.path_step,
             clearance=settings.body_clearance,
+            seed=seed,
+            max_body_step=settings.max_body_step,
+            path_step=settings.path_step,
         )
-        rollouts[name] = result.to_dict()
+        rollouts[name] = rate.to_dict()
     return rollouts
 
 

@@ -5,11 +5,13 @@ into the DVC metrics (``reports/plan.json``, completed by :func:`plan_summary`);
 :func:`task_params`, :func:`task_metrics` and :func:`task_curves` are what a task's run
 records (``plan/...`` keys). Records in, plain dicts out.
 
-Every ``point_bound`` here is the paper's bound on the probability that a point drawn
-from a waypoint's predicted mixture lies outside free space (``point_bound`` of a
-trajectory: the paper's ``1 - prod(1 - p_t)``; ``point_bound_sum``: the union bound
-``min(1, sum p_t)``), not the probability that the robot collides; ``collision_rate`` is
-the simulated robot's.
+Three numbers per trajectory, never to be confused: ``point_bound`` is the paper's bound on
+the probability that a point drawn from a waypoint's predicted mixture lies outside free
+space (of a trajectory: the paper's ``1 - prod(1 - p_t)``; ``point_bound_sum``: the union
+bound ``min(1, sum p_t)``), not the probability that the robot collides; ``p_robot`` is the
+risk model's probability that the robot's body comes within the clearance somewhere along
+the motion; ``simulated`` is the simulated robot's collision rate along the motion (the
+truth ``p_robot`` is validated against).
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from tdcr_mdn.planning.compare import paired_comparison
 from tdcr_mdn.planning.environment import Environment
+from tdcr_mdn.planning.stats import RateEstimate
 from tdcr_mdn.planning.validation import TRAJECTORIES, pool_checks
 
 log = logging.getLogger(__name__)
@@ -38,17 +42,21 @@ def task_params(record: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
+def _methods(record: Mapping[str, Any]) -> list[str]:
+    return [m for m in TRAJECTORIES if m != "initial" and m in record.get("trajectories", {})]
+
+
 def task_curves(record: Mapping[str, Any]) -> list[tuple[str, float, int]]:
-    """A task's curves as ``(key, value, step)``: the optimisers' trajectory point bound
-    (paper form) before the first iteration (step 0) and after each one
-    (``plan/point_bound_history/<method>``); none when the task is unsolved."""
+    """A task's curves as ``(key, value, step)``: each optimiser's objective (seed 0)
+    before the first iteration (step 0) and after each one
+    (``plan/objective_history/<method>``); none when the task is unsolved."""
     if not record["solved"]:
         return []
     traj = record["trajectories"]
     return [
-        (f"plan/point_bound_history/{method}", float(value), step)
-        for method in ("bo", "random")
-        for step, value in enumerate(traj[method]["point_bound_history"])
+        (f"plan/objective_history/{method}", float(value), step)
+        for method in _methods(record)
+        for step, value in enumerate(traj[method]["objective_history"])
     ]
 
 
@@ -59,15 +67,18 @@ def task_metrics(record: Mapping[str, Any]) -> dict[str, float]:
         "plan/planning_time_s": record["planning"]["time_s"],
         "plan/roadmap_vertices": record["planning"]["roadmap_vertices"],
     }
+    if record["planning"].get("solvable") is not None:
+        m["plan/solvable"] = float(record["planning"]["solvable"])
     if not record["solved"]:
         return m
     traj = record["trajectories"]
     m["plan/n_waypoints"] = len(traj["initial"]["waypoints"])
     m["plan/point_bound_ms_per_config"] = record["point_bound_ms_per_config"]
-    for name in TRAJECTORIES:
-        m[f"plan/point_bound/{name}"] = traj[name]["point_bound"]
-        m[f"plan/point_bound_sum/{name}"] = traj[name]["point_bound_sum"]
-    for name in ("bo", "random"):
+    for name, t in traj.items():
+        m[f"plan/point_bound/{name}"] = t["point_bound"]
+        m[f"plan/point_bound_sum/{name}"] = t["point_bound_sum"]
+        m[f"plan/p_robot/{name}"] = t["p_robot"]["p"]
+    for name in _methods(record):
         m[f"plan/optimization_time_s/{name}"] = traj[name]["time_s"]
         m[f"plan/n_evaluations/{name}"] = traj[name]["n_evaluations"]
     for name, check in record.get("monte_carlo", {}).items():
@@ -79,82 +90,146 @@ def task_metrics(record: Mapping[str, Any]) -> dict[str, float]:
             if check[test]["p_value"] is not None:  # None: no waypoint tested
                 m[f"{head}/{test}_p_value"] = check[test]["p_value"]
     for name, roll in record.get("rollouts", {}).items():
-        m[f"plan/collision_rate/{name}"] = roll["collision_rate"]
-        m[f"plan/interior_collision_rate/{name}"] = roll["interior_collision_rate"]
-        m[f"plan/unconverged/{name}"] = roll["unconverged"]
+        m[f"plan/simulated/{name}"] = roll["p"]
+        m[f"plan/unconverged/{name}"] = roll["n_unconverged"]
     return m
 
 
-def _stats(values: Sequence[float]) -> dict[str, float | None]:
+def _stats(values: Sequence[float | None]) -> dict[str, float | None]:
     v = np.asarray([x for x in values if x is not None], dtype=np.float64)
+    v = v[np.isfinite(v)]
     if v.size == 0:
-        return {"mean": None, "median": None}
-    return {"mean": float(v.mean()), "median": float(np.median(v))}
+        return {"mean": None, "median": None, "n": 0}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "n": int(v.size)}
+
+
+def seed_runs(record: Mapping[str, Any], method: str) -> list[Mapping[str, Any]]:
+    """Every seed's result of ``method`` on a solved task (``seeds``, or the seed-0
+    trajectory of a record without them)."""
+    runs = record.get("seeds", {}).get(method)
+    return list(runs) if runs else [record["trajectories"][method]]
+
+
+def final_value(run: Mapping[str, Any], objective: str) -> float:
+    """The reported value of the quantity a run lowered: ``P_robot`` (a fresh estimate)
+    or the trajectory point bound."""
+    return float(run["p_robot"]["p"] if objective == "p_robot" else run["point_bound"])
+
+
+def comparisons(records: Sequence[Mapping[str, Any]], objective: str) -> dict[str, Any]:
+    """BO against each baseline, paired over every (solved task, seed) with both
+    (:func:`tdcr_mdn.planning.compare.paired_comparison`: ``a`` is BO), on the reported
+    value of ``objective``, with both sides' evaluation counts."""
+    solved = [r for r in records if r.get("solved")]
+    methods = sorted({m for r in solved for m in _methods(r)} - {"bo"})
+    out: dict[str, Any] = {"objective": objective}
+    for other in methods:
+        pairs = [
+            (final_value(a, objective), final_value(b, objective), a, b)
+            for r in solved
+            if other in r["trajectories"]
+            for a, b in zip(seed_runs(r, "bo"), seed_runs(r, other), strict=True)
+        ]
+        test = paired_comparison([p[0] for p in pairs], [p[1] for p in pairs])
+        test["evaluations"] = {
+            "bo": _stats([p[2]["n_evaluations"] for p in pairs]),
+            other: _stats([p[3]["n_evaluations"] for p in pairs]),
+        }
+        out[f"bo_vs_{other}"] = test
+    return out
+
+
+def _pooled_rate(rates: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Rollout estimates of several trajectories: their mean rate, and all rollouts pooled
+    (``k`` of ``n`` with the exact interval)."""
+    pooled = RateEstimate.from_counts(sum(r["k"] for r in rates), sum(r["n"] for r in rates))
+    return {
+        **_stats([r["p"] for r in rates]),
+        "pooled": {"p": pooled.p, "lower": pooled.lower, "upper": pooled.upper},
+        "trajectories": len(rates),
+        "n_rollouts": int(sum(r["n"] for r in rates)),
+        "n_unconverged": int(sum(r["n_unconverged"] for r in rates)),
+    }
+
+
+def _table(solved: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Per trajectory (``initial`` and each method over every seed): the mean point bound
+    (both forms), ``P_robot``, and the simulated rate where it was rolled out (seed 0)."""
+    names = ["initial", *sorted({m for r in solved for m in _methods(r)}, key=TRAJECTORIES.index)]
+    table: dict[str, Any] = {}
+    for name in names:
+        runs = [
+            run
+            for r in solved
+            if name in r["trajectories"]
+            for run in ([r["trajectories"]["initial"]] if name == "initial" else seed_runs(r, name))
+        ]
+        rolled = [r["rollouts"][name] for r in solved if name in r.get("rollouts", {})]
+        table[name] = {
+            "point_bound": _stats([x["point_bound"] for x in runs]),
+            "point_bound_sum": _stats([x["point_bound_sum"] for x in runs]),
+            "p_robot": _stats([x["p_robot"]["p"] for x in runs]),
+            "simulated": _pooled_rate(rolled) if rolled else None,
+        }
+    return table
 
 
 def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """DVC metrics of a task set from its :func:`run_task` records.
 
-    Point bounds (both trajectory forms) and collision rates are aggregated over the
-    solved tasks; ``bo_vs_random`` compares the paper form, which the optimisers lower.
-    ``monte_carlo`` pools the checks of each trajectory over the tasks, and of every
-    trajectory under ``all`` (:func:`tdcr_mdn.planning.validation.pool_checks`: the
-    exact binomial and the importance-sampling tests, their level and their
-    violation counts), with the number of trajectories whose own pooled tests rejected.
+    ``tasks_solvable`` counts the tasks the planner solved or the long-budget run did
+    (``undecided``: not tried), and ``success_rate`` is solved / solvable. ``table`` gives
+    initial -> optimised for every method (all seeds): point bound, ``P_robot`` and the
+    simulated robot's rate; ``comparisons`` tests BO against the baselines on the quantity
+    they lowered. ``monte_carlo`` pools the point bound's checks of each trajectory over
+    the tasks, and of every trajectory under ``all``
+    (:func:`tdcr_mdn.planning.validation.pool_checks`).
     """
     solved = [r for r in records if r.get("solved")]
+    verdicts = [r["planning"].get("solvable") for r in records]
+    solvable = sum(v is True for v in verdicts)
+    objectives = {r.get("objective", "point_bound") for r in solved}
+    if len(objectives) > 1:
+        raise ValueError(f"plan records optimise different objectives: {sorted(objectives)}")
+    objective = objectives.pop() if objectives else None
     out: dict[str, Any] = {
         "n_tasks": len(records),
         "tasks_solved": len(solved),
-        "success_rate": len(solved) / len(records) if records else 0.0,
+        "tasks_solvable": solvable,
+        "tasks_undecided": sum(v is None for v in verdicts),
+        "success_rate": len(solved) / solvable if solvable else None,
+        "objective": objective,
+        "table": _table(solved),
+        "comparisons": comparisons(solved, objective) if solved else {},
+        "endpoints": _endpoint_margins(records),
+        "monte_carlo": _monte_carlo(solved),
     }
-    for form in ("point_bound", "point_bound_sum"):
-        out[form] = {
-            name: _stats([r["trajectories"][name][form] for r in solved]) for name in TRAJECTORIES
-        }
-    bo, rnd, init = (
-        np.array([r["trajectories"][name]["point_bound"] for r in solved])
-        for name in ("bo", "random", "initial")
-    )
-    with np.errstate(divide="ignore", invalid="ignore"):
-        reduction = {
-            name: _stats(list(np.where(init > 0, 1.0 - v / init, 0.0)))
-            for name, v in (("bo", bo), ("random", rnd))
-        }
-    out["bo_vs_random"] = {
-        "bo_lower": int((bo < rnd).sum()),
-        "random_lower": int((rnd < bo).sum()),
-        "ties": int((bo == rnd).sum()),
-        "relative_reduction": reduction,
-        "evaluations_bo": _stats([r["trajectories"]["bo"]["n_evaluations"] for r in solved]),
-        "evaluations_random": _stats(
-            [r["trajectories"]["random"]["n_evaluations"] for r in solved]
-        ),
-    }
-    out["monte_carlo"] = _monte_carlo(solved)
-    rates: dict[str, Any] = {}
-    for name in TRAJECTORIES:
-        rolled = [r["rollouts"][name] for r in solved if name in r.get("rollouts", {})]
-        if rolled:
-            rates[name] = {
-                **_stats([x["collision_rate"] for x in rolled]),
-                "interior": _stats([x["interior_collision_rate"] for x in rolled]),
-                "endpoints": _stats([x["endpoint_collision_rate"] for x in rolled]),
-                "tasks": len(rolled),
-                "n_rollouts": int(sum(x["n_rollouts"] for x in rolled)),
-                "unconverged": int(sum(x["unconverged"] for x in rolled)),
-            }
-    out["collision_rate"] = rates
     out["timing"] = {
         "point_bound_ms_per_config": _stats([r["point_bound_ms_per_config"] for r in solved]),
         "planning_s": _stats([r["planning"]["time_s"] for r in records]),
-        "bo_s": _stats([r["trajectories"]["bo"]["time_s"] for r in solved]),
-        "random_s": _stats([r["trajectories"]["random"]["time_s"] for r in solved]),
+        **{
+            f"{m}_s": _stats([run["time_s"] for r in solved for run in seed_runs(r, m)])
+            for m in sorted({m for r in solved for m in _methods(r)})
+        },
         "monte_carlo_s": _stats([r.get("monte_carlo_s") for r in solved]),
         "rollouts_s": _stats([r.get("rollouts_s") for r in solved]),
         "task_s": _stats([r.get("wall_s") for r in solved]),
     }
     return out
+
+
+def _endpoint_margins(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Start and goal: the nominal body's clearance, the hysteresis spread, and the least
+    clearance minus spread over the task set (m; > 0: every endpoint clears its spread)."""
+    ends = [r["endpoints"] for r in records if "endpoints" in r]
+    clearance = [c for e in ends for c in e["clearance"]]
+    spread = [s for e in ends for s in e["spread"]]
+    margin = [c - s for c, s in zip(clearance, spread, strict=True)]
+    return {
+        "clearance": _stats(clearance),
+        "spread": _stats(spread),
+        "least_margin": float(np.nanmin(margin)) if margin else None,
+    }
 
 
 def _monte_carlo(solved: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -214,13 +289,14 @@ def plan_summary(
             "wall_s": wall_s,
         }
     )
+    table = summary["table"]
     log.info(
-        "plan %s: %d/%d solved, mean trajectory point bound %s -> BO %s / random %s",
+        "plan %s: %d solved of %d solvable (%d tasks); mean P_robot %s; point bound %s",
         env.name,
         summary["tasks_solved"],
+        summary["tasks_solvable"],
         summary["n_tasks"],
-        summary["point_bound"]["initial"]["mean"],
-        summary["point_bound"]["bo"]["mean"],
-        summary["point_bound"]["random"]["mean"],
+        " -> ".join(f"{k} {v['p_robot']['mean']}" for k, v in table.items()),
+        " -> ".join(f"{k} {v['point_bound']['mean']}" for k, v in table.items()),
     )
     return summary

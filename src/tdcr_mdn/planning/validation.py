@@ -65,7 +65,7 @@ from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.stats import clopper_pearson
 from tdcr_mdn.sim.hysteresis import HysteresisConfig, TendonHysteresis, straight_path
 
-TRAJECTORIES = ("initial", "bo", "random")  # a plan's trajectories of each task
+TRAJECTORIES = ("initial", "bo", "random", "exhaustive")  # a plan's trajectories of each task
 
 
 @dataclass
@@ -81,10 +81,15 @@ class ValidationSettings:
         importance_below: point bounds below this get importance sampling.
         importance_scale: widening of the proposal, > 1.
         importance_defensive: share of the nominal component in the proposal, (0, 1].
-        n_rollouts: simulated-robot rollouts per trajectory (0: no rollouts).
+        n_rollouts: simulated-robot rollouts per trajectory (0: no rollouts), along the
+            whole motion (``tdcr_mdn.planning.simulated_collision_rate``).
         rollout_trajectories: which trajectories are rolled out.
         path_step: sampling of the commanded segments for the hysteresis, m.
-        body_clearance: margin the body mesh keeps from the surface, m.
+        body_clearance: margin the body mesh keeps from the surface, m (the rollouts and
+            ``P_robot``).
+        risk_samples: realisations of the risk model per trajectory's ``P_robot``.
+        max_body_step: m, the most the nominal body moves between checked states (the
+            rollouts and ``P_robot``).
         seed: seeds the Monte Carlo samples and the rollouts (per task, see
             ``tdcr_mdn.planning.pipeline.run_task``).
     """
@@ -99,6 +104,8 @@ class ValidationSettings:
     rollout_trajectories: tuple[str, ...] = ("initial", "bo")
     path_step: float = 1e-4
     body_clearance: float = 0.0
+    risk_samples: int = 1000
+    max_body_step: float = 1e-3
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -115,6 +122,8 @@ class ValidationSettings:
             ("n_rollouts", int(self.n_rollouts) >= 0, ">= 0"),
             ("path_step", np.isfinite(self.path_step) and self.path_step > 0, "> 0 (metres)"),
             ("body_clearance", self.body_clearance >= 0, ">= 0"),
+            ("risk_samples", int(self.risk_samples) >= 1, ">= 1"),
+            ("max_body_step", self.max_body_step > 0, "> 0 (metres)"),
         ):  # fmt: skip
             if not ok:
                 raise ValueError(f"validation.{name}={getattr(self, name)}: must be {allowed}")
