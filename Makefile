@@ -9,7 +9,7 @@ export DVC_NO_ANALYTICS := 1
 export PYTHONHASHSEED := 0
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps
+.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study
 
 $(STAMP): pyproject.toml
 	@$(MAKE) --no-print-directory sysdeps
@@ -58,6 +58,30 @@ bench: $(STAMP)
 	$(VENV)/bin/tdcr-bench simulate
 	$(VENV)/bin/tdcr-bench mdn
 	$(VENV)/bin/tdcr-bench plan
+
+# The full validation of P_robot (README): 4 environments x 125 near-contact motions, 200
+# simulated rollouts each (hours on 2 cores); needs `make run`'s models and ../shared/data.
+risk-full: $(STAMP)
+	$(VENV)/bin/tdcr-risk environments=[cavity,obstacle,collapse,effusion] motions.n_paths=125 \
+	  n_rollouts=200 outputs.metrics=reports/risk_full.json outputs.dir=reports/risk_full
+
+# The planning study (README): every environment, STUDY_TASKS tasks, STUDY_SEEDS optimiser
+# seeds per method (finished tasks are cached: a re-run resumes), pooled by tdcr-plan-study
+# into reports/plan_study/<objective>.json.
+STUDY_ENVS ?= cavity collapse effusion
+STUDY_TASKS ?= 20
+STUDY_SEEDS ?= 5
+STUDY_OBJECTIVE ?= p_robot
+plan-study: $(STAMP)
+	@for env in $(STUDY_ENVS); do \
+	  $(VENV)/bin/tdcr-plan env=$$env tasks.n_tasks=$(STUDY_TASKS) \
+	    planner.search.seeds=$(STUDY_SEEDS) planner.search.objective=$(STUDY_OBJECTIVE) \
+	    validation.n_rollouts=100 tracking.enabled=false \
+	    outputs.dir=reports/plan_study/$(STUDY_OBJECTIVE)/$$env \
+	    outputs.metrics=reports/plan_study/$(STUDY_OBJECTIVE)/$$env.json \
+	    outputs.cache=.cache/plan_study || exit 1; \
+	done
+	$(VENV)/bin/tdcr-plan-study objective=$(STUDY_OBJECTIVE) envs="[$(shell echo $(STUDY_ENVS) | tr ' ' ',')]"
 
 clean-outputs:
 	rm -rf outputs multirun

@@ -22,7 +22,9 @@ search:                # tdcr_mdn.planning.search.SearchSettings
   risk_samples: 256    # realisations per P_robot evaluation (common random numbers)
   risk_clearance: 0.0  # m
   max_body_step: 0.001 # m
-  exhaustive_candidates: {point_bound: null, p_robot: 8}  # per iteration (null: all)
+  exhaustive_candidates: {point_bound: null, p_robot: 4}  # per iteration (null: all)
+  max_evaluations: {point_bound: null, p_robot: 20}  # every method's budget (null: the
+                       # iterations alone; the point bound costs ms, P_robot about 1 s)
   solvability_time_limit: 60.0  # s, long-budget PRM on tasks the planner did not solve
 prm:
   _target_: tdcr_mdn.planning.plan_prm

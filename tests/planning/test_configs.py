@@ -140,6 +140,11 @@ def test_plan_context_from_the_plan_config():
         ("search", {"methods": ["bo", "grid"]}, r"planner\.search\.methods=.*: unknown \['grid'\]"),
         ("search", {"seeds": 0}, r"planner\.search\.seeds=0: must be >= 1"),
         ("search", {"sample": 3}, r"planner\.search: unknown keys \['sample'\]"),
+        (
+            "search",
+            {"max_evaluations": {"p_robot": 0}},
+            r"planner\.search\.max_evaluations\.p_robot=0: keys are",
+        ),
         ("validity", {"clearance": -1.0}, r"validity\.clearance=-1\.0: must be >= 0"),
     ],
 )

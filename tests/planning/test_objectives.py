@@ -151,3 +151,36 @@ def test_exhaustive_evaluates_every_candidate_and_bo_and_random_one_each() -> No
     assert results["exhaustive", None].n_evaluations == 5 * 40  # every candidate is valid
     # with every candidate scored the best is taken: never above a one-candidate method
     assert results["exhaustive", None].final <= results["random", None].final
+
+
+def test_an_evaluation_budget_holds_every_method_to_the_same_count() -> None:
+    validity = StateValidity(lambda d: np.ones(len(d), dtype=bool), resolution=0.01)
+    straight = np.linspace([0.1, 0.5], [0.9, 0.5], 7)
+    counts = {}
+    for method in ("bo", "random", "exhaustive"):
+        result = optimize_trajectory(
+            straight,
+            objective=_planted,
+            validity=validity,
+            lower=np.zeros(2),
+            upper=np.ones(2),
+            n_iterations=50,
+            n_candidates=40,
+            radius=0.1,
+            method=method,
+            exhaustive_candidates=4,
+            max_evaluations=10,
+            seed=5,
+        )
+        counts[method] = (result.n_evaluations, len(result.history) - 1)
+    # bo and random: one evaluation per iteration; exhaustive: 4 + 4 + the 2 left
+    assert counts == {"bo": (10, 10), "random": (10, 10), "exhaustive": (10, 3)}
+    with pytest.raises(ValueError, match=r"max_evaluations=0: must be >= 1"):
+        optimize_trajectory(
+            straight,
+            objective=_planted,
+            validity=validity,
+            lower=np.zeros(2),
+            upper=np.ones(2),
+            max_evaluations=0,
+        )

@@ -23,7 +23,8 @@ half-width ``radius`` around it, keeps the valid ones and then, by ``method``:
     competitor where evaluations are cheap (the point bound costs milliseconds).
 
 A move is kept only if the objective drops, so it never gets worse. The loop stops early
-once the objective is 0 (nothing left to lower).
+once the objective is 0 (nothing left to lower) or ``max_evaluations`` are spent (the same
+budget for every method: ``"exhaustive"`` then runs fewer, wider iterations).
 """
 
 from __future__ import annotations
@@ -155,6 +156,7 @@ def optimize_trajectory(
     refit_every: int = 5,
     max_fit_iterations: int = 50,
     exhaustive_candidates: int | None = None,
+    max_evaluations: int | None = None,
     seed: int = 0,
     initial: Score | None = None,
 ) -> OptimizationResult:
@@ -176,6 +178,9 @@ def optimize_trajectory(
         max_fit_iterations: L-BFGS iterations per hyperparameter fit.
         exhaustive_candidates: candidates ``"exhaustive"`` evaluates per iteration (None:
             all valid ones).
+        max_evaluations: stop once the iterations have made this many evaluations
+            (``"exhaustive"``'s last iteration evaluates only what is left): every method
+            on the same budget. None: ``n_iterations`` alone limits.
         seed: seeds the waypoint choice, the candidates and the GP fit.
         initial: the score of ``waypoints`` if already known.
 
@@ -191,14 +196,21 @@ def optimize_trajectory(
     rng = np.random.default_rng(seed)
     history, accepted, picked = [search.score.total], [], []
     surrogate = _Surrogate(refit_every, max_fit_iterations, seed=seed * 100_003)
+    budget = None if max_evaluations is None else int(max_evaluations)
+    if budget is not None and budget < 1:
+        raise ValueError(f"max_evaluations={max_evaluations}: must be >= 1 (None: no limit)")
     for _ in range(int(n_iterations)):
-        if search.score.total <= 0.0:
+        left = None if budget is None else budget - search.n_evaluations
+        if search.score.total <= 0.0 or (left is not None and left <= 0):
             break
         t = _pick_waypoint(rng, search.score.weights, len(path))
         picked.append(t)
         cands = _valid_candidates(rng, path[t], radius, int(n_candidates), lower, upper, validity)
         if method == "exhaustive":
-            kept = search.best_of(t, cands[:exhaustive_candidates], validity, max_motion_checks)
+            per = exhaustive_candidates
+            if left is not None:
+                per = left if per is None else min(per, left)
+            kept = search.best_of(t, cands[:per], validity, max_motion_checks)
         else:
             order = search.candidate_order(cands, t, surrogate if method == "bo" else None, rng)
             chosen = _first_connected(

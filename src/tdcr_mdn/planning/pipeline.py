@@ -378,6 +378,7 @@ def _optimized_trajectories(
                 method=method,
                 initial=initial,
                 exhaustive_candidates=search.exhaustive_candidates.get(search.objective),
+                max_evaluations=search.max_evaluations.get(search.objective),
                 seed=ctx.optimizer_seed + index + 10007 * s,
             )
             elapsed = time.perf_counter() - t_opt

@@ -25,6 +25,10 @@ class SearchSettings:
         max_body_step: m, the dense states of the ``P_robot`` objective.
         exhaustive_candidates: candidates ``exhaustive`` evaluates per iteration, per
             objective (None: all).
+        max_evaluations: every method's evaluation budget, per objective (None: the
+            optimiser's ``n_iterations`` alone: for the point bound, which costs
+            milliseconds, ``exhaustive`` then evaluates far more; ``P_robot`` costs about a
+            second, so every method gets the same count).
         solvability_time_limit: s, the long-budget PRM run on a task the planner did not
             solve, to tell unsolvable tasks from failures (0: not run).
     """
@@ -36,7 +40,10 @@ class SearchSettings:
     risk_clearance: float = 0.0
     max_body_step: float = 1e-3
     exhaustive_candidates: dict[str, Any] = field(
-        default_factory=lambda: {"point_bound": None, "p_robot": 8}
+        default_factory=lambda: {"point_bound": None, "p_robot": 4}
+    )
+    max_evaluations: dict[str, Any] = field(
+        default_factory=lambda: {"point_bound": None, "p_robot": 20}
     )
     solvability_time_limit: float = 60.0
 
@@ -61,11 +68,19 @@ class SearchSettings:
                 raise ValueError(
                     f"planner.search.{name}={getattr(self, name)!r}: must be {allowed}"
                 )
-        counts = dict(self.exhaustive_candidates)
-        for key, value in counts.items():
-            if key not in OBJECTIVES or not (value is None or int(value) >= 1):
-                raise ValueError(
-                    f"planner.search.exhaustive_candidates.{key}={value!r}: keys are "
-                    f"{OBJECTIVES}, values null (every candidate) or >= 1"
-                )
-        self.exhaustive_candidates = counts
+        self.exhaustive_candidates = _per_objective(
+            "exhaustive_candidates", self.exhaustive_candidates, "every candidate"
+        )
+        self.max_evaluations = _per_objective("max_evaluations", self.max_evaluations, "no limit")
+
+
+def _per_objective(name: str, values: Any, none: str) -> dict[str, int | None]:
+    """A ``{objective: count or None}`` block, checked."""
+    out = dict(values)
+    for key, value in out.items():
+        if key not in OBJECTIVES or not (value is None or int(value) >= 1):
+            raise ValueError(
+                f"planner.search.{name}.{key}={value!r}: keys are {OBJECTIVES}, values "
+                f"null ({none}) or >= 1"
+            )
+    return {k: None if v is None else int(v) for k, v in out.items()}
