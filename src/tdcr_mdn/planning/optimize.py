@@ -173,19 +173,15 @@ def optimize_trajectory(
         radius: half-width of the sampling box, m of displacement.
         method: ``"bo"``, ``"random"`` (baseline) or ``"exhaustive"`` (baseline).
         max_motion_checks: candidates tried, best first, until one has valid motions.
-        refit_every: GP hyperparameters are refitted every this many iterations (in
-            between the GP is conditioned on the new data with the last ones).
+        refit_every: GP hyperparameters are refitted every this many iterations.
         max_fit_iterations: L-BFGS iterations per hyperparameter fit.
         exhaustive_candidates: candidates ``"exhaustive"`` evaluates per iteration (None:
             all valid ones).
-        max_evaluations: stop once the iterations have made this many evaluations
-            (``"exhaustive"``'s last iteration evaluates only what is left): every method
-            on the same budget. None: ``n_iterations`` alone limits.
+        max_evaluations: a budget of evaluations for every method (None: none).
         seed: seeds the waypoint choice, the candidates and the GP fit.
         initial: the score of ``waypoints`` if already known.
 
-    Returns:
-        :class:`OptimizationResult`.
+    Returns :class:`OptimizationResult`.
     """
     path, lower, upper = _checked_problem(
         waypoints, lower, upper, method, radius, n_candidates, n_iterations
@@ -196,20 +192,16 @@ def optimize_trajectory(
     rng = np.random.default_rng(seed)
     history, accepted, picked = [search.score.total], [], []
     surrogate = _Surrogate(refit_every, max_fit_iterations, seed=seed * 100_003)
-    budget = None if max_evaluations is None else int(max_evaluations)
-    if budget is not None and budget < 1:
-        raise ValueError(f"max_evaluations={max_evaluations}: must be >= 1 (None: no limit)")
+    budget = _budget(max_evaluations)
     for _ in range(int(n_iterations)):
-        left = None if budget is None else budget - search.n_evaluations
-        if search.score.total <= 0.0 or (left is not None and left <= 0):
+        left = budget - search.n_evaluations
+        if search.score.total <= 0.0 or left <= 0:
             break
         t = _pick_waypoint(rng, search.score.weights, len(path))
         picked.append(t)
         cands = _valid_candidates(rng, path[t], radius, int(n_candidates), lower, upper, validity)
         if method == "exhaustive":
-            per = exhaustive_candidates
-            if left is not None:
-                per = left if per is None else min(per, left)
+            per = int(min(exhaustive_candidates or len(cands), left))
             kept = search.best_of(t, cands[:per], validity, max_motion_checks)
         else:
             order = search.candidate_order(cands, t, surrogate if method == "bo" else None, rng)
@@ -349,6 +341,15 @@ def _checked_problem(
             "need radius > 0, n_candidates >= 1, n_iterations >= 0"
         )
     return path, lower, upper
+
+
+def _budget(max_evaluations: int | None) -> float:
+    """The evaluation budget (``inf``: none), checked."""
+    if max_evaluations is None:
+        return float("inf")
+    if int(max_evaluations) < 1:
+        raise ValueError(f"max_evaluations={max_evaluations}: must be >= 1 (None: no limit)")
+    return int(max_evaluations)
 
 
 def _pick_waypoint(rng: np.random.Generator, weights: np.ndarray, n: int) -> int:
