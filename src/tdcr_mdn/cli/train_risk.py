@@ -2,7 +2,8 @@
 
 Writes ``outputs.model`` (what ``RiskModel.load()`` reads), the fitted captures, the
 summary (DVC metrics) and a figure, and one MLflow run (``tdcr.stage=train-risk``: fit
-statistics, the NLL curves ``risk/train_nll`` and ``risk/val_nll``, the registered model).
+statistics, each ensemble member's NLL curves ``risk/member<i>/train_nll`` and
+``risk/member<i>/val_nll``, ``risk/best_val_nll``, the registered model).
 """
 
 from __future__ import annotations

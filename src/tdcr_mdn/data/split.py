@@ -301,7 +301,8 @@ def write_split(
         meta: ``source`` ("simulated" or "imported") plus free JSON-able fields (robot,
             sensor, uncertainty, seed, ...). ``format_version``, ``counts`` and ``arrays``
             are computed here and overwrite any given values; ``counts.n_trials`` may be
-            given (otherwise it is M of ``backbones`` or ``max(trial) + 1``).
+            given (otherwise it is M of ``backbones``, else of ``starts``, else
+            ``max(trial) + 1``).
         backbones: optional ``[N, M, S, 3]`` true backbones (m); stored as float32.
         starts: optional ``[N, M, T]`` commanded start of each trial's approach move (m);
             stored as float32.
