@@ -233,7 +233,28 @@ stages:
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
-      - src/tdcr_mdn/planning
+      - src/tdcr_mdn/planning/__init__.py
+      - src/tdcr_mdn/planning/bound.py
+      - src/tdcr_mdn/planning/cache.py
+      - src/tdcr_mdn/planning/cavity.py
+      - src/tdcr_mdn/planning/compare.py
+      - src/tdcr_mdn/planning/environment.py
+      - src/tdcr_mdn/planning/figures.py
+      - src/tdcr_mdn/planning/geometry.py
+      - src/tdcr_mdn/planning/holes.py
+      - src/tdcr_mdn/planning/objectives.py
+      - src/tdcr_mdn/planning/optimize.py
+      - src/tdcr_mdn/planning/pipeline.py
+      - src/tdcr_mdn/planning/prm.py
+      - src/tdcr_mdn/planning/report.py
+      - src/tdcr_mdn/planning/risk.py
+      - src/tdcr_mdn/planning/risk_validation.py
+      - src/tdcr_mdn/planning/rollouts.py
+      - src/tdcr_mdn/planning/search.py
+      - src/tdcr_mdn/planning/stats.py
+      - src/tdcr_mdn/planning/tasks.py
+      - src/tdcr_mdn/planning/validation.py
+      - src/tdcr_mdn/planning/validity.py
       - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py

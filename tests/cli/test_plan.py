@@ -36,6 +36,7 @@ SMALL = [
     "validation.n_rollouts=3",
     "validation.risk_samples=200",
     "planner.search.risk_samples=64",
+    "planner.search.max_evaluations.p_robot=3",
     "planner.search.solvability_time_limit=5.0",
     "+env.sections=32",
     "+env.arc_points=16",
