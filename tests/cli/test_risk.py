@@ -44,7 +44,15 @@ RISK_FAST = [
 ]
 REGISTERED = "tdcr-risk-cli-test"
 EXPERIMENT = "tdcr-risk-cli-test"
-SCORE_KEYS = {"n", "ece", "brier", "spearman", "above_upper_fraction", "bins"}
+SCORE_KEYS = {
+    "n",
+    "ece",
+    "brier",
+    "spearman",
+    "above_upper_fraction",
+    "significantly_above_fraction",
+    "bins",
+}
 PREDICTORS = {"robot_risk", "point_bound", "cosserat_margin"}
 
 
@@ -232,6 +240,11 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     upper = [r["robot_risk_upper"] for r in rows]
     above = np.mean([o > u + 1e-12 for o, u in zip(observed, upper, strict=True)])
     assert written["pooled"]["robot_risk"]["above_upper_fraction"] == pytest.approx(above)
+    low = [r["observed_lower"] for r in rows]
+    significant = np.mean([lo > u + 1e-12 for lo, u in zip(low, upper, strict=True)])
+    assert written["pooled"]["robot_risk"]["significantly_above_fraction"] == pytest.approx(
+        significant
+    )
     for figure in ("reliability.png", "scatter.png"):
         path = root / "reports" / "risk" / figure
         assert path.read_bytes()[:4] == b"\x89PNG" and path.stat().st_size > 10_000

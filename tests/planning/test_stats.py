@@ -55,6 +55,21 @@ def test_calibration_scores() -> None:
     assert np.isnan(calibration(np.zeros(10), calibrated[:10]).spearman)  # constant: undefined
 
 
+def test_significantly_above_counts_only_what_the_rollouts_cannot_explain() -> None:
+    rng = np.random.default_rng(2)
+    p = rng.uniform(0.05, 0.95, 2000)
+    k = rng.binomial(200, p)
+    observed = k / 200
+    lower = [clopper_pearson(int(x), 200)[0] for x in k]
+    # a perfect predictor whose interval is the truth itself: the naive share is about one
+    # half (the rollouts' noise), the significant share at most the test's level
+    exact = calibration(p, observed, upper=p, observed_lower=lower)
+    assert 0.4 < exact.above_upper < 0.6 and exact.significantly_above < 0.03
+    biased = calibration(0.7 * p, observed, upper=0.7 * p, observed_lower=lower)
+    assert biased.significantly_above > 0.5
+    assert calibration(p, observed).significantly_above is None
+
+
 def _exact(k: int, n: int, confidence: float) -> tuple[float, float]:
     """scipy's exact binomial interval, and the same from the beta quantiles (no shared code)."""
     ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")

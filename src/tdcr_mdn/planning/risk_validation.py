@@ -137,6 +137,7 @@ class Calibration:
     spearman: float
     above_upper: float
     bins: list[dict[str, float]]
+    significantly_above: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -145,6 +146,7 @@ class Calibration:
             "brier": self.brier,
             "spearman": self.spearman,
             "above_upper_fraction": self.above_upper,
+            "significantly_above_fraction": self.significantly_above,
             "bins": self.bins,
         }
 
@@ -154,6 +156,7 @@ def calibration(
     observed: Sequence[float],
     *,
     upper: Sequence[float] | None = None,
+    observed_lower: Sequence[float] | None = None,
     n_bins: int = 10,
 ) -> Calibration:
     """Score predictions ``p_i`` against observed rates ``r_i`` (one per motion).
@@ -163,12 +166,18 @@ def calibration(
       rollouts' outcomes (a rollout collides with probability ``r``);
     * Spearman: rank correlation of ``p`` and ``r`` (NaN when either is constant);
     * above_upper: share of motions with ``r`` above the predictor's upper limit (its
-      95 % interval; the prediction itself when ``upper`` is None).
+      95 % interval; the prediction itself when ``upper`` is None);
+    * significantly_above: share of motions whose observed rate is above that limit
+      beyond its own sampling error: the observed 95 % lower limit (``observed_lower``,
+      Clopper-Pearson over the rollouts) above it (None without ``observed_lower``). A
+      perfect predictor with a tight interval has ``r`` above it in about half the
+      motions from the rollouts' noise alone; this share stays near 2.5 %.
     """
     p, r = np.asarray(predicted, dtype=np.float64), np.asarray(observed, dtype=np.float64)
     ok = np.isfinite(p) & np.isfinite(r)
     p, r = p[ok], r[ok]
     u = p if upper is None else np.asarray(upper, dtype=np.float64)[ok]
+    low = None if observed_lower is None else np.asarray(observed_lower, dtype=np.float64)[ok]
     edges = np.linspace(0.0, 1.0, n_bins + 1)
     which = np.clip(np.digitize(p, edges[1:-1]), 0, n_bins - 1)
     bins = [
@@ -192,6 +201,7 @@ def calibration(
         spearman=rho,
         above_upper=float(np.mean(r > u + 1e-12)) if len(p) else float("nan"),
         bins=bins,
+        significantly_above=None if low is None or not len(p) else float(np.mean(low > u + 1e-12)),
     )
 
 
@@ -233,6 +243,7 @@ def score(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> dict[str, dic
             [r[name] for r in rows],
             observed,
             upper=[r[f"{name}_upper"] for r in rows] if f"{name}_upper" in rows[0] else None,
+            observed_lower=[r["observed_lower"] for r in rows],
         ).to_dict()
         for name in names
         if rows and name in rows[0]
