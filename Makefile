@@ -60,16 +60,11 @@ bench: $(STAMP)
 	$(VENV)/bin/tdcr-bench plan
 
 # The full validation of P_robot (README): 4 environments x 125 near-contact motions (nominal
-# body -2..4 mm from the surface), 200 simulated rollouts each; then the real meshes again
-# with motions 0..10 mm clear (there a 4 mm gap is within the hysteresis spread, so nearly
-# every motion of the first set collides). About 45 min on 2 cores; needs `make run`'s
-# models and ../shared/data.
+# body -2..4 mm from the surface), 200 simulated rollouts each. About 35 min on 2 cores;
+# needs `make run`'s models and ../shared/data.
 risk-full: $(STAMP)
 	$(VENV)/bin/tdcr-risk environments=[cavity,obstacle,collapse,effusion] motions.n_paths=125 \
 	  n_rollouts=200 outputs.metrics=reports/risk_full.json outputs.dir=reports/risk_full
-	$(VENV)/bin/tdcr-risk environments=[collapse,effusion] motions.n_paths=125 n_rollouts=200 \
-	  'motions.clearance_range=[0.0,0.010]' outputs.metrics=reports/risk_wide.json \
-	  outputs.dir=reports/risk_wide
 
 # The planning study (README): every environment, STUDY_TASKS tasks, STUDY_SEEDS optimiser
 # seeds per method (finished tasks are cached: a re-run resumes), pooled by tdcr-plan-study

@@ -7,9 +7,11 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+import trimesh
 from scipy.spatial.distance import cdist
 
 from tdcr_mdn.planning.cavity import make_obstacle
+from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.risk_validation import body_clearance
 from tdcr_mdn.planning.validity import RobotValidity, TrainingSupport, endpoint_spread
 from tdcr_mdn.robot import TendonRobot
@@ -144,3 +146,19 @@ def test_bad_settings_name_the_field(robot, env) -> None:
         RobotValidity(robot, env, max_body_step=0.0)
     with pytest.raises(TypeError, match="unexpected keyword argument 'resolution'"):
         RobotValidity.from_settings(robot, env, None, gaussian_risk(robot), {"resolution": 1})
+
+
+def test_a_body_through_a_sheet_has_no_positive_clearance(robot) -> None:
+    """Under ``soup`` a vertex has no side: a body that passed through a surface must not
+    read its vertices' distances as its clearance."""
+
+    def sheet(height):
+        box = trimesh.creation.box(extents=[0.3, 0.3, 1e-3])
+        box.apply_translation([0.0, 0.0, height])
+        return Environment(box, free_space="soup")
+
+    straight = np.zeros((1, 4))
+    through = body_clearance(robot, sheet(0.1), straight)[0]  # the robot is 0.2 m long
+    above = body_clearance(robot, sheet(0.3), straight)[0]
+    assert through == -np.inf
+    assert 0.09 < above < 0.11

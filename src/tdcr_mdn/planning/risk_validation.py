@@ -76,12 +76,19 @@ class PathSetSettings:
 
 def body_clearance(robot: TendonRobot, env: Environment, displacements: np.ndarray) -> np.ndarray:
     """``[B]`` m: the nominal body's signed clearance (negative where a vertex is not free);
-    NaN where the rod does not converge or a tendon is over its tension limit."""
+    NaN where the rod does not converge or a tendon is over its tension limit.
+
+    Under a rule without sides (``soup``) every vertex off the surface counts as free, so a
+    body that has passed through a surface would read its vertices' (positive) distance:
+    a body with an edge crossing the surface gets ``-inf`` (touching, depth unknown)."""
     sol = robot.solve_displacements(displacements, check_limits=False)
     vertices = np.asarray(robot.body_vertices(sol))
     flat = vertices.reshape(-1, 3)
     signed = np.where(env.is_free(flat, 0.0), env.clearance(flat), -env.clearance(flat))
     out = signed.reshape(vertices.shape[:2]).min(axis=1)
+    if not env.is_closed:
+        crossing = body_collisions(env, vertices, body_edges(robot.body_faces()), 0.0)
+        out = np.where(crossing & (out > 0), -np.inf, out)
     ok = sol.converged.detach().cpu().numpy() & sol.within_limits.detach().cpu().numpy()
     return np.where(ok.astype(bool), out, np.nan)
 
