@@ -259,7 +259,8 @@ def test_ensemble_members_must_agree_on_the_tendons(tmp_path: Path) -> None:
     payload = torch.load(file, weights_only=True)
     payload["members"][0]["config"]["width"] = 8
     torch.save(payload, tmp_path / "mismatch.pt")
-    with pytest.raises(ValueError, match=r"(?s)mismatch\.pt: member 0 does not match .*size mismatch"):
+    message = r"(?s)mismatch\.pt: member 0 does not match .*size mismatch"
+    with pytest.raises(ValueError, match=message):
         ActuationEnsemble.load(tmp_path / "mismatch.pt")
 
 

@@ -18,8 +18,8 @@ from tdcr_mdn.planning.validation import ValidationSettings
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tests.helpers.configs import compose_config
-from tests.helpers.risk import gaussian_risk
 from tests.helpers.paths import REPO_ROOT as REPO
+from tests.helpers.risk import gaussian_risk
 
 
 def test_planner_config_builds_partial_planner_and_optimizer():
