@@ -1,5 +1,6 @@
 """Shared fixtures for the planning tests."""
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -9,8 +10,12 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from tdcr_mdn.models import GaussianMixture
+from tdcr_mdn.planning.cavity import make_obstacle
+from tdcr_mdn.robot import TendonRobot
+from tdcr_mdn.threads import compute_threads
 from tests.helpers.paths import REPO_ROOT as REPO
 from tests.helpers.paths import SHARED_DATA
+from tests.helpers.robot_configs import robot_cfg
 
 
 def _env_from_config(name: str, **overrides):
@@ -62,3 +67,24 @@ def _point_predictor(d: np.ndarray) -> GaussianMixture:
 def point_predictor():
     """Predictor d [B, 2] -> one-component GaussianMixture whose mean follows d."""
     return _point_predictor
+
+
+@pytest.fixture(scope="module")
+def one_thread() -> Iterator[None]:
+    """Batched rod solves on one thread, as the command lines run them (on a busy machine
+    two torch threads spin-wait on each other); a module asks for it with
+    ``pytestmark = pytest.mark.usefixtures("one_thread")``."""
+    with compute_threads(1):
+        yield
+
+
+@pytest.fixture(scope="module")
+def robot() -> TendonRobot:
+    """The reference robot (``conf/robot/tdcr_4tendon.yaml``); a module may define its own."""
+    return TendonRobot.from_config(robot_cfg())
+
+
+@pytest.fixture(scope="module")
+def obstacle_env():
+    """The closed sphere beside the robot, on +x (``make_obstacle``, free space outside)."""
+    return make_obstacle(azimuth_deg=0.0)

@@ -3,46 +3,26 @@ estimate, replaced waypoints score as whole new paths, and the baselines' budget
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 
 from tdcr_mdn.planning.bound import trajectory_point_bound
-from tdcr_mdn.planning.cavity import make_obstacle
 from tdcr_mdn.planning.objectives import PointBoundObjective, RobotRiskObjective
 from tdcr_mdn.planning.optimize import optimize_trajectory
 from tdcr_mdn.planning.prm import StateValidity
 from tdcr_mdn.planning.risk import RiskModel
 from tdcr_mdn.planning.risk_validation import body_clearance
-from tdcr_mdn.robot import TendonRobot
-from tdcr_mdn.threads import compute_threads
 from tests.helpers.risk import gaussian_actuation, gaussian_risk
-from tests.helpers.robot_configs import robot_cfg
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread() -> Iterator[None]:
-    with compute_threads(1):
-        yield
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
-def robot() -> TendonRobot:
-    return TendonRobot.from_config(robot_cfg())
-
-
-@pytest.fixture(scope="module")
-def env():
-    return make_obstacle(azimuth_deg=0.0)
-
-
-@pytest.fixture(scope="module")
-def path(robot, env) -> np.ndarray:
+def path(robot, obstacle_env) -> np.ndarray:
     """Five waypoints sweeping sideways past the sphere, 1-3 mm from it."""
     for pull in np.linspace(0.0, 0.03, 61):
         d = np.array([pull, 0.0, 0.0, 0.0])
-        if body_clearance(robot, env, d[None])[0] < 2e-3:
+        if body_clearance(robot, obstacle_env, d[None])[0] < 2e-3:
             return np.linspace(
                 d + np.array([0, 0.0, 0.004, 0]), d + np.array([0, 0.004, 0.0, 0]), 5
             )
@@ -51,32 +31,34 @@ def path(robot, env) -> np.ndarray:
 
 @pytest.mark.parametrize("memory_width", [None, 5e-4])
 def test_the_objective_is_the_risk_models_estimate_on_the_same_numbers(
-    robot, env, path, memory_width
+    robot, obstacle_env, path, memory_width
 ) -> None:
     member = gaussian_actuation(8e-4, memory_width=memory_width)
     risk = RiskModel(member, robot)
-    objective = RobotRiskObjective(risk, env, clearance=5e-4, n_samples=300, seed=11)
+    objective = RobotRiskObjective(risk, obstacle_env, clearance=5e-4, n_samples=300, seed=11)
     score = objective.evaluate(path)
-    estimate = risk.collision_probability(path, env, clearance=5e-4, n_samples=300, seed=11)
+    estimate = risk.collision_probability(
+        path, obstacle_env, clearance=5e-4, n_samples=300, seed=11
+    )
     assert 0.01 < estimate.p < 0.99  # the premise: some realisations collide, some do not
     assert score.total == estimate.p
     # the first collisions met per motion add up to every colliding realisation
     assert score.values.sum() == round(estimate.p * 300) and len(score.weights) == len(path)
-    other = RobotRiskObjective(risk, env, clearance=5e-4, n_samples=300, seed=12)
+    other = RobotRiskObjective(risk, obstacle_env, clearance=5e-4, n_samples=300, seed=12)
     assert other.evaluate(path).total == (
-        risk.collision_probability(path, env, clearance=5e-4, n_samples=300, seed=12).p
+        risk.collision_probability(path, obstacle_env, clearance=5e-4, n_samples=300, seed=12).p
     )
 
 
-def test_replaced_waypoints_score_as_the_whole_new_paths(robot, env, path) -> None:
+def test_replaced_waypoints_score_as_the_whole_new_paths(robot, obstacle_env, path) -> None:
     risk = gaussian_risk(robot, sigma=8e-4, memory_width=5e-4)
-    objective = RobotRiskObjective(risk, env, n_samples=200, seed=2)
+    objective = RobotRiskObjective(risk, obstacle_env, n_samples=200, seed=2)
     score = objective.evaluate(path)
     candidates = path[2] + np.array(
         [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.003], [-0.003, 0, 0, 0]]
     )
     scores = objective.replaced(path, score, 2, candidates)
-    fresh = RobotRiskObjective(risk, env, n_samples=200, seed=2)  # no cached segments
+    fresh = RobotRiskObjective(risk, obstacle_env, n_samples=200, seed=2)  # no cached segments
     for c, s in zip(candidates, scores, strict=True):
         trial = path.copy()
         trial[2] = c
@@ -119,9 +101,26 @@ class _Counting:
         return _planted(d)
 
 
+EVERYWHERE = StateValidity(lambda d: np.ones(len(d), dtype=bool), resolution=0.01)
+STRAIGHT = np.linspace([0.1, 0.5], [0.9, 0.5], 7)
+
+
+def _optimize(objective, method, **kwargs):
+    """The planted problem, every configuration valid, 40 candidates per iteration."""
+    return optimize_trajectory(
+        STRAIGHT,
+        objective=objective,
+        validity=EVERYWHERE,
+        lower=np.zeros(2),
+        upper=np.ones(2),
+        n_candidates=40,
+        radius=0.1,
+        method=method,
+        **kwargs,
+    )
+
+
 def test_exhaustive_evaluates_every_candidate_and_bo_and_random_one_each() -> None:
-    validity = StateValidity(lambda d: np.ones(len(d), dtype=bool), resolution=0.01)
-    straight = np.linspace([0.1, 0.5], [0.9, 0.5], 7)
     results = {}
     for method, per_iteration in (
         ("bo", None),
@@ -130,20 +129,10 @@ def test_exhaustive_evaluates_every_candidate_and_bo_and_random_one_each() -> No
         ("exhaustive", None),
     ):
         counting = _Counting()
-        result = optimize_trajectory(
-            straight,
-            objective=counting,
-            validity=validity,
-            lower=np.zeros(2),
-            upper=np.ones(2),
-            n_iterations=5,
-            n_candidates=40,
-            radius=0.1,
-            method=method,
-            exhaustive_candidates=per_iteration,
-            seed=4,
+        result = _optimize(
+            counting, method, n_iterations=5, exhaustive_candidates=per_iteration, seed=4
         )
-        assert counting.calls == len(straight) + result.n_evaluations  # the initial scoring
+        assert counting.calls == len(STRAIGHT) + result.n_evaluations  # the initial scoring
         assert np.all(np.diff(result.history) <= 0) and len(result.history) == 6
         results[method, per_iteration] = result
     assert results["bo", None].n_evaluations == results["random", None].n_evaluations == 5
@@ -154,33 +143,13 @@ def test_exhaustive_evaluates_every_candidate_and_bo_and_random_one_each() -> No
 
 
 def test_an_evaluation_budget_holds_every_method_to_the_same_count() -> None:
-    validity = StateValidity(lambda d: np.ones(len(d), dtype=bool), resolution=0.01)
-    straight = np.linspace([0.1, 0.5], [0.9, 0.5], 7)
     counts = {}
     for method in ("bo", "random", "exhaustive"):
-        result = optimize_trajectory(
-            straight,
-            objective=_planted,
-            validity=validity,
-            lower=np.zeros(2),
-            upper=np.ones(2),
-            n_iterations=50,
-            n_candidates=40,
-            radius=0.1,
-            method=method,
-            exhaustive_candidates=4,
-            max_evaluations=10,
-            seed=5,
+        result = _optimize(
+            _planted, method, n_iterations=50, exhaustive_candidates=4, max_evaluations=10, seed=5
         )
         counts[method] = (result.n_evaluations, len(result.history) - 1)
     # bo and random: one evaluation per iteration; exhaustive: 4 + 4 + the 2 left
     assert counts == {"bo": (10, 10), "random": (10, 10), "exhaustive": (10, 3)}
     with pytest.raises(ValueError, match=r"max_evaluations=0: must be >= 1"):
-        optimize_trajectory(
-            straight,
-            objective=_planted,
-            validity=validity,
-            lower=np.zeros(2),
-            upper=np.ones(2),
-            max_evaluations=0,
-        )
+        _optimize(_planted, "bo", max_evaluations=0)

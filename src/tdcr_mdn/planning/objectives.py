@@ -142,11 +142,7 @@ class RobotRiskObjective:
             raise ValueError(f"clearance={clearance} (>= 0 m), n_samples={n_samples} (>= 1)")
         self.risk, self.env = risk, env
         self.clearance, self.max_body_step = float(clearance), float(max_body_step)
-        rng = np.random.default_rng(seed)
-        n, t = int(n_samples), risk.robot.n_tendons
-        self.uniforms, self.normals = rng.random(n), rng.standard_normal((n, t))
-        lo, hi = (np.asarray(x, dtype=np.float64) for x in risk.robot.displacement_limits)
-        self.starts = rng.uniform(lo, hi, (n, t))
+        self.uniforms, self.normals, self.starts = risk.draws(n_samples, seed)
         self._cache: dict[tuple[bytes, bytes], _Segment] = {}
         self._first: dict[bytes, _Segment] = {}
 

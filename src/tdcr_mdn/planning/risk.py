@@ -256,16 +256,22 @@ class RiskModel:
         counts = [int(colliding_samples(b, a, o).sum()) for o in offsets]
         return RateEstimate.from_members(counts, int(n_samples))
 
-    def sample_offsets(self, states: np.ndarray, n_samples: int, seed: int) -> list[np.ndarray]:
-        """Every member's ``[S, W, T]`` m offsets along ``states [W, T]``, all on the same
-        random numbers of ``seed``: the uniforms, the normals, then the approach starts
-        (uniform in the displacement box)."""
+    def draws(self, n_samples: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The random numbers of ``n_samples`` realisations, in this order from ``seed``:
+        the uniforms ``[S]`` (which component), the normals ``[S, T]``, then the approach
+        starts ``[S, T]`` m (the unknown history: a straight approach from a start uniform
+        in the displacement box). Everything that must see the same realisations as
+        :meth:`collision_probability` draws them here."""
         rng = np.random.default_rng(seed)
         n, t = int(n_samples), self.robot.n_tendons
         uniforms, normals = rng.random(n), rng.standard_normal((n, t))
-        # the unknown history: a straight approach from a start uniform in the box
         lo, hi = (np.asarray(x, dtype=np.float64) for x in self.robot.displacement_limits)
-        starts = rng.uniform(lo, hi, (n, t))
+        return uniforms, normals, rng.uniform(lo, hi, (n, t))
+
+    def sample_offsets(self, states: np.ndarray, n_samples: int, seed: int) -> list[np.ndarray]:
+        """Every member's ``[S, W, T]`` m offsets along ``states [W, T]``, all on the same
+        random numbers of ``seed`` (:meth:`draws`)."""
+        uniforms, normals, starts = self.draws(n_samples, seed)
         out = []
         for member in self.actuation.members:
             memory = self.memory(states, starts, member.memory_width)

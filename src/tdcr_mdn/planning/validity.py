@@ -113,11 +113,7 @@ def endpoint_spread(
     """
     d = np.atleast_2d(np.asarray(configurations, dtype=np.float64))
     body = risk.linearised_body(d)
-    rng = np.random.default_rng(seed)
-    n, t = int(n_samples), d.shape[1]
-    uniforms, normals = rng.random(n), rng.standard_normal((n, t))
-    lo, hi = (np.asarray(_numpy(x), dtype=np.float64) for x in risk.robot.displacement_limits)
-    starts = rng.uniform(lo, hi, (n, t))
+    uniforms, normals, starts = risk.draws(n_samples, seed)
     spread = np.full(len(d), np.nan)
     for w in np.flatnonzero(body.converged):
         largest = []
