@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from tdcr_mdn.models.actuation import ActuationEnsemble
+from tdcr_mdn.planning import Environment
 from tdcr_mdn.planning.risk import RiskModel, colliding_samples
 from tdcr_mdn.planning.risk_validation import body_clearance
 from tdcr_mdn.planning.rollouts import BodyCollider, densify_path, simulated_collision_rate
@@ -29,53 +31,78 @@ def near_contact(robot: TendonRobot, obstacle_env) -> np.ndarray:
     raise AssertionError("no pull brings the body near the sphere")
 
 
-def test_linearised_decisions_match_the_exact_bodies(robot, obstacle_env, near_contact) -> None:
-    """Sample by sample: the linearised test against every sample's body solved exactly
-    and collided at every checked state."""
-    model, n = gaussian_actuation(3e-4), 120
-    risk = RiskModel(model, robot)
-    states = densify_path(robot, near_contact, max_body_step=1e-3)
-    rng = np.random.default_rng(3)
-    offsets = model.sample_offsets(states, rng.random(n), rng.standard_normal((n, 4)))
-    b, a = risk.margins(risk.linearised_body(states), obstacle_env, 0.0)
-    linear = colliding_samples(b, a, offsets)
+def _exact_and_linearised(risk, env, path, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample by sample: the linearised body collided exactly (every vertex and edge, no
+    pruning) and every sample's body solved exactly and collided, at every checked state."""
+    robot = risk.robot
+    states = densify_path(robot, path, max_body_step=1e-3)
+    rng = np.random.default_rng(seed)
+    offsets = risk.actuation.members[0].sample_offsets(
+        states, rng.random(n), rng.standard_normal((n, 4))
+    )
+    linear = colliding_samples(risk.near_body(risk.linearised_body(states), env, 0.0), offsets)
     sol = robot.solve_displacements((states[None] + offsets).reshape(-1, 4), check_limits=False)
     vertices = np.asarray(robot.body_vertices(sol))
     collider = BodyCollider(robot.body_faces(), vertices[0])  # body_collisions' answer, faster
-    exact = collider.collides(obstacle_env, vertices).reshape(n, len(states)).any(axis=1)
+    exact = collider.collides(env, vertices).reshape(n, len(states)).any(axis=1)
     assert 0.1 < exact.mean() < 0.9, "the motion should be genuinely uncertain"
-    assert (linear != exact).mean() <= 0.05, (linear.mean(), exact.mean())
+    return linear, exact
+
+
+def test_linearised_decisions_match_the_exact_bodies(robot, obstacle_env, near_contact) -> None:
+    risk, n = RiskModel(gaussian_actuation(3e-4), robot), 120
+    linear, exact = _exact_and_linearised(risk, obstacle_env, near_contact, n, seed=3)
+    assert (linear != exact).mean() <= 0.03, (linear.mean(), exact.mean())
     est = risk.collision_probability(near_contact, obstacle_env, n_samples=n, seed=3)
     assert est.p == linear.mean() and est.lower <= est.p <= est.upper and est.n == n
 
 
+def test_a_thin_sheet_is_collided_as_the_exact_bodies_collide_it(robot) -> None:
+    """A plate the body passes through near its free edge (an open surface, as the real
+    meshes' membranes): the samples whose body pierces it collide, the others pass beside
+    it. The body's vertices stay off the plate while its edges pierce it: the vertex-only
+    tangent-plane model this replaced read 0.04 here against 0.6; the linearised body
+    collided vertex and edge by edge agrees with the exact bodies sample by sample."""
+    path = np.linspace([0.01, -4e-4, 0.0, 0.0], [0.01, 4e-4, 0.0, 0.0], 5)
+    shape = np.asarray(robot.body_vertices(robot.solve_displacements(path[2:3])))[0]
+    z = 0.8 * shape[:, 2].max()
+    x, y = shape[np.abs(shape[:, 2] - z) < 2e-3, :2].mean(axis=0)
+    x += 8e-3  # the plate's edge: beside the body's axis, within the samples' spread
+    corners = [[x, y - 0.03, z], [x + 0.06, y - 0.03, z], [x + 0.06, y + 0.03, z], [x, y + 0.03, z]]
+    plate = trimesh.Trimesh(np.array(corners), [[0, 1, 2], [0, 2, 3]], process=False)
+    env = Environment.from_mesh(plate, free_space="soup", check_base=False, name="plate")
+    risk, n = RiskModel(gaussian_actuation(3e-4), robot), 200
+    linear, exact = _exact_and_linearised(risk, env, path, n, seed=3)
+    assert (linear != exact).mean() <= 0.02, (linear.mean(), exact.mean())
+    est = risk.collision_probability(path, env, n_samples=n, seed=3)
+    assert est.lower <= exact.mean() <= est.upper, (est, exact.mean())
+
+
 def test_pruning_changes_no_sample(robot, obstacle_env, near_contact) -> None:
-    """The estimate asks the surface only about vertices near it (near_vertices): per
-    member, exactly the counts of colliding_samples on every vertex's margins, on motions
-    into, near and clear of the sphere, with and without clearance."""
+    """The estimate asks the surface only about the near body (near_body with the
+    samples' reach): per member, exactly the counts of colliding_samples on every vertex
+    and edge, on motions into, near and clear of the sphere, with and without clearance."""
     members = [gaussian_actuation(3e-4), gaussian_actuation(3e-4, 1e-4, memory_width=1e-3)]
     risk, n = RiskModel(ActuationEnsemble(members), robot), 200
-    near_some = inside_some = False
+    pruned_some = partial_some = False
     for shift, clearance in ((0.0, 0.0), (0.0, 2e-3), (0.015, 0.0), (-0.01, 1e-3)):
         path = near_contact + np.array([shift, 0.0, 0.0, 0.0])
         states = densify_path(robot, path)
         body = risk.linearised_body(states)
         offsets = risk.sample_offsets(states, n, seed=5)
         reach = np.max([np.abs(o).max(axis=0) for o in offsets], axis=0)
-        near = risk.near_vertices(body, obstacle_env, clearance, reach)
-        b, a = risk.margins(body, obstacle_env, clearance)
-        pruned_b, pruned_a = risk.pruned_margins(body, obstacle_env, clearance, reach)
-        assert np.array_equal(pruned_b[near], b[near]) and np.array_equal(pruned_a[near], a[near])
-        worst = (np.abs(a) * reach[:, None, :]).sum(-1)  # what colliding_samples skips
-        assert (b[~near] > worst[~near]).all()
-        full = [int(colliding_samples(b, a, o).sum()) for o in offsets]
+        near = risk.near_body(body, obstacle_env, clearance, reach)
+        every = risk.near_body(body, obstacle_env, clearance)
+        assert len(every.state) == body.vertices.shape[0] * body.vertices.shape[1]
+        full = [int(colliding_samples(every, o).sum()) for o in offsets]
+        assert [int(colliding_samples(near, o).sum()) for o in offsets] == full
         est = risk.collision_probability(
             path, obstacle_env, clearance=clearance, n_samples=n, seed=5
         )
         assert est.members == tuple(k / n for k in full), (shift, clearance, full, est)
-        near_some |= 0 < near.mean() < 1
-        inside_some |= bool((b[near] < 0).any()) and 0 < min(full) < n
-    assert near_some and inside_some, "the motions should be partly near the sphere"
+        pruned_some |= len(near.state) < len(every.state)
+        partial_some |= 0 < min(full) < n
+    assert pruned_some and partial_some, "the motions should be partly near the sphere"
 
 
 def test_deterministic_model_agrees_with_the_deterministic_robot(

@@ -18,7 +18,7 @@ moves one waypoint at a time and keeps a move when the score drops.
     from a fresh estimate with other random numbers (the optimum of noisy scores is biased
     low). Replacing waypoint ``t`` changes the motions ``t - 1 -> t -> t + 1`` (and the
     motion memory after them), so the surrogate learns the score for the current
-    neighbours of ``t`` only. The dense states, linearised bodies, margins and the
+    neighbours of ``t`` only. The dense states, linearised bodies, near bodies and the
     samples' offsets of every segment are cached; an evaluation computes the two new
     segments and drives the memory along the whole path.
 """
@@ -34,7 +34,7 @@ import numpy as np
 
 from tdcr_mdn.planning.bound import trajectory_point_bound
 from tdcr_mdn.planning.environment import Environment
-from tdcr_mdn.planning.risk import colliding_samples
+from tdcr_mdn.planning.risk import NearBody, colliding_samples
 from tdcr_mdn.planning.rollouts import densify_path
 
 OBJECTIVES = ("p_robot", "point_bound")
@@ -102,13 +102,12 @@ class PointBoundObjective:
 
 @dataclass
 class _Segment:
-    """One straight motion's checked states (the end included, the start not), margins
-    ``b [S, V]``, ``a [S, V, T]`` and every member's base offsets ``[S_samples, S, T]`` and
-    memory gains ``[S, T]`` at them."""
+    """One straight motion's checked states (the end included, the start not), its near
+    body (:class:`~tdcr_mdn.planning.risk.NearBody`) and every member's base offsets
+    ``[S_samples, S, T]`` and memory gains ``[S, T]`` at them."""
 
     states: np.ndarray
-    b: np.ndarray
-    a: np.ndarray
+    near: NearBody
     base: list[np.ndarray]
     gain: list[np.ndarray]
     converged: bool
@@ -157,8 +156,8 @@ class RobotRiskObjective:
         reach = np.max(
             [np.abs(o).max(axis=0) + np.abs(g) for o, g in zip(base, gain, strict=True)], axis=0
         )
-        b, a = self.risk.pruned_margins(body, self.env, self.clearance, reach)
-        return _Segment(states, b, a, base, gain, bool(body.converged.all()))
+        near = self.risk.near_body(body, self.env, self.clearance, reach)
+        return _Segment(states, near, base, gain, bool(body.converged.all()))
 
     def _segment(self, start: np.ndarray, end: np.ndarray) -> _Segment:
         key = (start.tobytes(), end.tobytes())
@@ -199,7 +198,7 @@ class RobotRiskObjective:
                 offsets = seg.base[m]
                 if memory is not None:
                     offsets = offsets + seg.gain[m][None] * memory[:, bounds[j] : bounds[j + 1]]
-                new = colliding_samples(seg.b, seg.a, offsets) & ~hit
+                new = colliding_samples(seg.near, offsets) & ~hit
                 hit |= new
                 firsts[max(j - 1, 0)] += new.sum()  # the start state counts to the first motion
             rates.append(hit.mean())

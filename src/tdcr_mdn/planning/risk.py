@@ -25,21 +25,27 @@ For a path the estimate is Monte Carlo over ``n_samples`` realisations of the ac
    offsets are drawn first; ``reach [W, T]``, the largest ``|offset|`` of any sample of any
    member per state and tendon, bounds how far vertex ``v`` can move to first order:
    ``move = sum_t |J[v, :, t]| reach[t]``;
-4. the vertices that may come within the clearance get their signed distance to the
-   environment (positive in free space, with the direction of steepest increase: one
-   closest-point query and one free-side test per vertex); the others are proven clear
-   and never asked about. The proof: the body is cut once into compact parts (radius
-   about :data:`PART_RADIUS` on the first state's shape); at every state each part's
-   centre (its vertices' mean) gets one distance query and one free-side test. The ball
-   about a free centre with radius its distance holds no surface, so a vertex inside it
-   is free, and distance is 1-Lipschitz, so the vertex's distance is at least
-   ``lower = distance(centre) - |vertex - centre|``; a vertex with
-   ``lower - clearance - move`` above 1 um (spare for open3d's float32) can come within the
-   clearance under no sample. Each is a vertex the test of step 5 would skip anyway, so
-   the estimate equals the one on every vertex's margin (:meth:`RiskModel.margins`);
-5. the sample collides when, at some state, some body vertex's linearised signed distance
-   ``s + g . (J delta)`` falls below the clearance (vertices whose margin exceeds the
-   largest drop any sample can make are skipped: :func:`colliding_samples`);
+4. a sample's body at a state is the linearised body ``vertex + J delta`` (first-order
+   kinematics: on near-contact motions in the collapse mesh, 0.05 mm from the exact rod
+   solve for a 3 mm move), and it collides as
+   :func:`~tdcr_mdn.planning.validation.body_collisions` decides for a solved body: a
+   vertex within the clearance or not free, or an edge touching the surface. The surface
+   is asked exactly (closest points, free-side tests, ray casts), not through a tangent
+   plane: the real meshes' thin walls and membranes end within the samples' spread, so a
+   plane through the nearest point reads a body passing beside a wall's edge as
+   colliding, and only edges see a body piercing a membrane between its vertices;
+5. only the part of the body that can collide is asked about (:meth:`RiskModel.near_body`,
+   :func:`colliding_samples`). The body is cut once into compact parts (radius about
+   :data:`PART_RADIUS` on the first state's shape); at every state each part's centre
+   (its vertices' mean) gets one distance query and one free-side test. The ball about a
+   free centre with radius its distance holds no surface, so a vertex inside it is free,
+   and distance is 1-Lipschitz, so the vertex's distance is at least
+   ``lower = distance(centre) - |vertex - centre|``; a vertex with ``lower - move`` above
+   the clearance and above half the longest any of its edges can get (1 um spare for
+   open3d's float32) can neither come within the clearance nor end an edge that touches
+   the surface under any sample, and is never asked about. Per sample the same bound
+   (the vertex's own distance less its move) skips the vertices and edges that cannot
+   collide; the estimate equals the one on every vertex and edge (tested);
 6. every member of the actuation ensemble (``ActuationEnsemble``: models the captures
    cannot tell apart) estimates the rate on the same random numbers.
 
@@ -67,6 +73,7 @@ from tdcr_mdn.models.actuation import (
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.rollouts import densify_path
 from tdcr_mdn.planning.stats import RateEstimate
+from tdcr_mdn.planning.validation import body_edges
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.tracking.registry import is_mlflow_uri, load_actuation
 
@@ -94,6 +101,28 @@ class LinearisedBody:
     converged: np.ndarray
 
 
+@dataclass
+class NearBody:
+    """The body vertices and edges some sample may bring into contact, at ``P`` (state,
+    vertex) pairs (:meth:`RiskModel.near_body`).
+
+    Attributes:
+        env: the environment; clearance: m, the margin the body keeps.
+        state: ``[P]`` the checked state of each pair.
+        position: ``[P, 3]`` m, the nominal vertex; jacobian: ``[P, 3, T]`` m per m.
+        signed: ``[P]`` m, its signed distance to the environment (negative: not free).
+        edges: ``[Q, 2]`` body edges between pairs (of one state each).
+    """
+
+    env: Environment
+    clearance: float
+    state: np.ndarray
+    position: np.ndarray
+    jacobian: np.ndarray
+    signed: np.ndarray
+    edges: np.ndarray
+
+
 class RiskModel:
     """The robot's collision probability along commanded motions (module docstring).
 
@@ -117,6 +146,7 @@ class RiskModel:
         self.actuation = actuation
         self.robot = robot
         self.source = source
+        self.edges = body_edges(robot.body_faces())  # [E, 2], the body mesh's edges
 
     @classmethod
     def load(
@@ -162,36 +192,63 @@ class RiskModel:
         jacobian = (moved - base[None]) / JACOBIAN_STEP  # [T, W, V, 3]
         return LinearisedBody(d, base, np.moveaxis(jacobian, 0, -1), ok)
 
-    def margins(
-        self, body: LinearisedBody, env: Environment, clearance: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``(b [W, V], a [W, V, T])``: a vertex is within ``clearance`` of the environment
-        (or not in free space) when ``b + a . delta < 0`` for the offset ``delta``."""
-        w, v, _, t = body.jacobian.shape
-        b, a = _exact_margins(
-            env, body.vertices.reshape(-1, 3), body.jacobian.reshape(-1, 3, t), clearance
-        )
-        return b.reshape(w, v), a.reshape(w, v, t)
+    def near_body(
+        self,
+        body: LinearisedBody,
+        env: Environment,
+        clearance: float,
+        reach: np.ndarray | None = None,
+    ) -> NearBody:
+        """The part of the body that offsets no larger than ``reach [W, T]`` m may bring
+        into contact (module docstring, step 4); None: every vertex and edge (no pruning).
 
-    def pruned_margins(
-        self, body: LinearisedBody, env: Environment, clearance: float, reach: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`margins` where a vertex may come within ``clearance`` under offsets no
-        larger than ``reach [W, T]`` m (:meth:`near_vertices`); ``b = inf``, ``a = 0``
-        elsewhere, where :meth:`margins` gives ``b`` above the most ``a . delta`` can drop.
+        A vertex is kept when it may come within the clearance of the environment, or
+        leave free space, or come within ``h_e`` of it for an edge ``e`` it ends
+        (:meth:`near_vertices`), where ``h_e = (length_e + move_a + move_b) / 2`` bounds half
+        the edge's length under any such offset (``move``: the most each end can move);
+        an edge is kept when one of its ends is, and both its ends join the vertices kept.
+        An edge left out has both ends farther than ``h_e`` from the surface, so no point
+        of it touches the surface; a vertex left out stays free and farther than the
+        clearance.
         """
-        near = self.near_vertices(body, env, clearance, reach)
-        b = np.full(near.shape, np.inf)
-        a = np.zeros(body.jacobian.shape[:2] + body.jacobian.shape[3:])
-        b[near], a[near] = _exact_margins(env, body.vertices[near], body.jacobian[near], clearance)
-        return b, a
+        w_count, v_count = body.vertices.shape[:2]
+        edges = self.edges
+        if reach is None:
+            near = np.ones((w_count, v_count), dtype=bool)
+        else:
+            segment = body.vertices[:, edges[:, 0]] - body.vertices[:, edges[:, 1]]
+            column = np.sqrt(np.einsum("wvkt,wvkt->wvt", body.jacobian, body.jacobian))
+            move = np.einsum("wvt,wt->wv", column, reach)
+            half = 0.5 * (
+                np.sqrt(np.einsum("wek,wek->we", segment, segment))
+                + move[:, edges[:, 0]]
+                + move[:, edges[:, 1]]
+            )  # [W, E]
+            threshold = np.full((w_count, v_count), float(clearance))
+            for end in (0, 1):
+                np.maximum.at(threshold, (slice(None), edges[:, end]), half)
+            near = self.near_vertices(body, env, threshold, reach)
+        touching = near[:, edges[:, 0]] | near[:, edges[:, 1]]  # [W, E]
+        kept = near.copy()
+        e_w, e_i = np.nonzero(touching)
+        kept[e_w, edges[e_i, 0]] = kept[e_w, edges[e_i, 1]] = True
+        state, vertex = np.nonzero(kept)
+        slot = np.full(kept.shape, -1, dtype=np.int64)
+        slot[state, vertex] = np.arange(len(state))
+        position = body.vertices[state, vertex]
+        signed = _signed_distance(env, position)
+        pairs = np.stack([slot[e_w, edges[e_i, 0]], slot[e_w, edges[e_i, 1]]], axis=1)
+        return NearBody(
+            env, float(clearance), state, position, body.jacobian[state, vertex], signed, pairs
+        )
 
     def near_vertices(
-        self, body: LinearisedBody, env: Environment, clearance: float, reach: np.ndarray
+        self, body: LinearisedBody, env: Environment, clearance: Any, reach: np.ndarray
     ) -> np.ndarray:
         """``[W, V]`` bool: False where vertex ``v`` at state ``w`` is proven to stay farther
-        than ``clearance`` from the environment, and free, for every offset ``delta`` with
-        ``|delta_t| <= reach[w, t]``, to first order (by the part centres: module docstring).
+        than ``clearance`` (m, a float or ``[W, V]``) from the environment, and free, for
+        every offset ``delta`` with ``|delta_t| <= reach[w, t]``, to first order (by the
+        part centres: module docstring).
         """
         vertices = body.vertices
         parts = _parts(vertices[0], PART_RADIUS)
@@ -206,7 +263,7 @@ class RiskModel:
         lower = distance[:, owner] - np.sqrt(np.einsum("wvk,wvk->wv", spread, spread))
         column = np.sqrt(np.einsum("wvkt,wvkt->wvt", body.jacobian, body.jacobian))
         move = np.einsum("wvt,wt->wv", column, reach)  # the most J delta moves the vertex
-        return ~(free[:, owner] & (lower - float(clearance) - move > _SLACK))
+        return ~(free[:, owner] & (lower - clearance - move > _SLACK))
 
     def memory(
         self, states: np.ndarray, starts: np.ndarray, width: float | None
@@ -252,8 +309,8 @@ class RiskModel:
             return RateEstimate.from_counts(0, 0, n_unconverged=int(n_samples))
         offsets = self.sample_offsets(states, n_samples, seed)
         reach = np.max([np.abs(o).max(axis=0) for o in offsets], axis=0)  # [W, T]
-        b, a = self.pruned_margins(body, env, clearance, reach)
-        counts = [int(colliding_samples(b, a, o).sum()) for o in offsets]
+        near = self.near_body(body, env, clearance, reach)
+        counts = [int(colliding_samples(near, o).sum()) for o in offsets]
         return RateEstimate.from_members(counts, int(n_samples))
 
     def draws(self, n_samples: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -279,44 +336,65 @@ class RiskModel:
         return out
 
 
-def colliding_samples(b: np.ndarray, a: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """``[S]`` bool: sample ``s`` has ``b[w, v] + a[w, v] . offsets[s, w] < 0`` somewhere.
+def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
+    """``[S]`` bool: the linearised body of sample ``s`` (``vertex + J delta`` with
+    ``delta = offsets[s, w]``) collides at some checked state, as
+    :func:`~tdcr_mdn.planning.validation.body_collisions` decides it: a vertex within the
+    clearance or not free, or an edge touching the surface.
+
+    Only vertices and edges that can collide are asked about. Distance is 1-Lipschitz, so a
+    vertex moved by ``m`` keeps a signed distance of at least ``signed - |m|`` (and stays
+    free while that is positive); a vertex whose bound exceeds the clearance is free and
+    clear, and an edge of length ``L`` touches the surface only where one of its ends is
+    within ``L / 2`` of it (1 um spare for open3d's float32 either way). The states are
+    taken in turn (one matrix product each); a sample that collided is not asked again.
 
     Args:
-        b: ``[W, V]`` margins at the nominal body (negative: already colliding).
-        a: ``[W, V, T]`` their gradients with respect to the offsets.
+        near: the near body (:meth:`RiskModel.near_body`).
         offsets: ``[S, W, T]`` m, the samples' offsets at every state.
-
-    Vertices whose margin exceeds the largest change any sample can make are skipped.
     """
-    reach = np.abs(offsets).max(axis=0)  # [W, T]: no sample moves a tendon farther
-    worst = (np.abs(a) * reach[:, None, :]).sum(-1)  # [W, V]: the most a margin can drop
-    w_idx, v_idx = np.nonzero(b < worst)
-    collided = np.zeros(offsets.shape[0], dtype=bool)
-    for start in range(0, len(w_idx), 4096):  # bounded memory: S x 4096 at a time
-        w, v = w_idx[start : start + 4096], v_idx[start : start + 4096]
-        change = np.einsum("swt,wt->sw", offsets[:, w], a[w, v])  # [S, n]
-        collided |= (b[w, v][None, :] + change < 0).any(axis=1)
+    n, t = offsets.shape[0], offsets.shape[-1]
+    collided = np.zeros(n, dtype=bool)
+    cuts = np.searchsorted(near.state, np.arange(offsets.shape[1] + 1))
+    edge_cuts = np.searchsorted(near.state[near.edges[:, 0]], np.arange(offsets.shape[1] + 1))
+    for w in np.flatnonzero(np.diff(cuts)):
+        alive = np.flatnonzero(~collided)
+        if not len(alive):
+            break
+        lo, hi = cuts[w], cuts[w + 1]
+        jacobian = near.jacobian[lo:hi].reshape(-1, t)  # [3 P_w, T]
+        moved = (offsets[alive, w] @ jacobian.T).reshape(len(alive), hi - lo, 3)
+        position = near.position[None, lo:hi] + moved  # [s, P_w, 3]
+        lower = near.signed[None, lo:hi] - np.sqrt(np.einsum("spk,spk->sp", moved, moved))
+        lower -= _SLACK
+        hit = np.zeros(len(alive), dtype=bool)
+        s_v, p_v = np.nonzero(lower < near.clearance)
+        if len(s_v):
+            hit[s_v[~near.env.is_free(position[s_v, p_v], near.clearance)]] = True
+        a, b = (near.edges[edge_cuts[w] : edge_cuts[w + 1]] - lo).T
+        # edges that no alive sample can bring to the surface (its ends' largest moves)
+        most = lower.min(axis=0)  # [P_w]
+        span = near.position[lo:hi][a] - near.position[lo:hi][b]
+        reach = np.linalg.norm(span, axis=1) + (near.signed[lo:hi] - most)[a]
+        reach += (near.signed[lo:hi] - most)[b]
+        maybe = np.minimum(most[a], most[b]) < 0.5 * reach
+        a, b = a[maybe], b[maybe]
+        length = np.linalg.norm(position[:, a] - position[:, b], axis=-1)  # [s, Q_w]
+        close = (np.minimum(lower[:, a], lower[:, b]) < 0.5 * length) & ~hit[:, None]
+        s_e, q_e = np.nonzero(close)
+        if len(s_e):
+            cross = near.env.segments_cross(position[s_e, a[q_e]], position[s_e, b[q_e]])
+            hit[s_e[cross]] = True
+        collided[alive[hit]] = True
     return collided
 
 
-def _exact_margins(
-    env: Environment, points: np.ndarray, jacobian: np.ndarray, clearance: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(b [N], a [N, T])`` of vertices ``points [N, 3]`` m with Jacobians ``[N, 3, T]``:
-    the signed distance less ``clearance`` and its gradient with respect to the offsets
-    (one closest-point query: the distance is the length to the closest point)."""
+def _signed_distance(env: Environment, points: np.ndarray) -> np.ndarray:
+    """``[N]`` m: distance to the surface, negative where a point is not free."""
     if not len(points):
-        return np.zeros(0), np.zeros((0, jacobian.shape[-1]))
-    away = points - env.closest_points(points)  # from the surface towards the point
-    distance = np.linalg.norm(away, axis=1)
-    free = (distance > 0) & env.inside(points)  # env.is_free(points, 0.0)
-    signed = np.where(free, distance, -distance)
-    direction = np.divide(
-        away, distance[:, None], out=np.zeros_like(away), where=distance[:, None] > 0
-    )
-    direction *= np.where(free, 1.0, -1.0)[:, None]  # steepest increase of the signed distance
-    return signed - float(clearance), np.einsum("nk,nkt->nt", direction, jacobian)
+        return np.zeros(0)
+    distance = env.clearance(points)
+    return np.where(env.inside(points), distance, -distance)
 
 
 def _parts(reference: np.ndarray, radius: float) -> list[np.ndarray]:

@@ -437,8 +437,9 @@ def summarize(results: dict[str, dict[str, Any]], **provenance: Any) -> dict[str
         }
     out["n_paths"] = len(rows)
     out["definition"] = (
-        "robot_risk: P(some body vertex within clearance of the environment along the dense "
-        "motion) from the whole-shape model; point_bound: sum over waypoints of the paper's "
+        "robot_risk: P(the body comes within clearance of the environment (a vertex within "
+        "it or not free, or an edge touching the surface) along the dense motion) from the "
+        "whole-shape model; point_bound: sum over waypoints of the paper's "
         "bound on P(a point drawn from the MDN's mixture is not free); cosserat_margin: 1 if "
         "the noise-free body comes within margin; observed: the simulated robot's rate"
     )
