@@ -242,6 +242,7 @@ stages:
       - src/tdcr_mdn/planning/figures.py
       - src/tdcr_mdn/planning/geometry.py
       - src/tdcr_mdn/planning/holes.py
+      - src/tdcr_mdn/planning/lazy_prm.py
       - src/tdcr_mdn/planning/objectives.py
       - src/tdcr_mdn/planning/optimize.py
       - src/tdcr_mdn/planning/pipeline.py
@@ -365,6 +366,7 @@ stages:
       - src/tdcr_mdn/planning/figures.py
       - src/tdcr_mdn/planning/geometry.py
       - src/tdcr_mdn/planning/holes.py
+      - src/tdcr_mdn/planning/lazy_prm.py
       - src/tdcr_mdn/planning/objectives.py
       - src/tdcr_mdn/planning/optimize.py
       - src/tdcr_mdn/planning/pipeline.py

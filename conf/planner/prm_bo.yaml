@@ -29,12 +29,15 @@ search:                # tdcr_mdn.planning.search.SearchSettings
 prm:
   _target_: tdcr_mdn.planning.plan_prm
   _partial_: true
-  planner: PRM         # or PRMstar
-  time_limit: 10.0     # s
+  planner: LazyPRM     # checks only the motions on candidate paths, one roadmap per environment
+                       # (tdcr_mdn.planning.lazy_prm; reproducible); or OMPL's PRM / PRMstar
+  time_limit: 60.0     # s, a guard: the lazy PRM's answer does not depend on it
   seed: 1
-  simplify: false
+  simplify: false      # OMPL's path simplifier (PRM / PRMstar only)
   n_waypoints: 20      # the optimised trajectory has at least this many waypoints
-  max_neighbors: 5     # roadmap neighbours per milestone (each motion check solves the rod)
+  max_neighbors: 10    # roadmap neighbours per milestone
+  n_milestones: 64     # the lazy PRM's first roadmap (valid milestones), doubled while no path ...
+  max_milestones: 1024 # ... up to this (the solvability run: no limit, solvability_time_limit)
 optimizer:
   _target_: tdcr_mdn.planning.optimize_trajectory
   _partial_: true

@@ -26,7 +26,7 @@ from tdcr_mdn.io import atomic_write_json, read_json
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.tasks import Task
 
-CACHE_VERSION = 2  # bump when a task record changes meaning
+CACHE_VERSION = 3  # bump when a task record changes meaning (3: P_robot collides edges exactly)
 KEY_LENGTH = 16
 
 

@@ -251,6 +251,7 @@ def _solvability(task: Task, ctx: PlanContext) -> dict[str, Any]:
         validity=ctx.validity,
         time_limit=limit,
         seed=seed,
+        max_milestones=None,  # the lazy PRM grows until the time limit (OMPL's ignore it)
     )
     return {
         "solvable": bool(long.solved),

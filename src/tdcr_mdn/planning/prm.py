@@ -1,4 +1,8 @@
-"""Nominal trajectories in tendon-displacement space with OMPL's PRM.
+"""Nominal trajectories in tendon-displacement space: OMPL's PRM, or a lazy PRM.
+
+``planner="LazyPRM"`` (:mod:`tdcr_mdn.planning.lazy_prm`) checks only the motions on
+candidate paths and shares its roadmap across the tasks of one validity rule; ``"PRM"``
+and ``"PRMstar"`` are OMPL's planners, which check every roadmap edge they add.
 
 Validity is pluggable: anything with ``states_valid(d [B, T]) -> bool [B]`` and
 ``motion_valid(a [T], b [T]) -> bool``. :class:`MixtureValidity` is the planning rule
@@ -24,10 +28,11 @@ from ompl import util as ou
 
 from tdcr_mdn.planning.bound import mixture_arrays
 from tdcr_mdn.planning.environment import Environment
+from tdcr_mdn.planning.lazy_prm import LazyRoadmap, lazy_shortest_path
 
 log = logging.getLogger(__name__)
 
-PLANNERS = ("PRM", "PRMstar")
+PLANNERS = ("LazyPRM", "PRM", "PRMstar")
 
 
 class ConfigurationValidity(Protocol):
@@ -197,20 +202,28 @@ def plan_prm(
     simplify: bool = False,
     n_waypoints: int | None = None,
     max_neighbors: int = 10,
+    n_milestones: int = 64,
+    max_milestones: int | None = 1024,
 ) -> PlannedPath:
-    """Plan from ``start`` to ``goal`` in the box ``[lower, upper]`` with OMPL's PRM.
+    """Plan from ``start`` to ``goal`` in the box ``[lower, upper]`` with a PRM.
 
     Args:
         start, goal: ``[T]`` tendon displacements, m.
         lower, upper: ``[T]`` displacement limits, m.
         validity: state and motion validity (e.g. :class:`MixtureValidity`).
-        planner: ``"PRM"`` or ``"PRMstar"``.
-        time_limit: seconds for OMPL's solve; the PRM stops at its first solution.
-        seed: OMPL's random seed (> 0; OMPL's RNG is process-global).
+        planner: ``"LazyPRM"`` (:func:`~tdcr_mdn.planning.lazy_prm.lazy_shortest_path`,
+            reproducible), ``"PRM"`` or ``"PRMstar"`` (OMPL's).
+        time_limit: seconds for the solve; OMPL's PRM stops at its first solution, the
+            lazy PRM's answer does not depend on it (it only stops a run that overruns).
+        seed: the random seed (> 0; OMPL's RNG is process-global; the lazy PRM keeps
+            one roadmap per validity rule, box and seed).
         simplify: shorten the path with OMPL's simplifier (logged).
         n_waypoints: interpolate the path to at least this many waypoints.
         max_neighbors: roadmap neighbours each new milestone tries to connect to (OMPL's
-            default is 10; fewer keeps expensive motion checks affordable).
+            default is 10; fewer keeps expensive motion checks affordable); the lazy
+            PRM's ``k`` nearest.
+        n_milestones, max_milestones: the lazy PRM's first and largest roadmap (valid
+            milestones; None: grow until ``time_limit``). OMPL's planners ignore them.
 
     Returns:
         :class:`PlannedPath`.
@@ -218,27 +231,15 @@ def plan_prm(
     Raises:
         ValueError: bad limits, start or goal outside them or not valid, unknown planner.
     """
-    lower = np.asarray(lower, dtype=np.float64).reshape(-1)
-    upper = np.asarray(upper, dtype=np.float64).reshape(-1)
-    if lower.shape != upper.shape or not (lower < upper).all():
-        raise ValueError(
-            f"displacement limits lower={lower.tolist()} upper={upper.tolist()}: need lower < upper"
-        )
-    start = _check_configuration("start", start, lower, upper)
-    goal = _check_configuration("goal", goal, lower, upper)
-    if planner not in PLANNERS:
-        raise ValueError(f"planner={planner!r}: allowed are {PLANNERS}")
-    if not time_limit > 0:
-        raise ValueError(f"time_limit={time_limit}: must be > 0 seconds")
-    ends_valid = validity.states_valid(np.stack([start, goal]))
-    for name, ok in zip(("start", "goal"), ends_valid, strict=True):
-        if not ok:
-            raise ValueError(f"task {name} configuration is not valid (not in free space)")
-    if int(seed) <= 0:
-        raise ValueError(f"seed={seed}: OMPL needs a positive seed")
-    if int(max_neighbors) < 1:
-        raise ValueError(f"max_neighbors={max_neighbors}: must be >= 1")
-
+    start, goal, lower, upper = _checked_task(
+        start, goal, lower, upper, validity, planner, time_limit, seed, max_neighbors
+    )
+    if planner == "LazyPRM":
+        lazy = {"n_milestones": int(n_milestones), "max_milestones": max_milestones}
+        return _solve_lazy(
+            start, goal, lower, upper, validity, int(seed), float(time_limit), n_waypoints,
+            int(max_neighbors), **lazy,
+        )  # fmt: skip
     guarded = _GuardedValidity(validity)
     result = _solve_with_ompl(
         start,
@@ -263,6 +264,42 @@ def plan_prm(
         )
         raise err.with_traceback(None)
     return result
+
+
+def _checked_task(
+    start: Any,
+    goal: Any,
+    lower: Any,
+    upper: Any,
+    validity: ConfigurationValidity,
+    planner: str,
+    time_limit: float,
+    seed: int,
+    max_neighbors: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`plan_prm`'s arguments checked: ``(start, goal, lower, upper)`` as arrays."""
+    lower = np.asarray(lower, dtype=np.float64).reshape(-1)
+    upper = np.asarray(upper, dtype=np.float64).reshape(-1)
+    if lower.shape != upper.shape or not (lower < upper).all():
+        raise ValueError(
+            f"displacement limits lower={lower.tolist()} upper={upper.tolist()}: need lower < upper"
+        )
+    start = _check_configuration("start", start, lower, upper)
+    goal = _check_configuration("goal", goal, lower, upper)
+    if planner not in PLANNERS:
+        raise ValueError(f"planner={planner!r}: allowed are {PLANNERS}")
+    if not time_limit > 0:
+        raise ValueError(f"time_limit={time_limit}: must be > 0 seconds")
+    ends_valid = validity.states_valid(np.stack([start, goal]))
+    for name, ok in zip(("start", "goal"), ends_valid, strict=True):
+        if not ok:
+            raise ValueError(f"task {name} configuration is not valid (not in free space)")
+    if int(seed) <= 0:
+        raise ValueError(f"seed={seed}: OMPL needs a positive seed")
+    if int(max_neighbors) < 1:
+        raise ValueError(f"max_neighbors={max_neighbors}: must be >= 1")
+
+    return start, goal, lower, upper
 
 
 def _solve_with_ompl(
@@ -343,3 +380,76 @@ def _solve_with_ompl(
         roadmap_edges=int(data.numEdges()),
         simplified=simplified,
     )
+
+
+def _solve_lazy(
+    start: np.ndarray,
+    goal: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    validity: ConfigurationValidity,
+    seed: int,
+    time_limit: float,
+    n_waypoints: int | None,
+    neighbors: int,
+    *,
+    n_milestones: int,
+    max_milestones: int | None,
+) -> PlannedPath:
+    """:func:`plan_prm` with the lazy PRM on the rule's shared roadmap."""
+    roadmaps = validity.__dict__.setdefault("_lazy_roadmaps", {})
+    key = (seed, lower.tobytes(), upper.tobytes())
+    if key not in roadmaps:
+        roadmaps[key] = LazyRoadmap(validity, lower, upper, seed)
+    t0 = time.perf_counter()
+    path, status, sizes = lazy_shortest_path(
+        roadmaps[key],
+        start,
+        goal,
+        n_milestones=n_milestones,
+        max_milestones=max_milestones,
+        neighbors=neighbors,
+        time_limit=time_limit,
+    )
+    waypoints = np.zeros((0, lower.size)) if path is None else path
+    if path is not None and n_waypoints is not None:
+        waypoints = interpolate_path(path, int(n_waypoints))
+    log.info(
+        "lazy PRM: %s, %d vertices, %d edges, %d motion checks",
+        status,
+        sizes["vertices"],
+        sizes["edges"],
+        sizes["motion_checks"],
+    )
+    return PlannedPath(
+        waypoints=waypoints,
+        solved=path is not None,
+        status=status,
+        planning_time=time.perf_counter() - t0,
+        roadmap_vertices=sizes["vertices"],
+        roadmap_edges=sizes["edges"],
+        simplified=False,
+    )
+
+
+def interpolate_path(waypoints: np.ndarray, count: int) -> np.ndarray:
+    """At least ``count`` states along the polyline ``waypoints [N, T]`` (its vertices
+    kept), each segment getting new states in proportion to its length (as OMPL's
+    ``PathGeometric.interpolate``)."""
+    w = np.asarray(waypoints, dtype=np.float64)
+    extra = int(count) - len(w)
+    if extra <= 0 or len(w) < 2:
+        return w
+    length = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    share = (
+        extra * length / length.sum()
+        if length.sum() > 0
+        else np.full(len(length), extra / len(length))
+    )
+    add = np.floor(share).astype(int)
+    add[np.argsort(-(share - add), kind="stable")[: extra - add.sum()]] += 1
+    out = [w[:1]]
+    for a, b, n in zip(w[:-1], w[1:], add, strict=True):
+        t = np.linspace(0.0, 1.0, n + 2)[1:, None]
+        out.append(a + t * (b - a))
+    return np.concatenate(out)
