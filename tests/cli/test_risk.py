@@ -51,6 +51,7 @@ SCORE_KEYS = {
     "spearman",
     "above_upper_fraction",
     "significantly_above_fraction",
+    "above_upper_expected",
     "bins",
 }
 PREDICTORS = {"robot_risk", "point_bound", "cosserat_margin"}

@@ -63,10 +63,17 @@ def test_significantly_above_counts_only_what_the_rollouts_cannot_explain() -> N
     lower = [clopper_pearson(int(x), 200)[0] for x in k]
     # a perfect predictor whose interval is the truth itself: the naive share is about one
     # half (the rollouts' noise), the significant share at most the test's level
-    exact = calibration(p, observed, upper=p, observed_lower=lower)
+    n = np.full(len(p), 200)
+    exact = calibration(p, observed, upper=p, observed_lower=lower, n_observed=n)
     assert 0.4 < exact.above_upper < 0.6 and exact.significantly_above < 0.03
-    biased = calibration(0.7 * p, observed, upper=0.7 * p, observed_lower=lower)
+    # ... and what a perfect predictor shows, from the binomial law alone
+    assert exact.above_upper == pytest.approx(exact.above_upper_expected, abs=0.03)
+    widened = calibration(p, observed, upper=np.minimum(p + 0.05, 1), n_observed=n)
+    assert widened.above_upper == pytest.approx(widened.above_upper_expected, abs=0.02)
+    assert widened.above_upper_expected < 0.2
+    biased = calibration(0.7 * p, observed, upper=0.7 * p, observed_lower=lower, n_observed=n)
     assert biased.significantly_above > 0.5
+    assert biased.above_upper > biased.above_upper_expected + 0.3
     assert calibration(p, observed).significantly_above is None
 
 

@@ -112,6 +112,9 @@ class NearBody:
         position: ``[P, 3]`` m, the nominal vertex; jacobian: ``[P, 3, T]`` m per m.
         signed: ``[P]`` m, its signed distance to the environment (negative: not free).
         edges: ``[Q, 2]`` body edges between pairs (of one state each).
+        column: ``[P, T]`` the norms of the Jacobian's columns (``|J[:, t]|``: how far a
+            unit offset of tendon ``t`` moves the vertex at most).
+        length: ``[Q]`` m, the edges' nominal lengths.
     """
 
     env: Environment
@@ -121,6 +124,8 @@ class NearBody:
     jacobian: np.ndarray
     signed: np.ndarray
     edges: np.ndarray
+    column: np.ndarray
+    length: np.ndarray
 
 
 class RiskModel:
@@ -238,8 +243,17 @@ class RiskModel:
         position = body.vertices[state, vertex]
         signed = _signed_distance(env, position)
         pairs = np.stack([slot[e_w, edges[e_i, 0]], slot[e_w, edges[e_i, 1]]], axis=1)
+        jacobian = body.jacobian[state, vertex]
         return NearBody(
-            env, float(clearance), state, position, body.jacobian[state, vertex], signed, pairs
+            env,
+            float(clearance),
+            state,
+            position,
+            jacobian,
+            signed,
+            pairs,
+            np.sqrt(np.einsum("pkt,pkt->pt", jacobian, jacobian)),
+            np.linalg.norm(position[pairs[:, 0]] - position[pairs[:, 1]], axis=1),
         )
 
     def near_vertices(
@@ -347,13 +361,15 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
     free while that is positive); a vertex whose bound exceeds the clearance is free and
     clear, and an edge of length ``L`` touches the surface only where one of its ends is
     within ``L / 2`` of it (1 um spare for open3d's float32 either way). The states are
-    taken in turn (one matrix product each); a sample that collided is not asked again.
+    taken in turn; per sample, ``|J delta| <= column . |delta|`` (one matrix product for
+    all samples) rules out most vertices and edges before any vertex is moved; a sample
+    that collided is not asked again.
 
     Args:
         near: the near body (:meth:`RiskModel.near_body`).
         offsets: ``[S, W, T]`` m, the samples' offsets at every state.
     """
-    n, t = offsets.shape[0], offsets.shape[-1]
+    n = offsets.shape[0]
     collided = np.zeros(n, dtype=bool)
     cuts = np.searchsorted(near.state, np.arange(offsets.shape[1] + 1))
     edge_cuts = np.searchsorted(near.state[near.edges[:, 0]], np.arange(offsets.shape[1] + 1))
@@ -362,28 +378,29 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
         if not len(alive):
             break
         lo, hi = cuts[w], cuts[w + 1]
-        jacobian = near.jacobian[lo:hi].reshape(-1, t)  # [3 P_w, T]
-        moved = (offsets[alive, w] @ jacobian.T).reshape(len(alive), hi - lo, 3)
-        position = near.position[None, lo:hi] + moved  # [s, P_w, 3]
-        lower = near.signed[None, lo:hi] - np.sqrt(np.einsum("spk,spk->sp", moved, moved))
-        lower -= _SLACK
+        delta = offsets[alive, w]  # [s, T]
+        bound = np.abs(delta) @ near.column[lo:hi].T  # [s, P_w]: no vertex moves farther
+        lower = near.signed[None, lo:hi] - bound - _SLACK
+        a, b = (near.edges[edge_cuts[w] : edge_cuts[w + 1]] - lo).T
+        length = near.length[edge_cuts[w] : edge_cuts[w + 1]]
         hit = np.zeros(len(alive), dtype=bool)
         s_v, p_v = np.nonzero(lower < near.clearance)
         if len(s_v):
-            hit[s_v[~near.env.is_free(position[s_v, p_v], near.clearance)]] = True
-        a, b = (near.edges[edge_cuts[w] : edge_cuts[w + 1]] - lo).T
-        # edges that no alive sample can bring to the surface (its ends' largest moves)
-        most = lower.min(axis=0)  # [P_w]
-        span = near.position[lo:hi][a] - near.position[lo:hi][b]
-        reach = np.linalg.norm(span, axis=1) + (near.signed[lo:hi] - most)[a]
-        reach += (near.signed[lo:hi] - most)[b]
-        maybe = np.minimum(most[a], most[b]) < 0.5 * reach
-        a, b = a[maybe], b[maybe]
-        length = np.linalg.norm(position[:, a] - position[:, b], axis=-1)  # [s, Q_w]
-        close = (np.minimum(lower[:, a], lower[:, b]) < 0.5 * length) & ~hit[:, None]
-        s_e, q_e = np.nonzero(close)
+            moved = np.einsum("nkt,nt->nk", near.jacobian[lo + p_v], delta[s_v])
+            position = near.position[lo + p_v] + moved
+            hit[s_v[~near.env.is_free(position, near.clearance)]] = True
+        # an edge no longer than length + both ends' bounds, both ends that far: clear
+        reach = 0.5 * (length[None] + bound[:, a] + bound[:, b])
+        s_e, q_e = np.nonzero(np.minimum(lower[:, a], lower[:, b]) < reach)
+        keep = ~hit[s_e]
+        s_e, q_e = s_e[keep], q_e[keep]
         if len(s_e):
-            cross = near.env.segments_cross(position[s_e, a[q_e]], position[s_e, b[q_e]])
+            d_e = delta[s_e]
+            ends = [
+                near.position[lo + x] + np.einsum("nkt,nt->nk", near.jacobian[lo + x], d_e)
+                for x in (a[q_e], b[q_e])
+            ]
+            cross = near.env.segments_cross(*ends)
             hit[s_e[cross]] = True
         collided[alive[hit]] = True
     return collided

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
-from scipy.stats import spearmanr
+from scipy.stats import binom, spearmanr
 
 from tdcr_mdn.io import atomic_savefig, atomic_write_json
 from tdcr_mdn.planning.bound import point_bound, trajectory_point_bound_sum
@@ -145,6 +145,7 @@ class Calibration:
     above_upper: float
     bins: list[dict[str, float]]
     significantly_above: float | None = None
+    above_upper_expected: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -154,6 +155,7 @@ class Calibration:
             "spearman": self.spearman,
             "above_upper_fraction": self.above_upper,
             "significantly_above_fraction": self.significantly_above,
+            "above_upper_expected": self.above_upper_expected,
             "bins": self.bins,
         }
 
@@ -164,6 +166,7 @@ def calibration(
     *,
     upper: Sequence[float] | None = None,
     observed_lower: Sequence[float] | None = None,
+    n_observed: Sequence[int] | None = None,
     n_bins: int = 10,
 ) -> Calibration:
     """Score predictions ``p_i`` against observed rates ``r_i`` (one per motion).
@@ -178,13 +181,21 @@ def calibration(
       beyond its own sampling error: the observed 95 % lower limit (``observed_lower``,
       Clopper-Pearson over the rollouts) above it (None without ``observed_lower``). A
       perfect predictor with a tight interval has ``r`` above it in about half the
-      motions from the rollouts' noise alone; this share stays near 2.5 %.
+      motions from the rollouts' noise alone; this share stays near 2.5 %;
+    * above_upper_expected: the above_upper share a predictor would show if its ``p``
+      were the robot's rate, with these limits and ``n_observed`` rollouts per motion
+      (the mean of ``P(Binomial(n, p) / n > upper)``; None without ``n_observed``): an
+      above_upper share near it is the rollouts' noise, one well over it is not.
     """
     p, r = np.asarray(predicted, dtype=np.float64), np.asarray(observed, dtype=np.float64)
     ok = np.isfinite(p) & np.isfinite(r)
     p, r = p[ok], r[ok]
     u = p if upper is None else np.asarray(upper, dtype=np.float64)[ok]
     low = None if observed_lower is None else np.asarray(observed_lower, dtype=np.float64)[ok]
+    expected = None
+    if n_observed is not None and len(p):
+        n = np.asarray(n_observed, dtype=np.int64)[ok]
+        expected = float(np.mean(binom.sf(np.floor(n * (u + 1e-12)), n, np.clip(p, 0, 1))))
     edges = np.linspace(0.0, 1.0, n_bins + 1)
     which = np.clip(np.digitize(p, edges[1:-1]), 0, n_bins - 1)
     bins = [
@@ -209,6 +220,7 @@ def calibration(
         above_upper=float(np.mean(r > u + 1e-12)) if len(p) else float("nan"),
         bins=bins,
         significantly_above=None if low is None or not len(p) else float(np.mean(low > u + 1e-12)),
+        above_upper_expected=expected,
     )
 
 
@@ -251,6 +263,7 @@ def score(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> dict[str, dic
             observed,
             upper=[r[f"{name}_upper"] for r in rows] if f"{name}_upper" in rows[0] else None,
             observed_lower=[r["observed_lower"] for r in rows],
+            n_observed=[r["n_rollouts"] - r.get("n_unconverged", 0) for r in rows],
         ).to_dict()
         for name in names
         if rows and name in rows[0]
