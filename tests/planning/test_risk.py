@@ -49,10 +49,19 @@ def _exact_and_linearised(risk, env, path, n: int, seed: int) -> tuple[np.ndarra
     return linear, exact
 
 
+def _as_soup(env: Environment) -> Environment:
+    """The same surface under the open-surface rule (the exact vertex-and-edge test)."""
+    mesh = trimesh.Trimesh(env.vertices, env.faces, process=False)
+    return Environment(mesh, free_space="soup")
+
+
 def test_linearised_decisions_match_the_exact_bodies(robot, obstacle_env, near_contact) -> None:
     risk, n = RiskModel(gaussian_actuation(3e-4), robot), 120
     linear, exact = _exact_and_linearised(risk, obstacle_env, near_contact, n, seed=3)
-    assert (linear != exact).mean() <= 0.03, (linear.mean(), exact.mean())
+    assert (linear != exact).mean() <= 0.05, (linear.mean(), exact.mean())  # tangent planes
+    soup = _as_soup(obstacle_env)  # the same sphere, collided vertex and edge exactly
+    linear, exact = _exact_and_linearised(risk, soup, near_contact, n, seed=3)
+    assert (linear != exact).mean() <= 0.02, (linear.mean(), exact.mean())
     est = risk.collision_probability(near_contact, obstacle_env, n_samples=n, seed=3)
     assert est.p == linear.mean() and est.lower <= est.p <= est.upper and est.n == n
 
@@ -78,12 +87,16 @@ def test_a_thin_sheet_is_collided_as_the_exact_bodies_collide_it(robot) -> None:
     assert est.lower <= exact.mean() <= est.upper, (est, exact.mean())
 
 
-def test_pruning_changes_no_sample(robot, obstacle_env, near_contact) -> None:
+@pytest.mark.parametrize("rule", ["outside", "soup"])
+def test_pruning_changes_no_sample(robot, obstacle_env, near_contact, rule: str) -> None:
     """The estimate asks the surface only about the near body (near_body with the
     samples' reach): per member, exactly the counts of colliding_samples on every vertex
-    and edge, on motions into, near and clear of the sphere, with and without clearance."""
+    (and edge), on motions into, near and clear of the sphere, with and without clearance,
+    under both modes (tangent planes for a closed surface, exact for an open one)."""
     members = [gaussian_actuation(3e-4), gaussian_actuation(3e-4, 1e-4, memory_width=1e-3)]
     risk, n = RiskModel(ActuationEnsemble(members), robot), 200
+    if rule == "soup":
+        obstacle_env = _as_soup(obstacle_env)
     pruned_some = partial_some = False
     for shift, clearance in ((0.0, 0.0), (0.0, 2e-3), (0.015, 0.0), (-0.01, 1e-3)):
         path = near_contact + np.array([shift, 0.0, 0.0, 0.0])

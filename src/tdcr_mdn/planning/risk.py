@@ -27,15 +27,23 @@ For a path the estimate is Monte Carlo over ``n_samples`` realisations of the ac
    ``move = sum_t |J[v, :, t]| reach[t]``;
 4. a sample's body at a state is the linearised body ``vertex + J delta`` (first-order
    kinematics: on near-contact motions in the collapse mesh, 0.05 mm from the exact rod
-   solve for a 3 mm move), and it collides as
-   :func:`~tdcr_mdn.planning.validation.body_collisions` decides for a solved body: a
-   vertex within the clearance or not free, or an edge touching the surface. The surface
-   is asked exactly (closest points, free-side tests, ray casts), not through a tangent
-   plane: the real meshes' thin walls and membranes end within the samples' spread, so a
-   plane through the nearest point reads a body passing beside a wall's edge as
-   colliding, and only edges see a body piercing a membrane between its vertices;
+   solve for a 3 mm move). How it meets the surface depends on the environment's rule:
+
+   * open surfaces (``soup``: the real meshes, whose thin walls and membranes end within
+     the samples' spread): exactly as
+     :func:`~tdcr_mdn.planning.validation.body_collisions` decides for a solved body, a
+     vertex within the clearance or not free, or an edge touching the surface (closest
+     points, free-side tests, ray casts). A tangent plane through the nominal's nearest
+     point read bodies passing beside a wall's free edge as colliding (0.93-0.99 where the
+     exact bodies of the same samples collide in 0.15-0.80 on collapse motions) and
+     cannot see an edge piercing a membrane between two vertices;
+   * closed surfaces (``cavity``, ``outside``: no free edges): each vertex's signed
+     distance to first order, ``s + g . (J delta)`` with ``g`` its gradient at the nominal
+     vertex (validated against the simulated robot: ECE 0.019 in the cavity and the
+     obstacle), at a fraction of the exact test's cost;
 5. only the part of the body that can collide is asked about (:meth:`RiskModel.near_body`,
-   :func:`colliding_samples`). The body is cut once into compact parts (radius about
+   :func:`colliding_samples`; for closed surfaces the vertices alone, without the edges'
+   half-lengths). The body is cut once into compact parts (radius about
    :data:`PART_RADIUS` on the first state's shape); at every state each part's centre
    (its vertices' mean) gets one distance query and one free-side test. The ball about a
    free centre with radius its distance holds no surface, so a vertex inside it is free,
@@ -115,6 +123,8 @@ class NearBody:
         column: ``[P, T]`` the norms of the Jacobian's columns (``|J[:, t]|``: how far a
             unit offset of tendon ``t`` moves the vertex at most).
         length: ``[Q]`` m, the edges' nominal lengths.
+        gradient: ``[P, T]`` under a closed rule (tangent-plane mode), the signed
+            distance's gradient with respect to the offsets (``g . J``); None: exact mode.
     """
 
     env: Environment
@@ -126,6 +136,7 @@ class NearBody:
     edges: np.ndarray
     column: np.ndarray
     length: np.ndarray
+    gradient: np.ndarray | None = None
 
 
 class RiskModel:
@@ -216,6 +227,8 @@ class RiskModel:
         of it touches the surface; a vertex left out stays free and farther than the
         clearance.
         """
+        if env.is_closed:
+            return _plane_body(self, body, env, clearance, reach)
         w_count, v_count = body.vertices.shape[:2]
         edges = self.edges
         if reach is None:
@@ -369,6 +382,8 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
         near: the near body (:meth:`RiskModel.near_body`).
         offsets: ``[S, W, T]`` m, the samples' offsets at every state.
     """
+    if near.gradient is not None:
+        return _plane_collisions(near, offsets)
     n = offsets.shape[0]
     collided = np.zeros(n, dtype=bool)
     cuts = np.searchsorted(near.state, np.arange(offsets.shape[1] + 1))
@@ -403,6 +418,59 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
             cross = near.env.segments_cross(*ends)
             hit[s_e[cross]] = True
         collided[alive[hit]] = True
+    return collided
+
+
+def _plane_body(
+    risk: RiskModel,
+    body: LinearisedBody,
+    env: Environment,
+    clearance: float,
+    reach: np.ndarray | None,
+) -> NearBody:
+    """:meth:`RiskModel.near_body` under a closed rule: the vertices that may come within
+    the clearance (:meth:`RiskModel.near_vertices`), with the tangent plane of the
+    signed distance at their nominal position."""
+    shape = body.vertices.shape[:2]
+    near = np.ones(shape, dtype=bool)
+    if reach is not None:
+        near = risk.near_vertices(body, env, float(clearance), reach)
+    state, vertex = np.nonzero(near)
+    position, jacobian = body.vertices[state, vertex], body.jacobian[state, vertex]
+    t = jacobian.shape[-1]
+    if len(position):
+        away = position - env.closest_points(position)  # from the surface to the vertex
+        distance = np.linalg.norm(away, axis=1)
+        free = (distance > 0) & env.inside(position)
+        signed = np.where(free, distance, -distance)
+        direction = np.divide(
+            away, distance[:, None], out=np.zeros_like(away), where=distance[:, None] > 0
+        )
+        direction *= np.where(free, 1.0, -1.0)[:, None]  # steepest increase
+        gradient = np.einsum("nk,nkt->nt", direction, jacobian)
+    else:
+        signed, gradient = np.zeros(0), np.zeros((0, t))
+    column = np.sqrt(np.einsum("pkt,pkt->pt", jacobian, jacobian))
+    no_edges = np.zeros((0, 2), dtype=np.int64)
+    return NearBody(
+        env, float(clearance), state, position, jacobian, signed, no_edges, column,
+        np.zeros(0), gradient,
+    )  # fmt: skip
+
+
+def _plane_collisions(near: NearBody, offsets: np.ndarray) -> np.ndarray:
+    """:func:`colliding_samples` in tangent-plane mode: sample ``s`` collides where
+    ``signed - clearance + gradient . offsets[s, state] < 0`` for some near vertex
+    (vertices whose margin exceeds the most any sample can drop it are skipped)."""
+    b = near.signed - near.clearance
+    reach = np.abs(offsets).max(axis=0)  # [W, T]: no sample moves a tendon farther
+    worst = (np.abs(near.gradient) * reach[near.state]).sum(-1)
+    rows = np.flatnonzero(b < worst)
+    collided = np.zeros(offsets.shape[0], dtype=bool)
+    for start in range(0, len(rows), 4096):  # bounded memory: S x 4096 at a time
+        r = rows[start : start + 4096]
+        change = np.einsum("spt,pt->sp", offsets[:, near.state[r]], near.gradient[r])
+        collided |= (b[r][None, :] + change < 0).any(axis=1)
     return collided
 
 
