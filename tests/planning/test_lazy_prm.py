@@ -32,6 +32,13 @@ class _Counted(StateValidity):
         return super().motion_valid(start, end)
 
 
+def _lazy(validity, start=START, goal=GOAL, **settings):
+    """``plan_prm`` with the lazy PRM in the unit box."""
+    return plan_prm(
+        start, goal, lower=LOWER, upper=UPPER, validity=validity, planner="LazyPRM", **settings
+    )
+
+
 def _length(path: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
 
@@ -59,44 +66,32 @@ def test_the_answer_is_the_shortest_valid_path_of_the_roadmap() -> None:
 
 def test_tasks_planned_before_change_nothing_and_the_seed_fixes_the_answer() -> None:
     other = (np.array([0.2, 0.1]), np.array([0.8, 0.2]))
-    alone = plan_prm(*other, lower=LOWER, upper=UPPER, validity=_Counted(), planner="LazyPRM")
+    alone = _lazy(_Counted(), *other)
     shared = _Counted()
-    first = plan_prm(START, GOAL, lower=LOWER, upper=UPPER, validity=shared, planner="LazyPRM")
-    after = plan_prm(*other, lower=LOWER, upper=UPPER, validity=shared, planner="LazyPRM")
+    first = _lazy(shared)
+    after = _lazy(shared, *other)
     assert first.solved and alone.solved and after.solved
     np.testing.assert_array_equal(after.waypoints, alone.waypoints)
     checks = shared.motions  # the verdicts are kept: the same task again checks nothing
-    repeat = plan_prm(START, GOAL, lower=LOWER, upper=UPPER, validity=shared, planner="LazyPRM")
+    repeat = _lazy(shared)
     assert shared.motions == checks
     np.testing.assert_array_equal(repeat.waypoints, first.waypoints)
-    again = plan_prm(START, GOAL, lower=LOWER, upper=UPPER, validity=_Counted(), planner="LazyPRM")
+    again = _lazy(_Counted())
     np.testing.assert_array_equal(again.waypoints, first.waypoints)
-    other_seed = plan_prm(
-        START, GOAL, lower=LOWER, upper=UPPER, validity=_Counted(), planner="LazyPRM", seed=2
-    )
+    other_seed = _lazy(_Counted(), seed=2)
     assert other_seed.solved and not np.array_equal(other_seed.waypoints, first.waypoints)
 
 
 def test_no_path_grows_to_the_largest_roadmap_then_says_so() -> None:
-    result = plan_prm(
-        START,
-        GOAL,
-        lower=LOWER,
-        upper=UPPER,
-        validity=_Counted(gap=False),
-        planner="LazyPRM",
+    result = _lazy(
+        _Counted(gap=False),
         n_milestones=32,
         max_milestones=128,
     )
     assert not result.solved and result.status == "No solution"
     assert result.roadmap_vertices == 128 + 2 and result.waypoints.shape == (0, 2)
-    unbounded = plan_prm(
-        START,
-        GOAL,
-        lower=LOWER,
-        upper=UPPER,
-        validity=_Counted(gap=False),
-        planner="LazyPRM",
+    unbounded = _lazy(
+        _Counted(gap=False),
         max_milestones=None,
         time_limit=0.5,
     )
@@ -112,13 +107,8 @@ def test_interpolation_keeps_the_vertices_and_spreads_by_length() -> None:
     np.testing.assert_allclose(steps, 0.4, atol=0.11)  # 4 m in 10 nearly equal steps
     assert _length(out) == pytest.approx(4.0)
     np.testing.assert_array_equal(interpolate_path(path, 2), path)
-    result = plan_prm(
-        START,
-        GOAL,
-        lower=LOWER,
-        upper=UPPER,
-        validity=_Counted(),
-        planner="LazyPRM",
+    result = _lazy(
+        _Counted(),
         n_waypoints=25,
     )
     assert len(result.waypoints) >= 25 and _Counted().states_valid(result.waypoints).all()

@@ -231,11 +231,11 @@ class RiskModel:
             return _plane_body(self, body, env, clearance, reach)
         w_count, v_count = body.vertices.shape[:2]
         edges = self.edges
+        column = np.sqrt(np.einsum("wvkt,wvkt->wvt", body.jacobian, body.jacobian))
         if reach is None:
             near = np.ones((w_count, v_count), dtype=bool)
         else:
             segment = body.vertices[:, edges[:, 0]] - body.vertices[:, edges[:, 1]]
-            column = np.sqrt(np.einsum("wvkt,wvkt->wvt", body.jacobian, body.jacobian))
             move = np.einsum("wvt,wt->wv", column, reach)
             half = 0.5 * (
                 np.sqrt(np.einsum("wek,wek->we", segment, segment))
@@ -256,16 +256,15 @@ class RiskModel:
         position = body.vertices[state, vertex]
         signed = _signed_distance(env, position)
         pairs = np.stack([slot[e_w, edges[e_i, 0]], slot[e_w, edges[e_i, 1]]], axis=1)
-        jacobian = body.jacobian[state, vertex]
         return NearBody(
             env,
             float(clearance),
             state,
             position,
-            jacobian,
+            body.jacobian[state, vertex],
             signed,
             pairs,
-            np.sqrt(np.einsum("pkt,pkt->pt", jacobian, jacobian)),
+            column[state, vertex],
             np.linalg.norm(position[pairs[:, 0]] - position[pairs[:, 1]], axis=1),
         )
 
