@@ -19,6 +19,7 @@ Library code turns a composed (or hand-written) mapping into the typed object wi
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -92,6 +93,27 @@ def _locate(values: Any, key: Any) -> str:
     found = matches[0] if len(matches) == 1 else text
     parts = found.split(".")
     return "".join(f"[{p}]" if p.isdigit() else f".{p}" for p in parts).lstrip(".")
+
+
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=-]{0,127}")
+"""What a name that becomes part of a file or folder name may be: a letter or digit, then
+up to 127 letters, digits and ``. _ + = -`` (no separators, no ``..``, nothing hidden)."""
+
+
+def path_name(field: str, value: Any) -> str:
+    """``value`` as a name that is safe to join onto an output folder, or ValueError.
+
+    Task names, data set names, sweep and job names, environment and objective names
+    become parts of paths; a name like ``../x`` or ``/tmp/x`` would write outside the
+    output folders, so every such name from a config or a file passes through here.
+    """
+    if not isinstance(value, str) or not NAME_PATTERN.fullmatch(value) or ".." in value:
+        raise ValueError(
+            f"{field}={value!r}: not allowed as a name, which becomes part of a file or "
+            "folder name; allowed: a letter or digit, then up to 127 letters, digits "
+            "and . _ + = - (no path separators, no '..')"
+        )
+    return value
 
 
 def to_plain(values: Any) -> Any:

@@ -78,12 +78,13 @@ def test_curve_points_hdr_level_in_percent_and_k(report: EvaluationReport) -> No
 
 
 def test_write_report_files(report: EvaluationReport, tmp_path: Path) -> None:
-    (tmp_path / "eval" / "stale").mkdir(parents=True)
+    (tmp_path / "eval" / "tables").mkdir(parents=True)
+    (tmp_path / "eval" / "tables" / "stale.json").write_text("{}")
     headline = {**report.headline(), "seconds": 1.0}
     fig = Figure()
     FigureCanvasAgg(fig)
     files = write_report(report, headline, tmp_path, "eval", figures={"empty": fig})
-    assert not (tmp_path / "eval" / "stale").exists()  # the report folder is rewritten
+    assert not (tmp_path / "eval" / "tables" / "stale.json").exists()  # rewritten
     assert json.loads(files["metrics"].read_text())["seconds"] == 1.0
     assert files["metrics"] == tmp_path / "eval.json"
     assert files["figure/empty"] == tmp_path / "eval" / "figures" / "empty.png"

@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tdcr_mdn.bench.measure import format_table, machine_info
 from tdcr_mdn.cli import CONF_DIR, register_configs
+from tdcr_mdn.config import path_name
 from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.robot.config import RobotSpec
@@ -37,7 +38,7 @@ register_configs(
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Run the benchmark of ``cfg.bench``; return the report written to
     ``<paths.reports_dir>/bench/<name>.json`` (``target``, ``machine``, ``records``)."""
-    name = str(cfg.bench.name)
+    name = path_name("bench.name", str(cfg.bench.name))
     tracker = Tracker.from_config(cfg.tracking)
     context = {"client": tracker.client if tracker else None} if "client" in cfg.bench.run else {}
     # built as a partial and called here, so a benchmark's own errors reach the user as

@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 from tdcr_mdn import evaluation as E
 from tdcr_mdn.bench.mdn import measure_latency
 from tdcr_mdn.cli import CONF_DIR, register_configs
-from tdcr_mdn.config import build
+from tdcr_mdn.config import build, path_name
 from tdcr_mdn.data import load_split
 from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import atomic_write_json
@@ -51,8 +51,9 @@ def _run(cfg: DictConfig, started: float) -> dict[str, Any]:
         cfg.checkpoint, cfg.paths.sweep_summary, client=getattr(tracker, "client", None)
     )
     load = partial(load_model, tracking_uri=cfg.tracking.uri)
-    network, data_dir = load(ref.uri), Path(cfg.paths.data_dir) / str(cfg.data.name)
-    split, skipped = load_split(cfg.split_path or data_dir / str(cfg.split)), {}
+    data_dir = Path(cfg.paths.data_dir) / path_name("data.name", str(cfg.data.name))
+    network = load(ref.uri)
+    split, skipped = load_split(cfg.split_path or data_dir / path_name("split", str(cfg.split))), {}
     train_path = cfg.train_split_path or data_dir / "train"
     train, robot = E.baseline_inputs(settings, train_path, cfg.robot, network, skipped)
     summary = SweepSummary.read(cfg.paths.sweep_summary) if cfg.per_k else None

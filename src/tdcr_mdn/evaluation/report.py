@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import io
-import re
 import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from tdcr_mdn.config import path_name
 from tdcr_mdn.data import DataSplit
 from tdcr_mdn.evaluation.baselines import TubeFit
 from tdcr_mdn.evaluation.nll import NLLSummary
@@ -31,7 +31,6 @@ from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.flatten import record_metrics
 
 _MM = 1000.0
-_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 SWEEP_CURVES = (
     "nll",
     "calibration_error",
@@ -436,10 +435,7 @@ def output_name(name: str | None, k: int | None) -> str:
     """
     if name is None:
         name = "eval" if k is None else f"eval_k{int(k):02d}"
-    name = str(name)
-    if not _NAME.match(name):
-        raise ValueError(f"outputs.name={name!r}: use letters, digits, '_', '-' and '.' only")
-    return name
+    return path_name("outputs.name", str(name))
 
 
 def csv_text(rows: list[dict[str, Any]]) -> str:
@@ -462,6 +458,31 @@ def artifact_files(files: Mapping[str, Path]) -> list[tuple[Path, str | None]]:
     return [(path, folders.get(label.split("/")[0])) for label, path in files.items()]
 
 
+REPORT_SUBFOLDERS = ("tables", "figures")
+
+
+def _clear_report_folder(folder: Path) -> None:
+    """Remove a previous report's ``folder``, refusing anything a report did not write
+    (a file there, or a folder holding more than ``tables/`` and ``figures/``)."""
+    if not folder.exists():
+        return
+    foreign = (
+        sorted(
+            p.name for p in folder.iterdir() if p.name not in REPORT_SUBFOLDERS or not p.is_dir()
+        )
+        if folder.is_dir()
+        else [folder.name]
+    )
+    if foreign:
+        raise ValueError(
+            f"{folder}: not an evaluation report folder (it holds {foreign[:5]}); the report "
+            "would replace it: move it away or choose another outputs.name"
+        )
+    for sub in REPORT_SUBFOLDERS:
+        if (folder / sub).is_dir():
+            shutil.rmtree(folder / sub)
+
+
 def write_report(
     report: EvaluationReport,
     headline: Mapping[str, Any],
@@ -480,9 +501,8 @@ def write_report(
     ``<out_dir>/<name>/`` is rewritten from scratch.
     """
     out_dir = Path(out_dir)
-    folder = out_dir / name
-    if folder.is_dir():
-        shutil.rmtree(folder)
+    folder = out_dir / output_name(name, None)
+    _clear_report_folder(folder)
     files: dict[str, Path] = {}
     for table, rows in report.tables().items():
         as_json, as_csv = folder / "tables" / f"{table}.json", folder / "tables" / f"{table}.csv"

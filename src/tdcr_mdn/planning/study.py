@@ -19,6 +19,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from tdcr_mdn.config import path_name
 from tdcr_mdn.io import atomic_savefig, read_json
 from tdcr_mdn.planning.figures import COLORS, LABELS
 from tdcr_mdn.planning.report import summarize
@@ -30,10 +31,13 @@ def study_records(
     """Per environment: ``planned`` (the tasks of its set, from ``tasks.json``; None when
     it has not started) and ``records`` (the finished ones, in the set's order)."""
     out: dict[str, dict[str, Any]] = {}
+    path_name("objective", objective)
     for env in envs:
-        folder = Path(study_dir) / objective / env
+        folder = Path(study_dir) / objective / path_name("envs[]", env)
         task_set = read_json(folder / "tasks.json")
         names = [t["name"] for t in task_set["tasks"]] if task_set else []
+        for name in names:
+            path_name(f"{folder / 'tasks.json'}: task name", name)
         records = [read_json(folder / "tasks" / f"{name}.json") for name in names]
         records = [r for r in records if r is not None]
         wrong = sorted({r.get("objective") for r in records} - {objective})

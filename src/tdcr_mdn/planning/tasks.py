@@ -21,12 +21,13 @@ import json
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from io import StringIO
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tdcr_mdn.config import build
+from tdcr_mdn.config import build, path_name
 from tdcr_mdn.planning.prm import ConfigurationValidity
 
 
@@ -37,6 +38,10 @@ class Task:
     name: str
     start: np.ndarray
     goal: np.ndarray
+
+    def __post_init__(self) -> None:
+        # the name becomes the task's record, cache and figure file names
+        path_name("task name", self.name)
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "start": self.start.tolist(), "goal": self.goal.tolist()}
@@ -311,6 +316,27 @@ def _numbers(where: str, field: str, values: Any, n: int) -> np.ndarray:
     return out
 
 
+def _checked_name(where: str, name: str) -> None:
+    try:
+        path_name("name", name)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
+def _read_text(path: Path) -> str:
+    """The UTF-8 text of a tasks file (a byte-order mark is dropped); other encodings are
+    refused naming the file and the encoding found."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        found = "UTF-16" if data[:2] in (b"\xff\xfe", b"\xfe\xff") else "not UTF-8"
+        raise ValueError(
+            f"tasks file {path}: the text is {found} (byte {err.start}: {err.reason}); "
+            "save it as UTF-8 (e.g. `iconv -f UTF-16 -t UTF-8`)"
+        ) from None
+
+
 def load_tasks(path: str | os.PathLike[str], n_tendons: int) -> list[Task]:
     """Read tasks from a JSON or CSV file (see the module docstring).
 
@@ -325,7 +351,7 @@ def load_tasks(path: str | os.PathLike[str], n_tendons: int) -> list[Task]:
     tasks: list[Task] = []
     if suffix == ".json":
         try:
-            content = json.loads(path.read_text(encoding="utf-8"))
+            content = json.loads(_read_text(path))
         except json.JSONDecodeError as err:
             raise ValueError(f"tasks file {path}: not valid JSON ({err})") from None
         rows = content.get("tasks") if isinstance(content, dict) else content
@@ -340,6 +366,7 @@ def load_tasks(path: str | os.PathLike[str], n_tendons: int) -> list[Task]:
                 raise ValueError(f"{where}: expected an object with start and goal, got {row!r}")
             name = str(row.get("name", f"task{i:03d}"))
             where += f" ({name!r})"
+            _checked_name(where, name)
             unknown = set(row) - {"name", "start", "goal"}
             if unknown:
                 raise ValueError(
@@ -358,28 +385,28 @@ def load_tasks(path: str | os.PathLike[str], n_tendons: int) -> list[Task]:
     elif suffix == ".csv":
         starts = [f"start_{k}" for k in range(n_tendons)]
         goals = [f"goal_{k}" for k in range(n_tendons)]
-        with path.open(newline="", encoding="utf-8") as f:
-            reader = csv.DictReader(f)
-            header = reader.fieldnames or []
-            missing = [c for c in [*starts, *goals] if c not in header]
-            if missing:
-                raise ValueError(
-                    f"tasks file {path}: header lacks columns {missing}; expected "
-                    f"name,{','.join(starts)},{','.join(goals)}"
+        reader = csv.DictReader(StringIO(_read_text(path), newline=""))
+        header = reader.fieldnames or []
+        missing = [c for c in [*starts, *goals] if c not in header]
+        if missing:
+            raise ValueError(
+                f"tasks file {path}: header lacks columns {missing}; expected "
+                f"name,{','.join(starts)},{','.join(goals)}"
+            )
+        for i, row in enumerate(reader):
+            line = i + 2  # 1-based, after the header
+            name = (row.get("name") or "").strip() or f"task{i:03d}"
+            where = f"tasks file {path}, row {line} ({name!r})"
+            _checked_name(where, name)
+            if None in row:
+                raise ValueError(f"{where}: more values than header columns")
+            tasks.append(
+                Task(
+                    name,
+                    _numbers(where, "start", [row[c] for c in starts], n_tendons),
+                    _numbers(where, "goal", [row[c] for c in goals], n_tendons),
                 )
-            for i, row in enumerate(reader):
-                line = i + 2  # 1-based, after the header
-                name = (row.get("name") or "").strip() or f"task{i:03d}"
-                where = f"tasks file {path}, row {line} ({name!r})"
-                if None in row:
-                    raise ValueError(f"{where}: more values than header columns")
-                tasks.append(
-                    Task(
-                        name,
-                        _numbers(where, "start", [row[c] for c in starts], n_tendons),
-                        _numbers(where, "goal", [row[c] for c in goals], n_tendons),
-                    )
-                )
+            )
     else:
         raise ValueError(f"tasks.file={path}: unknown format {suffix!r}; use .json or .csv")
     if not tasks:
