@@ -1,45 +1,106 @@
 """Atomic file writes: a reader never sees a half-written file.
 
 Every writer goes to a temporary file in the destination folder, flushes and
-fsyncs it, then renames it over the destination (atomic on POSIX).
+fsyncs it, then renames it over the destination (atomic on POSIX). A full disk raises
+:class:`DiskFullError` naming the file, and leaves no temporary file behind.
+
+Locks: :func:`file_lock` serialises short critical sections of processes sharing a store;
+:func:`exclusive` keeps a job's folder to one process at a time (it waits, or refuses
+naming the holder's pid).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import hashlib
 import json
 import math
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
 
+class DiskFullError(OSError):
+    """A write failed because the disk (or the user's quota) is full; ``path`` is the file.
+
+    Args:
+        path: the file that could not be written.
+        cause: the low-level error (or its text).
+        hint: what a rerun does, added by the caller that knows (e.g. "a rerun resumes").
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        cause: BaseException | str | None = None,
+        hint: str | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.cause = None if cause is None else str(cause)
+        self.hint = hint
+        folder = self.path.parent
+        free = ""
+        with contextlib.suppress(OSError):
+            free = f", {shutil.disk_usage(folder).free} bytes free"
+        why = f" ({self.cause})" if self.cause else ""
+        super().__init__(
+            errno.ENOSPC,
+            f"cannot write {self.path}: the disk holding {folder} is full{free}{why}; "
+            "free some space (or write to a bigger disk) and run again"
+            + (f"; {hint}" if hint else ""),
+        )
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+    def __reduce__(self) -> tuple[Any, ...]:  # picklable across worker processes
+        return type(self), (str(self.path), self.cause, self.hint)
+
+
+def _is_disk_full(err: BaseException) -> bool:
+    """ENOSPC or EDQUOT, also numpy's errno-less ``"<n> requested and <m> written"``."""
+    if not isinstance(err, OSError):
+        return False
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        return True
+    return err.errno is None and "requested and" in str(err) and "written" in str(err)
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[Any]]:
     """Open a temporary file next to ``path``; rename it onto ``path`` on success.
 
-    On an exception the temporary file is removed and ``path`` is untouched.
+    On an exception the temporary file is removed and ``path`` is untouched; a full disk
+    raises :class:`DiskFullError` naming ``path``.
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open mode={mode!r}: allowed are 'w' and 'wb'")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as err:
+        if _is_disk_full(err):
+            raise DiskFullError(path, err) from err
+        raise
     try:
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if _is_disk_full(err) and not isinstance(err, DiskFullError):
+            raise DiskFullError(path, err) from err
         raise
 
 
@@ -116,6 +177,57 @@ def file_lock(path: str | os.PathLike[str]) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+class BusyError(RuntimeError):
+    """Another process holds the lock of the same job (see :func:`exclusive`)."""
+
+
+def _holder(handle: IO[str]) -> str:
+    handle.seek(0)
+    pid = handle.read().strip()
+    return f"process {pid}" if pid.isdigit() else "another process"
+
+
+@contextlib.contextmanager
+def exclusive(
+    path: str | os.PathLike[str],
+    what: str,
+    *,
+    wait: bool = False,
+    on_wait: Callable[[str], None] | None = None,
+) -> Iterator[None]:
+    """Hold the lock file ``path`` for ``what`` (e.g. ``"data set data/nano"``) for the block.
+
+    The holder's pid is written into the lock file. When another process holds it:
+    ``wait=False`` raises :class:`BusyError` naming ``what``, that process and the lock
+    file; ``wait=True`` calls ``on_wait(message)`` once and waits for it. The lock dies with
+    its process, so a killed job never leaves a stale lock behind.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+", encoding="utf-8") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            message = f"{what} is in use by {_holder(handle)} (lock file {path})"
+            if not wait:
+                raise BusyError(
+                    f"{message}: wait for that run to finish, or stop it, and run again"
+                ) from None
+            if on_wait is not None:
+                on_wait(f"{message}: waiting for it to finish")
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            # unbuffered: the pid is a courtesy, which a full disk may refuse
+            with contextlib.suppress(OSError):
+                os.ftruncate(handle.fileno(), 0)
+                os.write(handle.fileno(), str(os.getpid()).encode())
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                os.ftruncate(handle.fileno(), 0)
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def read_json(path: str | os.PathLike[str]) -> Any:
     """The JSON document at ``path``, or None when there is no such file.
 
@@ -125,7 +237,7 @@ def read_json(path: str | os.PathLike[str]) -> Any:
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(decode_text(path.read_bytes(), str(path)))
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: not valid JSON ({err}); delete it or restore it") from None
 
@@ -133,3 +245,24 @@ def read_json(path: str | os.PathLike[str]) -> Any:
 def sha256_json(obj: Any) -> str:
     """Hex sha256 of the canonical JSON of ``obj`` (sorted keys; other types by ``str``)."""
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
+
+
+_BOMS = {b"\xff\xfe\0\0": "UTF-32-LE", b"\0\0\xfe\xff": "UTF-32-BE", b"\xff\xfe": "UTF-16-LE",
+         b"\xfe\xff": "UTF-16-BE"}  # fmt: skip
+
+
+def decode_text(data: bytes, where: str) -> str:
+    """``data`` (the bytes of the text file ``where``) as UTF-8 text, without a byte-order
+    mark; another encoding raises ValueError naming the file, the encoding and the fix."""
+    found = next((name for bom, name in _BOMS.items() if data.startswith(bom)), None)
+    if found is None and b"\x00" in data[:4096]:
+        found = "UTF-16 or UTF-32 (NUL bytes)"
+    if found is None:
+        try:
+            return data.decode("utf-8-sig")
+        except UnicodeDecodeError as err:
+            found = f"not UTF-8 (byte 0x{data[err.start]:02x} at offset {err.start})"
+    raise ValueError(
+        f"{where}: text encoded as {found}, expected UTF-8: convert it, e.g. "
+        f"`iconv -f <its encoding> -t UTF-8 {where} > converted` (or save it as UTF-8)"
+    )

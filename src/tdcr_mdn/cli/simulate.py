@@ -3,7 +3,9 @@
 One MLflow run per call (the configs as params; counts, dropped configurations and timings
 as ``simulate/...`` metrics; the Fig. 3-style figure and the summary as artifacts; tagged
 with the data set's sha256). Work already done is skipped: finished shards come from the
-cache, finished splits generated with the same configuration are kept as they are.
+cache, finished splits generated with the same configuration are kept as they are, so a
+run stopped by a full disk resumes when run again. Two runs of the same data set never
+write it together: the second waits for the first, then reuses its data set.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.config import build
 from tdcr_mdn.data.presets import DataPreset
-from tdcr_mdn.io import atomic_savefig, atomic_write_json
+from tdcr_mdn.io import DiskFullError, atomic_savefig, atomic_write_json
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.sim.figures import capture_figure
@@ -38,7 +40,20 @@ GROUPS = ("robot", "uncertainty", "sensor", "data")  # define a data set (in its
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
-    """Generate (or reuse) the data set of ``cfg.data``; write the figure and summary."""
+    """Generate (or reuse) the data set of ``cfg.data``; write the figure and summary.
+
+    A full disk raises :class:`DiskFullError` naming the file and saying that a rerun
+    resumes (finished shards and splits are kept).
+    """
+    try:
+        return _simulate(cfg)
+    except DiskFullError as err:
+        cache = Path(cfg.paths.cache_dir) / "simulate"
+        resume = f"a rerun resumes: tdcr-simulate keeps the finished shards (in {cache}) and splits"
+        raise DiskFullError(err.path, err.cause, hint=resume) from err
+
+
+def _simulate(cfg: DictConfig) -> dict[str, Any]:
     plain = {group: OmegaConf.to_container(cfg[group], resolve=True) for group in GROUPS}
     protocol = build(DataPreset, plain["data"], field="data")
     with compute_threads(cfg.threads):

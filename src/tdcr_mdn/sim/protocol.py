@@ -20,14 +20,17 @@ Following the seed paper:
 Both phases run in shards of configurations written atomically to a cache folder keyed by
 the full configuration. Every random draw of a target comes from
 ``SeedSequence(seed, spawn_key=(stream, grid index))``, and shard boundaries are fixed, so a
-run killed at any point and started again redoes only the missing shards and writes
-byte-identical files.
+run killed at any point (or stopped by a full disk) and started again redoes only the
+missing shards and writes byte-identical files. One process at a time generates a data set:
+another run of the same data set waits on the lock file ``<data_dir>/<name>.lock`` and then
+reuses what the first one wrote.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
@@ -40,9 +43,11 @@ from tqdm.auto import tqdm
 from tdcr_mdn.data import FORMAT_VERSION, DataFormatError, DataSplit, load_split, write_split
 from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.data.split import dataset_sha256
-from tdcr_mdn.io import atomic_open
+from tdcr_mdn.io import atomic_open, exclusive
 from tdcr_mdn.sim.hysteresis import HysteresisConfig, effective_displacements
 from tdcr_mdn.sim.sensor import DepthSensor, SensorConfig
+
+log = logging.getLogger(__name__)
 
 _STREAM_ORDER, _STREAM_TRIALS, _STREAM_SPLIT = 1, 2, 3
 CACHE_VERSION = 2  # bump when shard or split contents change meaning (2: splits keep the starts)
@@ -268,8 +273,39 @@ def generate_dataset(
 
     Returns:
         The loaded splits, counts, timings (s), cache key and whether the splits were reused.
+
+    Another process generating ``out_dir`` holds its lock (``<out_dir>.lock``): this call
+    waits for it, then reuses the data set when it was generated with the same configuration.
     """
     out_dir = Path(out_dir)
+    lock = out_dir.with_name(out_dir.name + ".lock")
+    with exclusive(lock, f"data set {out_dir}", wait=True, on_wait=log.warning):
+        return _generate(
+            robot,
+            hysteresis=hysteresis,
+            sensor=sensor,
+            protocol=protocol,
+            out_dir=out_dir,
+            cache_dir=Path(cache_dir),
+            meta=meta,
+            progress=progress,
+            after_shard=after_shard,
+        )
+
+
+def _generate(
+    robot: Any,
+    *,
+    hysteresis: HysteresisConfig,
+    sensor: SensorConfig,
+    protocol: DataPreset,
+    out_dir: Path,
+    cache_dir: Path,
+    meta: Mapping[str, Any],
+    progress: bool,
+    after_shard: Callable[[str, int], None] | None,
+) -> GenerationResult:
+    """:func:`generate_dataset` under the data set's lock."""
     key = cache_key(dict(meta), asdict(protocol), asdict(hysteresis), asdict(sensor))
     reused = _existing(out_dir, key)
     if reused is not None:
@@ -277,7 +313,7 @@ def generate_dataset(
         return GenerationResult(
             train, test, dict(train.meta["generation"]["counts"]), {}, key, True
         )
-    cache = Path(cache_dir) / f"{protocol.name}-{key[:16]}"
+    cache = cache_dir / f"{protocol.name}-{key[:16]}"
     cache.mkdir(parents=True, exist_ok=True)
     lab = Lab(robot, hysteresis, sensor)
     lo, hi = (np.asarray(_numpy(v), dtype=np.float64) for v in robot.displacement_limits)

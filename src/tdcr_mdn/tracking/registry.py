@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -22,14 +22,19 @@ import numpy as np
 import torch
 from mlflow.models import infer_signature
 from mlflow.pyfunc import PythonModel
+from mlflow.tracking import MlflowClient
 
 from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
 from tdcr_mdn.models.network import MLFLOW_SCHEMES, MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
-from tdcr_mdn.tracking.runs import resolve_tracking_uri
+from tdcr_mdn.tracking.runs import check_reachable, open_store
 
 NETWORK_ARTIFACT = "network"
 ACTUATION_ARTIFACT = "actuation"
+FILE_FIX = (
+    "train it again (tdcr-train), restore it (`dvc pull` / `dvc checkout` where DVC tracks "
+    "it), or give another checkpoint or a models:/<name>/<version> URI"
+)
 
 
 class MDNPyfunc(PythonModel):
@@ -99,12 +104,14 @@ def log_actuation(
 def load_actuation(
     reference: str | os.PathLike[str], *, tracking_uri: str | None = None
 ) -> ActuationEnsemble:
-    """The ``ActuationEnsemble`` of a file or of an MLflow URI (a logged model or a file)."""
+    """The ``ActuationEnsemble`` of a file or of an MLflow URI (a logged model or a file).
+
+    A missing or unreadable file, or a reference the store does not hold, raises an error
+    naming it, the cause and the fix.
+    """
     if not is_mlflow_uri(reference):
-        return ActuationEnsemble.load(reference)
-    if tracking_uri is not None:
-        mlflow.set_tracking_uri(resolve_tracking_uri(tracking_uri))
-    uri = str(reference)
+        return _load_file(ActuationEnsemble.load, reference, "actuation model")
+    uri = _open_reference(reference, tracking_uri)
     try:
         loaded = mlflow.pyfunc.load_model(uri)
     except Exception as err:  # MLflow raises several types for a missing model/run
@@ -112,14 +119,102 @@ def load_actuation(
             try:
                 local = Path(mlflow.artifacts.download_artifacts(artifact_uri=uri, dst_path=tmp))
             except Exception:
-                raise ValueError(f"cannot load an actuation model from {uri!r}: {err}") from err
+                raise _not_loadable(uri, "an actuation model", err) from err
             if local.is_file():
-                return ActuationEnsemble.load(local)
-        raise ValueError(f"cannot load an actuation model from {uri!r}: {err}") from err
+                return _load_file(ActuationEnsemble.load, local, "actuation model", source=uri)
+        raise _not_loadable(uri, "an actuation model", err) from err
     wrapped = loaded.unwrap_python_model()
     if not isinstance(wrapped, ActuationPyfunc):
         raise ValueError(f"{uri!r} is not a tdcr-mdn actuation model ({type(wrapped).__name__})")
     return wrapped.model
+
+
+def _load_file(
+    loader: Callable[[Path], Any], path: str | os.PathLike[str], what: str, *, source: str = ""
+) -> Any:
+    """``loader(path)``, with a missing or unreadable file named (as ``source`` when given:
+    the MLflow URI it was downloaded from) with the cause and the fix."""
+    name = source or str(path)
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{what} file {name} does not exist: {FILE_FIX}")
+    try:
+        return loader(Path(path))
+    except ValueError as err:  # the loader's own check (format, version, K, robot)
+        if not source:
+            raise
+        raise ValueError(f"{what} of {source}: {err}") from err
+    except Exception as err:  # torch.load raises anything for a damaged file (IndexError too)
+        raise ValueError(
+            f"{what} file {name} cannot be read ({type(err).__name__}: {err}): it is "
+            f"truncated, corrupt or not a tdcr-mdn file; {FILE_FIX}"
+        ) from err
+
+
+def _open_reference(reference: str | os.PathLike[str], tracking_uri: str | None) -> str:
+    """Open the store of an MLflow ``reference`` (``tracking_uri``; None: the store MLflow
+    is set up for) and check that a ``models:/<name>/<version>`` or ``@<alias>`` it names is
+    registered; return the reference as a string."""
+    if tracking_uri is not None:
+        open_store(tracking_uri)
+    else:
+        check_reachable(mlflow.get_tracking_uri())
+    uri = str(reference)
+    if uri.startswith("models:/"):
+        check_registered(MlflowClient(mlflow.get_tracking_uri()), uri)
+    return uri
+
+
+def check_registered(client: Any, uri: str) -> None:
+    """Raise ValueError when ``models:/<name>/<version>`` or ``models:/<name>@<alias>``
+    names a model, version or alias the registry of ``client`` does not hold (naming the
+    versions and aliases it holds); other references pass."""
+    if not uri.startswith("models:/"):
+        return
+    ref = uri.removeprefix("models:/")
+    name, version, alias = ref, "", ""
+    if "@" in ref:
+        name, alias = ref.split("@", 1)
+    elif "/" in ref:
+        name, version = ref.split("/", 1)
+    if not (alias or version.isdigit()):
+        return  # a stage name, "latest" or a logged model id: MLflow resolves those
+    store = client.tracking_uri if hasattr(client, "tracking_uri") else "the store"
+    held = sorted(
+        (int(v.version) for v in client.search_model_versions(f"name = '{_quoted(name)}'")),
+    )
+    if not held:
+        names = sorted(m.name for m in client.search_registered_models(max_results=50))
+        raise ValueError(
+            f"{uri}: the registry of {store} has no model {name!r} (registered models: "
+            f"{names or 'none'}); train and register it (tdcr-train), or check the name and "
+            "the store (MLFLOW_TRACKING_URI / tracking.uri)"
+        )
+    if version and int(version) not in held:
+        raise ValueError(
+            f"{uri}: model {name!r} has no version {version}; its versions are {held} "
+            f"(e.g. models:/{name}/{held[-1]})"
+        )
+    if alias:
+        aliases = dict(client.get_registered_model(name).aliases)
+        if alias not in aliases:
+            raise ValueError(
+                f"{uri}: model {name!r} has no alias {alias!r}; its aliases are "
+                f"{sorted(aliases) or 'none'} and its versions {held} "
+                f"(e.g. models:/{name}/{held[-1]})"
+            )
+
+
+def _quoted(name: str) -> str:
+    if "'" in name:
+        raise ValueError(f"registered model name {name!r} may not contain '")
+    return name
+
+
+def _not_loadable(uri: str, what: str, err: BaseException) -> ValueError:
+    return ValueError(
+        f"cannot load {what} from {uri!r} (store {mlflow.get_tracking_uri()}): {err}; check "
+        "the run id and artifact path (`mlflow ui`), or give a checkpoint file instead"
+    )
 
 
 def input_example(network: MixtureDensityNetwork) -> np.ndarray:
@@ -203,10 +298,8 @@ def load_network(
     checkpoint file.
     """
     if not is_mlflow_uri(reference):
-        return MixtureDensityNetwork.load(reference, map_location=map_location)
-    if tracking_uri is not None:
-        mlflow.set_tracking_uri(resolve_tracking_uri(tracking_uri))
-    uri = str(reference)
+        return _load_file(_network_loader(map_location), reference, "model checkpoint")
+    uri = _open_reference(reference, tracking_uri)
     with tempfile.TemporaryDirectory() as tmp:
         try:
             local = Path(mlflow.artifacts.download_artifacts(artifact_uri=uri, dst_path=tmp))
@@ -215,22 +308,30 @@ def load_network(
             error: Exception | None = err
         else:
             error = None
+        load = _network_loader(map_location)
         if local is not None and local.is_file():
-            return MixtureDensityNetwork.load(local, map_location=map_location)
+            return _load_file(load, local, "model checkpoint", source=uri)
         if local is not None and (local / "MLmodel").is_file():
             files = (
                 sorted((local / "artifacts").glob("*.pt")) if (local / "artifacts").is_dir() else []
             )
             if len(files) == 1:
-                return MixtureDensityNetwork.load(files[0], map_location=map_location)
+                return _load_file(load, files[0], "model checkpoint", source=uri)
         try:  # logged models in MLflow 3 live outside the run's artifact folder
             loaded = mlflow.pyfunc.load_model(uri)
         except Exception as err:
-            raise ValueError(f"cannot load an MDN from {uri!r}: {error or err}") from err
+            raise _not_loadable(uri, "an MDN", error or err) from err
         wrapped = loaded.unwrap_python_model()
         if not isinstance(wrapped, MDNPyfunc):
             raise ValueError(f"{uri!r} is not a tdcr-mdn model ({type(wrapped).__name__})")
         return wrapped.network
+
+
+def _network_loader(map_location: str | torch.device) -> Callable[[Path], MixtureDensityNetwork]:
+    def load(path: Path) -> MixtureDensityNetwork:
+        return MixtureDensityNetwork.load(path, map_location=map_location)
+
+    return load
 
 
 def model_run_of_uri(client: Any, uri: str) -> tuple[str | None, str | None]:
@@ -240,6 +341,7 @@ def model_run_of_uri(client: Any, uri: str) -> tuple[str | None, str | None]:
     (tag ``tdcr.selected_job``); the model's own run is that job's child run.
     """
     run_id = None
+    check_registered(client, uri)
     if uri.startswith("runs:/"):
         run_id = uri.removeprefix("runs:/").split("/", 1)[0]
     elif uri.startswith("models:/"):

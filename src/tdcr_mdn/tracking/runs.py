@@ -8,6 +8,11 @@ folder (MLflow 3 refuses the old ``./mlruns`` file store); ``MLFLOW_TRACKING_URI
 environment points every stage at a server instead. Every stage talks to MLflow through a
 :class:`Tracker` (``Tracker.from_config(cfg.tracking)``); library code below this layer
 never touches the tracker.
+
+:func:`open_store` is the first touch of a store: an SQLite store is created and migrated
+under a lock file beside the ``.db`` (``<db>.lock``), so jobs started together on a fresh
+store do not race in MLflow's migration; a server is asked once, with a short timeout,
+whether it answers, so an unreachable one fails in seconds with the way to the local store.
 """
 
 from __future__ import annotations
@@ -15,12 +20,15 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+import urllib.error
+import urllib.request
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import mlflow
 from mlflow.entities import Metric, Param
+from mlflow.exceptions import MlflowException
 from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
@@ -30,19 +38,24 @@ from tdcr_mdn.tracking.flatten import finite_number, flatten, metrics_of, params
 
 __all__ = [
     "Tracker",
+    "check_reachable",
     "config_dict",
     "flatten",
     "metrics_of",
+    "open_store",
     "params_of",
     "record_metrics",
     "resolve_tracking_uri",
     "setup_mlflow",
+    "store_lock",
 ]
 
 PARAM_CHUNK = 100  # MLflow's limit of params per log_batch
 METRIC_CHUNK = 500
 PARAM_LENGTH = 6000  # MLflow's limit of a param value
 TAG_LENGTH = 5000
+REACH_TIMEOUT_S = 5.0  # how long the first request to a tracking server may take
+LOCAL_STORE_HINT = "tracking.uri=sqlite:///mlflow.db"
 
 
 def resolve_tracking_uri(tracking_uri: str | None) -> str:
@@ -59,30 +72,95 @@ def resolve_tracking_uri(tracking_uri: str | None) -> str:
     return tracking_uri
 
 
+def store_lock(uri: str) -> Path | None:
+    """The lock file beside an SQLite store's ``.db`` (``<db>.lock``); None for a server."""
+    if not uri.startswith("sqlite:///"):
+        return None
+    db = Path(uri.removeprefix("sqlite:///").split("?", 1)[0])
+    return db.with_name(db.name + ".lock")
+
+
+def check_reachable(uri: str, *, timeout: float = REACH_TIMEOUT_S) -> None:
+    """Fail within ``timeout`` seconds when the ``http(s)://`` tracking server ``uri`` does
+    not answer (any HTTP answer counts); other URIs pass.
+
+    Raises:
+        ConnectionError: naming the URI, the cause and how to use the local store instead.
+    """
+    if not uri.startswith(("http://", "https://")):
+        return
+    try:
+        with urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=timeout):
+            return
+    except urllib.error.HTTPError:
+        return  # it answered: up, perhaps asking for credentials
+    except (urllib.error.URLError, OSError, ValueError) as err:
+        cause = getattr(err, "reason", err)
+    if os.environ.get("MLFLOW_TRACKING_URI") == uri:
+        where = "MLFLOW_TRACKING_URI"
+        local = "unset MLFLOW_TRACKING_URI (the config's tracking.uri, a local SQLite store by "
+        local += "default, is then used)"
+    else:
+        where, local = "tracking.uri", f"pass {LOCAL_STORE_HINT}"
+    raise ConnectionError(
+        f"the MLflow tracking server {uri} ({where}) does not answer within {timeout:g} s "
+        f"({cause}): start it or fix the address; to use the local store instead, {local}; "
+        "or run without tracking: tracking.enabled=false"
+    ) from None
+
+
+def open_store(tracking_uri: str | None) -> str:
+    """Resolve the store's URI (:func:`resolve_tracking_uri`), check that a server answers,
+    point MLflow at it and make sure it exists; return the URI.
+
+    An SQLite store is created and migrated under :func:`store_lock`, so that processes
+    starting together on a fresh store never run MLflow's migration at the same time.
+    """
+    uri = resolve_tracking_uri(tracking_uri)
+    check_reachable(uri)
+    mlflow.set_tracking_uri(uri)
+    lock = store_lock(uri)
+    if lock is not None:
+        with file_lock(lock):
+            mlflow.search_experiments(max_results=1)  # creates and migrates a fresh store
+    return uri
+
+
 def setup_mlflow(tracking_uri: str | None, experiment: str, artifact_location: str | None) -> str:
-    """Point MLflow at the store and make sure ``experiment`` exists; return its id.
+    """Point MLflow at the store (:func:`open_store`) and make sure ``experiment`` exists;
+    return its id.
 
     ``artifact_location`` is used only when the experiment is created (a local
     folder is made absolute), which keeps artifacts out of the working directory.
     """
-    uri = resolve_tracking_uri(tracking_uri)
-    mlflow.set_tracking_uri(uri)
+    uri = open_store(tracking_uri)
     os.environ["MLFLOW_TRACKING_URI"] = uri  # Lightning's MLFlowLogger reads it
-    exp = mlflow.get_experiment_by_name(experiment)
-    if exp is None:
-        location = None
-        if artifact_location:
-            if "://" in artifact_location:
-                location = artifact_location
-            else:
-                folder = Path(artifact_location).resolve()
-                folder.mkdir(parents=True, exist_ok=True)
-                location = folder.as_uri()
-        exp_id = mlflow.create_experiment(experiment, artifact_location=location)
-    else:
-        exp_id = exp.experiment_id
+    lock = store_lock(uri)
+    with file_lock(lock) if lock is not None else contextlib.nullcontext():
+        exp_id = _find_or_create_experiment(experiment, artifact_location)
     mlflow.set_experiment(experiment_id=exp_id)
     return exp_id
+
+
+def _find_or_create_experiment(experiment: str, artifact_location: str | None) -> str:
+    exp = mlflow.get_experiment_by_name(experiment)
+    if exp is not None:
+        return exp.experiment_id
+    location = None
+    if artifact_location:
+        if "://" in artifact_location:
+            location = artifact_location
+        else:
+            folder = Path(artifact_location).resolve()
+            folder.mkdir(parents=True, exist_ok=True)
+            location = folder.as_uri()
+    try:
+        return mlflow.create_experiment(experiment, artifact_location=location)
+    except MlflowException:  # another job on the same server created it just now
+        exp = mlflow.get_experiment_by_name(experiment)
+        if exp is None:
+            raise
+        return exp.experiment_id
 
 
 def config_dict(cfg: Any) -> dict[str, Any]:
@@ -121,7 +199,7 @@ class Tracker:
     ) -> Tracker:
         """Set MLflow up for ``uri`` (``MLFLOW_TRACKING_URI`` wins) and ``experiment``."""
         experiment_id = setup_mlflow(uri, experiment, artifact_location)
-        resolved = resolve_tracking_uri(uri)
+        resolved = mlflow.get_tracking_uri()  # what setup_mlflow resolved and opened
         return cls(MlflowClient(resolved), experiment_id, resolved)
 
     @classmethod
