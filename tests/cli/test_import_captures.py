@@ -51,7 +51,9 @@ def test_the_app_composes_the_sensor_clean_up(tmp_path: Path, capture_folder) ->
     shift[:3, 3] = [0.0, 0.0, 1.0]
     np.savetxt(tmp_path / "shift.txt", shift)
     raw = command.run(
-        compose_config("import", *base, "clean=false", f"transform={tmp_path}/shift.txt")
+        compose_config(
+            "import", *base, "units=mm", "clean=false", f"transform={tmp_path}/shift.txt"
+        )
     )
     assert raw.meta["cleanup"] is None and raw.n_points == 6 * 300
     np.testing.assert_allclose(raw.cloud(0)[300:], clouds["c0_0.ply"] + [0.0, 0.0, 1.0], atol=1e-6)

@@ -6,13 +6,44 @@ real captures (``tdcr_mdn.data.importer``). Everything is in metres, robot base 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import open3d as o3d
 
 CLEANUP_KEYS = ("crop_min", "crop_max", "voxel_size", "outlier_neighbors", "outlier_std_ratio")
 """The keyword arguments of :func:`clean_points` (fields of the sensor config)."""
+
+
+def checked_cleanup(cleanup: Mapping[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :func:`clean_points` from ``cleanup``, checked: ValueError
+    naming ``cleanup.<key>``, the value and what is allowed."""
+    missing = [k for k in CLEANUP_KEYS if k not in cleanup]
+    if missing:
+        raise ValueError(f"cleanup lacks {missing}; needed: {list(CLEANUP_KEYS)}")
+    out = {k: cleanup[k] for k in CLEANUP_KEYS}
+    try:
+        box = np.asarray([out["crop_min"], out["crop_max"]], dtype=np.float64)
+    except (TypeError, ValueError):
+        box = np.zeros(0)
+    if box.shape != (2, 3) or np.isnan(box).any() or not (box[0] < box[1]).all():
+        raise ValueError(
+            f"cleanup.crop_min={out['crop_min']!r}, crop_max={out['crop_max']!r}: expected "
+            "two points (x, y, z) in m with crop_min < crop_max on every axis"
+        )
+    for key, low, kind in (("voxel_size", 0.0, float), ("outlier_neighbors", 0, int),
+                           ("outlier_std_ratio", 0.0, float)):  # fmt: skip
+        value = out[key]
+        numeric = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+        whole = isinstance(value, int | np.integer)
+        if not numeric or (kind is int and not whole) or not math.isfinite(value):
+            raise ValueError(f"cleanup.{key}={value!r}: expected a finite {kind.__name__}")
+        if value < low or (key == "outlier_std_ratio" and value == 0):
+            relation = "> 0" if key == "outlier_std_ratio" else ">= 0"
+            raise ValueError(f"cleanup.{key}={value!r}: must be {relation}")
+    return out
 
 
 def clean_points(

@@ -197,6 +197,8 @@ class CloudDataModule(pl.LightningDataModule):
 
     # ------------------------------------------------------------------ loading
     def _load(self, name: str) -> DataSplit:
+        """The split ``<data_dir>/<name>``, checked (``load_split``: the format, and the
+        configurations against its robot's displacement limits) against ``n_tendons``."""
         split = load_split(self.data_dir / name, verify_hashes=self.verify_hashes)
         if self.expected_n_tendons is not None and split.n_tendons != int(self.expected_n_tendons):
             raise ValueError(
@@ -247,6 +249,13 @@ class CloudDataModule(pl.LightningDataModule):
             raise ValueError(
                 f"{split.path}: {split.n_tendons} tendons, the training split has "
                 f"{self.train_data.n_tendons}"
+            )
+        robots = [s.meta.get("robot") for s in (self.train_data, split)]
+        if None not in robots and robots[0] != robots[1]:
+            names = [r.get("name") if isinstance(r, dict) else r for r in robots]
+            raise ValueError(
+                f"{split.path}/meta.json: robot {names[1]!r} differs from the robot {names[0]!r} "
+                f"of the training split {self.train_data.path}: test on data of the same robot"
             )
         self.test_data = split
         self.test_configs = np.flatnonzero(np.diff(split.offsets) > 0)

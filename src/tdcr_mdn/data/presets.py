@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from tdcr_mdn.config import path_name
+
 
 @dataclass
 class DataPreset:
@@ -38,6 +40,7 @@ class DataPreset:
     path_step: float = 1e-4
 
     def __post_init__(self) -> None:
+        path_name("data.name", self.name)  # the data set's folder under paths.data_dir
         for key in ("grid_points", "n_configs", "n_starts", "shard_size", "feasibility_batch"):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

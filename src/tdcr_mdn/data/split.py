@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from tdcr_mdn.io import atomic_save_npy, atomic_write_json, sha256_file
+from tdcr_mdn.io import atomic_save_npy, atomic_write_json, decode_text, sha256_file
 
 FORMAT_VERSION = 1
 """Version of the split layout; bumped whenever a file, dtype or meta field changes meaning."""
@@ -47,6 +47,9 @@ _OPTIONAL = ("backbones", "starts")
 _REQUIRED = ("configs", "offsets", "points", "trial")
 _DERIVED_META = ("format_version", "counts", "arrays")
 _FINITE_CHUNK = 1 << 22  # rows per chunk when scanning a memory-mapped array for NaN/inf
+_SPLIT_FILES = {META_FILE, *(f"{name}.npy" for name in _DTYPES)}
+LIMIT_TOLERANCE = 1e-6  # m a stored displacement may lie beyond the robot's limits (float32)
+SIZE_FACTOR = 50.0  # robot lengths: points a median distance this far from the base are refused
 
 
 class DataFormatError(ValueError):
@@ -54,6 +57,110 @@ class DataFormatError(ValueError):
 
     The message names the file and what is wrong with it.
     """
+
+
+class UnsafeOutputError(ValueError):
+    """A writer's output path holds what it cannot prove it wrote, or its inputs."""
+
+
+def check_replaceable(
+    path: str | os.PathLike[str], *, overwrite: bool = False, inputs: Any = ()
+) -> None:
+    """Refuse (UnsafeOutputError naming the path) to let a split writer replace ``path``
+    unless it does not exist or is a split folder (a valid ``meta.json`` and only the split's
+    files); ``overwrite=True`` allows anything else but ``inputs`` (paths the writer reads)
+    and their ancestors, which are never replaced."""
+    path, target = Path(os.path.abspath(path)), Path(path).resolve()
+    for given in inputs:
+        if (resolved := Path(given).resolve()) == target or target in resolved.parents:
+            raise UnsafeOutputError(
+                f"output {path} {'is' if resolved == target else 'holds'} the input {given}: "
+                "refusing to replace it (even with overwrite=true); choose a folder of its own"
+            )
+    if not (path.exists() or path.is_symlink()):
+        return
+    never = {Path.cwd().resolve(), *Path.cwd().resolve().parents, Path.home().resolve()}
+    if target in never or (target.is_dir() and any(p.is_dir() for p in target.iterdir())):
+        raise UnsafeOutputError(  # overwrite=true is for a split folder's place, not for these
+            f"output {path} is the working folder, an ancestor of it, the home folder or "
+            "a folder holding folders: refusing to replace it (even with overwrite=true)"
+        )
+    if overwrite:
+        return
+    fix = "choose another output folder, remove it yourself, or pass overwrite=true"
+    if path.is_symlink() or not path.is_dir():
+        kind = "a symbolic link" if path.is_symlink() else "a file"
+        raise UnsafeOutputError(f"output {path} exists and is {kind}, not a split folder: {fix}")
+    entries = sorted(p.name for p in path.iterdir())
+    others = [name for name in entries if name not in _SPLIT_FILES]
+    problem = f"it holds {others[:5]}, which are no split files" if others else None
+    if problem is None:
+        try:
+            meta = json.loads(decode_text((path / META_FILE).read_bytes(), META_FILE))
+            if not isinstance(meta, dict) or meta.get("source") not in SOURCES:
+                problem = f"its {META_FILE} is no split meta"
+        except (OSError, ValueError) as err:
+            problem = f"no readable {META_FILE} ({str(err).splitlines()[0]})"
+    if problem is not None:
+        raise UnsafeOutputError(f"output {path} exists and is not a split folder: {problem}; {fix}")
+
+
+def displacement_limits(robot: Any, n_tendons: int, where: str) -> np.ndarray | None:
+    """``[T, 2]`` (low, high) m of a robot config mapping (a pair or one per tendon), or
+    None when it has none. Raises ValueError naming ``where`` when they do not fit."""
+    if not isinstance(robot, Mapping) or robot.get("displacement_limits") is None:
+        return None
+    tendons = robot.get("tendons")
+    if isinstance(tendons, list | tuple) and len(tendons) != n_tendons:
+        raise ValueError(f"{where}: robot has {len(tendons)} tendons, the data {n_tendons}")
+    try:
+        limits = np.asarray(robot["displacement_limits"], dtype=np.float64)
+    except (TypeError, ValueError):
+        limits = np.zeros(0)
+    if limits.shape == (2,):
+        limits = np.tile(limits, (n_tendons, 1))
+    if limits.shape != (n_tendons, 2) or not np.isfinite(limits).all():
+        raise ValueError(
+            f"{where}: robot.displacement_limits={robot['displacement_limits']!r}, expected "
+            f"a (low, high) pair in m or {n_tendons} such pairs"
+        )
+    return limits
+
+
+def limits_violation(configs: np.ndarray, limits: np.ndarray) -> tuple[int, int] | None:
+    """``(configuration, tendon)`` of the first displacement outside ``limits``, or None."""
+    bad = (configs < limits[:, 0] - LIMIT_TOLERANCE) | (configs > limits[:, 1] + LIMIT_TOLERANCE)
+    if not bad.any():
+        return None
+    n, t = np.argwhere(bad)[0]
+    return int(n), int(t)
+
+
+def _check_robot(arrays: Mapping[str, np.ndarray], robot: Any, where: str) -> None:
+    """DataFormatError naming ``where`` when the configurations leave the robot's
+    displacement limits or the points are far too large for its length (units)."""
+    configs, points = arrays["configs"], arrays["points"]
+    try:
+        limits = displacement_limits(robot, configs.shape[1], f"{where}/{META_FILE}")
+    except ValueError as err:
+        raise DataFormatError(str(err)) from None
+    hit = None if limits is None else limits_violation(configs, limits)
+    if hit is not None:
+        (n, t), (lo, hi) = hit, limits[hit[1]]
+        raise DataFormatError(
+            f"{where}/configs.npy: configuration {n}, tendon {t} = {float(configs[n, t]):.6g} m "
+            f"is outside the robot's displacement limits [{lo:g}, {hi:g}] m: values in mm? "
+            "store metres (tdcr-import units=mm converts)"
+        )
+    length = robot.get("length") if isinstance(robot, Mapping) else None
+    if isinstance(length, int | float) and length > 0 and len(points):
+        sample = np.asarray(points[:: max(1, len(points) // 100_000)], dtype=np.float64)
+        median = float(np.median(np.linalg.norm(sample, axis=1)))
+        if median > SIZE_FACTOR * length:
+            raise DataFormatError(
+                f"{where}/points.npy: points lie a median {median:.4g} m from the base, the "
+                f"robot is {length:g} m long: points in mm? store metres"
+            )
 
 
 class DataSplit:
@@ -166,6 +273,8 @@ def _jsonable(obj: Any, where: str = "meta") -> Any:
 
 
 def _all_finite(array: np.ndarray) -> bool:
+    if array.size == 0:
+        return True
     flat = array.reshape(array.shape[0], -1) if array.ndim > 1 else array.reshape(-1, 1)
     return all(
         bool(np.isfinite(flat[s : s + _FINITE_CHUNK]).all())
@@ -210,28 +319,20 @@ def _check_arrays(arrays: dict[str, np.ndarray], n_trials: int | None, where: st
         fail(
             "offsets", f"not monotone: offsets[{k + 1}] = {int(offsets[k + 1])} < {int(offsets[k])}"
         )
-    backbones = arrays.get("backbones")
-    if backbones is not None:
-        if backbones.ndim != 4 or backbones.shape[0] != n or backbones.shape[3] != 3:
-            fail("backbones", f"shape {backbones.shape}, expected [N, M, S, 3] with N = {n}")
-        if not _all_finite(backbones):
-            fail("backbones", "contains NaN or infinite values")
+    t = configs.shape[1]
+    for name, ndim, last, layout in (("backbones", 4, 3, f"[N, M, S, 3] with N = {n}"),
+                                     ("starts", 3, t, f"[N, M, T] = [{n}, M, {t}]")):  # fmt: skip
+        array = arrays.get(name)
+        if array is None:
+            continue
+        if array.ndim != ndim or array.shape[0] != n or array.shape[-1] != last:
+            fail(name, f"shape {array.shape}, expected {layout}")
+        if not _all_finite(array):
+            fail(name, "contains NaN or infinite values")
         if n_trials is None:
-            n_trials = int(backbones.shape[1])
-        elif backbones.shape[1] != n_trials:
-            fail("backbones", f"has M = {backbones.shape[1]} trials, counts say {n_trials}")
-    starts = arrays.get("starts")
-    if starts is not None:
-        if starts.ndim != 3 or starts.shape[0] != n or starts.shape[2] != configs.shape[1]:
-            fail(
-                "starts", f"shape {starts.shape}, expected [N, M, T] = [{n}, M, {configs.shape[1]}]"
-            )
-        if not _all_finite(starts):
-            fail("starts", "contains NaN or infinite values")
-        if n_trials is None:
-            n_trials = int(starts.shape[1])
-        elif starts.shape[1] != n_trials:
-            fail("starts", f"has M = {starts.shape[1]} trials, counts say {n_trials}")
+            n_trials = int(array.shape[1])
+        elif array.shape[1] != n_trials:
+            fail(name, f"has M = {array.shape[1]} trials, counts say {n_trials}")
     if n_trials is None:
         n_trials = int(trial.max()) + 1 if p else 0
     if p:
@@ -289,11 +390,14 @@ def write_split(
     meta: Mapping[str, Any],
     backbones: np.ndarray | None = None,
     starts: np.ndarray | None = None,
+    overwrite: bool = False,
+    inputs: Any = (),
 ) -> None:
     """Write a split folder atomically (temporary folder beside ``path``, fsync, rename).
 
     Args:
-        path: the split folder to create (replaced if it exists).
+        path: the split folder to create; an existing split folder is replaced, anything
+            else only with ``overwrite`` (:func:`check_replaceable`).
         configs: ``[N, T]`` commanded tendon displacements (m); stored as float32.
         offsets: ``[N+1]`` row offsets, 0 .. P, non-decreasing; stored as int64.
         points: ``[P, 3]`` points in the robot-base frame (m); stored as float32.
@@ -306,12 +410,16 @@ def write_split(
         backbones: optional ``[N, M, S, 3]`` true backbones (m); stored as float32.
         starts: optional ``[N, M, T]`` commanded start of each trial's approach move (m);
             stored as float32.
+        overwrite: replace whatever is at ``path`` (but ``inputs`` and their ancestors).
+        inputs: the paths the data came from, which ``path`` must neither be nor hold.
 
     Raises:
-        DataFormatError: the arrays are inconsistent (the message names the array).
+        DataFormatError: the arrays are inconsistent (the message names the array), or leave
+            ``meta['robot']``'s displacement limits.
+        UnsafeOutputError: ``path`` holds something else (see :func:`check_replaceable`).
         ValueError / TypeError: ``meta`` lacks a valid ``source`` or is not JSON-able.
     """
-    path = Path(path)
+    path = Path(os.path.abspath(path))
     source = meta.get("source")
     if source not in SOURCES:
         raise ValueError(f"meta['source']={source!r}: allowed are {SOURCES}")
@@ -326,7 +434,9 @@ def write_split(
         starts=starts,
     )
     n_trials = _check_arrays(arrays, None if n_trials is None else int(n_trials), str(path))
+    _check_robot(arrays, meta.get("robot"), str(path))
     full_meta = _split_meta(meta, given_counts, arrays, n_trials)
+    check_replaceable(path, overwrite=overwrite, inputs=inputs)
 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
@@ -359,16 +469,24 @@ def _replace_dir(tmp: Path, path: Path) -> None:
     """Rename the finished folder ``tmp`` onto ``path``.
 
     A folder cannot be renamed over a non-empty one, so an existing ``path`` is first moved
-    aside; a reader therefore sees the old split, nothing, or the new split, never a mix.
+    aside; a reader therefore sees the old split, nothing, or the new split, never a mix. On
+    a failure the old one is put back and no temporary folder is left.
     """
     _fsync_dir(tmp)
-    old = None
-    if path.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+    if not (path.exists() or path.is_symlink()):
+        os.replace(tmp, path)
+        _fsync_dir(path.parent)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+    try:
         os.replace(path, old / path.name)
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-    if old is not None:
+        try:
+            os.replace(tmp, path)
+        except BaseException:
+            os.replace(old / path.name, path)
+            raise
+        _fsync_dir(path.parent)
+    finally:
         shutil.rmtree(old, ignore_errors=True)
 
 
@@ -410,21 +528,26 @@ def load_split(path: str | os.PathLike[str], verify_hashes: bool = True) -> Data
 
     Checks format version, presence, shape and dtype of every array (against the format and
     against ``meta.json``), finite values, offsets (start 0, non-decreasing, end P), trial ids
-    in ``[0, n_trials)``, counts, and (``verify_hashes``) the sha256 of every file.
+    in ``[0, n_trials)``, counts, the configurations against ``meta.robot``'s displacement
+    limits and the points against its length, and (``verify_hashes``) the sha256 of every file.
 
     Raises:
         DataFormatError: naming the offending file and the problem.
     """
     path = Path(path)
     meta_file = path / META_FILE
+    if path.exists() and not path.is_dir():
+        raise DataFormatError(f"{path}: is a file, not a split folder (a folder with {META_FILE})")
     if not path.is_dir():
         raise DataFormatError(f"{path}: split folder does not exist")
     if not meta_file.is_file():
         raise DataFormatError(f"{meta_file}: file missing")
     try:
-        meta = json.loads(meta_file.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        meta = json.loads(decode_text(meta_file.read_bytes(), str(meta_file)))
+    except json.JSONDecodeError as err:
         raise DataFormatError(f"{meta_file}: not valid JSON ({err})") from err
+    except ValueError as err:
+        raise DataFormatError(str(err)) from err
     if not isinstance(meta, dict):
         raise DataFormatError(f"{meta_file}: top level is {type(meta).__name__}, expected object")
     version = meta.get("format_version")
@@ -446,6 +569,7 @@ def load_split(path: str | os.PathLike[str], verify_hashes: bool = True) -> Data
     if not isinstance(n_trials, int) or n_trials < 0:
         raise DataFormatError(f"{meta_file}: counts.n_trials = {n_trials!r}, expected int >= 0")
     _check_arrays(arrays, n_trials, str(path))
+    _check_robot(arrays, meta.get("robot"), str(path))
     expected = {
         "n_configs": arrays["configs"].shape[0],
         "n_tendons": arrays["configs"].shape[1],

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from tdcr_mdn.config import build, path_name
+from tdcr_mdn.io import decode_text
 from tdcr_mdn.planning.prm import ConfigurationValidity
 
 
@@ -323,20 +324,6 @@ def _checked_name(where: str, name: str) -> None:
         raise ValueError(f"{where}: {err}") from None
 
 
-def _read_text(path: Path) -> str:
-    """The UTF-8 text of a tasks file (a byte-order mark is dropped); other encodings are
-    refused naming the file and the encoding found."""
-    data = path.read_bytes()
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        found = "UTF-16" if data[:2] in (b"\xff\xfe", b"\xfe\xff") else "not UTF-8"
-        raise ValueError(
-            f"tasks file {path}: the text is {found} (byte {err.start}: {err.reason}); "
-            "save it as UTF-8 (e.g. `iconv -f UTF-16 -t UTF-8`)"
-        ) from None
-
-
 def load_tasks(path: str | os.PathLike[str], n_tendons: int) -> list[Task]:
     """Read tasks from a JSON or CSV file (see the module docstring).
 
@@ -351,7 +338,7 @@ def load_tasks(path: str | os.PathLike[str], n_tendons: int) -> list[Task]:
     tasks: list[Task] = []
     if suffix == ".json":
         try:
-            content = json.loads(_read_text(path))
+            content = json.loads(decode_text(path.read_bytes(), f"tasks file {path}"))
         except json.JSONDecodeError as err:
             raise ValueError(f"tasks file {path}: not valid JSON ({err})") from None
         rows = content.get("tasks") if isinstance(content, dict) else content
@@ -385,7 +372,9 @@ def load_tasks(path: str | os.PathLike[str], n_tendons: int) -> list[Task]:
     elif suffix == ".csv":
         starts = [f"start_{k}" for k in range(n_tendons)]
         goals = [f"goal_{k}" for k in range(n_tendons)]
-        reader = csv.DictReader(StringIO(_read_text(path), newline=""))
+        reader = csv.DictReader(
+            StringIO(decode_text(path.read_bytes(), f"tasks file {path}"), newline="")
+        )
         header = reader.fieldnames or []
         missing = [c for c in [*starts, *goals] if c not in header]
         if missing:
