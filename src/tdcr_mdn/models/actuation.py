@@ -37,7 +37,12 @@ from torch import Tensor, nn
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
 from tdcr_mdn.io import atomic_open
-from tdcr_mdn.models.network import ACTIVATIONS, _plain
+from tdcr_mdn.models.network import (
+    ACTIVATIONS,
+    _plain,
+    check_displacement_limits,
+    robot_limits,
+)
 
 ACTUATION_FORMAT = "tdcr-mdn/actuation"
 ACTUATION_FORMAT_VERSION = 1
@@ -81,7 +86,12 @@ class ActuationMDN(nn.Module):
         memory_width: float | None = None,
     ) -> None:
         super().__init__()
-        if memory_width is not None and not float(memory_width) > 0:
+        if memory_width is not None and (
+            isinstance(memory_width, bool)
+            or not isinstance(memory_width, int | float | np.number)
+            or not math.isfinite(memory_width)
+            or not memory_width > 0
+        ):
             raise ValueError(f"actuation.memory_width={memory_width!r}: must be > 0 m or null")
         self.memory_width = None if memory_width is None else float(memory_width)
         for name, value in (("n_tendons", n_tendons), ("n_components", n_components)):
@@ -90,11 +100,12 @@ class ActuationMDN(nn.Module):
         for name, value in (("width", width), ("depth", depth)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"actuation.{name}={value!r}: must be an integer >= 1")
-        if activation not in ACTIVATIONS:
+        if not isinstance(activation, str) or activation not in ACTIVATIONS:
             raise ValueError(f"actuation.activation={activation!r}: allowed {sorted(ACTIVATIONS)}")
         self.n_tendons, self.n_components = int(n_tendons), int(n_components)
         self.width, self.depth, self.activation = int(width), int(depth), activation
         self.robot_config = _plain(robot_config) if robot_config is not None else None
+        self._displacement_limits = robot_limits(self.robot_config, self.n_tendons)
         layers: list[nn.Module] = []
         size = self.n_tendons
         for _ in range(self.depth):
@@ -167,13 +178,16 @@ class ActuationMDN(nn.Module):
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """The mixture of ``[B, T]`` m: ``(weights [B, K], means [B, K, T] m, scale_tril
         [B, K, T, T] m, memory gain [B, T] m)`` (no gradient): the offset at memory ``m`` is
-        the component's sample plus ``gain * m``."""
+        the component's sample plus ``gain * m``. ValueError for a commanded configuration
+        that is not finite or lies outside the robot's displacement limits."""
         d = torch.as_tensor(np.asarray(commanded, dtype=np.float32))
-        if d.dim() != 2 or d.shape[1] != self.n_tendons or not bool(torch.isfinite(d).all()):
+        if d.dim() != 2 or d.shape[1] != self.n_tendons:
             raise ValueError(
                 f"commanded: expected finite displacements [B, T={self.n_tendons}] m, "
                 f"got {tuple(d.shape)}"
             )
+        # finite and inside the robot's limits (mm given as m is refused with a hint)
+        check_displacement_limits(d, self._displacement_limits, "commanded")
         with torch.inference_mode():
             logits, means, tril, gain = self.normalised(d.to(self.input_mean))
             scale = self.offset_scale

@@ -21,7 +21,11 @@ import torch
 from scipy.special import erf, expit
 
 from tdcr_mdn.models.mixture import GaussianMixture
-from tdcr_mdn.models.network import MixtureDensityNetwork
+from tdcr_mdn.models.network import (
+    LIMIT_TOLERANCE,
+    MixtureDensityNetwork,
+    check_displacement_limits,
+)
 
 _UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
 
@@ -51,6 +55,43 @@ def _activation(name: str):
     if name == "gelu":
         return _in_place(lambda x: 0.5 * x * (1.0 + erf(x * np.float32(1 / np.sqrt(2.0)))))
     raise ValueError(f"activation={name!r}: no fused implementation")
+
+
+class _InputCheck:
+    """The network's input check for the fused paths: one comparison against the limits
+    widened by float32 rounding (NaN fails it too); the message comes from
+    :func:`tdcr_mdn.models.network.check_displacement_limits`."""
+
+    def __init__(self, network: MixtureDensityNetwork) -> None:
+        self.limits = network.displacement_limits
+        self.n_tendons = network.n_tendons
+        if self.limits is None:
+            self.low = self.high = None
+        else:
+            lo, hi = (v.numpy() for v in self.limits)
+            tol = LIMIT_TOLERANCE + 2 * float(np.finfo(np.float32).eps) * np.maximum(
+                np.abs(lo), np.abs(hi)
+            )
+            self.low, self.high = lo - tol, hi + tol
+
+    def numpy(self, d: np.ndarray) -> None:
+        """ValueError unless ``d [B, T]`` m is finite and inside the limits."""
+        if d.ndim != 2 or d.shape[1] != self.n_tendons:
+            raise ValueError(
+                f"tendon_displacements: expected shape [B, T={self.n_tendons}] in metres, "
+                f"got {tuple(d.shape)}"
+            )
+        ok = np.isfinite(d).all() if self.low is None else ((d >= self.low) & (d <= self.high))
+        if not np.all(ok):
+            check_displacement_limits(torch.from_numpy(np.array(d)), self.limits)
+
+    def torch(self, d: torch.Tensor) -> None:
+        if d.dim() != 2 or d.shape[1] != self.n_tendons:
+            raise ValueError(
+                f"tendon_displacements: expected shape [B, T={self.n_tendons}] in metres, "
+                f"got {tuple(d.shape)}"
+            )
+        check_displacement_limits(d, self.limits)
 
 
 def fold_network(network: MixtureDensityNetwork) -> dict:
@@ -108,8 +149,9 @@ class FusedMDN:
 
     ``fused(d)`` with ``d [B, T]`` m returns ``(weights [B, K], means [B, K, 3] m,
     precision_factors [B, K, 3, 3] 1/m)``. They are views of an internal buffer that the
-    next call with the same batch size overwrites (copy them to keep them). Inputs are not
-    validated: use ``MixtureDensityNetwork.predict`` for checked input.
+    next call with the same batch size overwrites (copy them to keep them). Inputs are
+    checked as by ``MixtureDensityNetwork.predict`` (shape, finite, inside the robot's
+    displacement limits: ValueError naming the entry, its value and the limits).
 
     The head writes ``[logits (K) | U (9 K, lower entries fixed at 0) | means (3 K)]``, so
     the precision factors are a view and the diagonal is exponentiated through a
@@ -126,6 +168,7 @@ class FusedMDN:
         self.activation = _activation(folded["activation"])
         self.n_components = folded["n_components"]
         self.n_tendons = folded["n_tendons"]
+        self.check = _InputCheck(network)
         self._plans: dict[int, tuple] = {}
         self._single = self._single_plan(folded)
 
@@ -159,6 +202,7 @@ class FusedMDN:
 
     def single(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``d [1, T]`` float32 -> views ``(weights [1, K], means [1, K, 3], U [1, K, 3, 3])``."""
+        self.check.numpy(d)
         x, x_in, steps, head, out, diag, logits, weights, factors, means = self._single
         act = self.activation
         x_in[...] = d
@@ -215,6 +259,7 @@ class FusedMDN:
     def __call__(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if d.shape[0] == 1:
             return self.single(d)
+        self.check.numpy(d)
         layers, out, head_b, logits, factors, diag, means, norm = self._plan(d.shape[0])
         act = self.activation
         x = d
@@ -254,7 +299,7 @@ class FusedTorchMDN:
 
     ``fused(d)`` with ``d [B, T]`` float32 m returns views ``(weights [B, K],
     means [B, K, 3] m, precision_factors [B, K, 3, 3] 1/m)`` of a buffer reused by the
-    next call with the same batch size.
+    next call with the same batch size. Inputs are checked as by ``predict``.
     """
 
     def __init__(self, network: MixtureDensityNetwork, chunk: int = 1024) -> None:
@@ -273,11 +318,13 @@ class FusedTorchMDN:
         self.activation = _TORCH_ACTIVATIONS[folded["activation"]]
         self.n_components = folded["n_components"]
         self.n_tendons = folded["n_tendons"]
+        self.check = _InputCheck(network)
         self.chunk = int(chunk)
         self._hidden = [torch.empty(self.chunk, w.shape[1]) for w, _ in self.layers]
         self._out: torch.Tensor | None = None
 
     def __call__(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        self.check.torch(d)
         b, k = d.shape[0], self.n_components
         if self._out is None or self._out.shape[0] != b:
             self._out = torch.empty(b, self.head[0].shape[1])

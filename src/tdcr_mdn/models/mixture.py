@@ -80,7 +80,7 @@ class GaussianMixture:
         else:
             w = _as_float_tensor("weights", weights).to(means_t)
             if validate:
-                _check_weights(w)
+                _check_weights(w.detach())
             logw = torch.log(w)
         if precision_log_diagonal is not None:
             logdiag = _as_float_tensor("precision_log_diagonal", precision_log_diagonal)
@@ -88,8 +88,11 @@ class GaussianMixture:
         else:
             logdiag = None
         if validate:
-            _check_shapes(logw, means_t, factors_t, logdiag)
-            _check_values(logw, means_t, factors_t)
+            field = "weights" if log_weights is None else "log_weights"
+            checked = [t.detach() for t in (logw, means_t, factors_t)]
+            checked_diag = None if logdiag is None else logdiag.detach()
+            _check_shapes(*checked, checked_diag, field)
+            _check_values(*checked, checked_diag, field)
         if logdiag is None:
             logdiag = torch.log(torch.diagonal(factors_t, dim1=-2, dim2=-1))
         self._log_weights = logw
@@ -313,8 +316,12 @@ class GaussianMixture:
         """
         scale = torch.as_tensor(scale, dtype=self.dtype, device=self.device).reshape(3)
         shift = torch.as_tensor(shift, dtype=self.dtype, device=self.device).reshape(3)
-        if not bool((scale > 0).all()):
-            raise ValueError(f"affine: scale must be positive per axis, got {scale.tolist()}")
+        if not bool((scale > 0).all()) or not bool(torch.isfinite(scale).all()):
+            raise ValueError(
+                f"affine: scale must be finite and positive per axis, got {scale.tolist()}"
+            )
+        if not bool(torch.isfinite(shift).all()):
+            raise ValueError(f"affine: shift must be finite, got {shift.tolist()}")
         return GaussianMixture(
             log_weights=self._log_weights,
             means=self._means * scale + shift,
@@ -343,27 +350,85 @@ def upper_triangular_from_raw(raw: Tensor) -> Tensor:
     return torch.stack(rows, -2)
 
 
+def normalisation_tolerance(dtype: torch.dtype) -> float:
+    """How far from 1 a row of weights may sum (and ``log diag U`` from
+    ``precision_log_diagonal``) in a dtype: float64 1e-8, float32 1e-4, half 1e-2."""
+    eps = torch.finfo(dtype).eps
+    return 1e-8 if eps < 1e-10 else 1e-4 if eps < 1e-5 else 1e-2
+
+
+def _index(flat: int, shape: tuple[int, ...]) -> list[int]:
+    return [int(i) for i in np.unravel_index(int(flat), shape)]
+
+
 def _check_weights(w: Tensor) -> None:
     if w.dim() != 2:
         raise ValueError(f"weights: expected shape [B, K], got {tuple(w.shape)}")
-    if not bool(torch.isfinite(w).all()) or bool((w < 0).any()):
-        raise ValueError("weights: must be finite and non-negative")
-    sums = w.sum(-1)
-    tol = 1e-4 if w.dtype in (torch.float32, torch.float16, torch.bfloat16) else 1e-8
-    bad = (sums - 1).abs() > tol
-    if bool(bad.any()):
-        i = int(bad.nonzero()[0, 0])
-        raise ValueError(f"weights: every row must sum to 1, row {i} sums to {float(sums[i])}")
+    if not bool(torch.isfinite(w).all()):
+        bad = _index(int((~torch.isfinite(w)).flatten().nonzero()[0, 0]), tuple(w.shape))
+        raise ValueError(
+            f"weights: must be finite, weights{bad}={float(w[tuple(bad)])}; "
+            "allowed are finite non-negative rows summing to 1"
+        )
+    if bool((w < 0).any()):
+        bad = _index(int(w.flatten().argmin()), tuple(w.shape))
+        raise ValueError(
+            f"weights: must be non-negative, weights{bad}={float(w[tuple(bad)])}; "
+            "allowed are finite non-negative rows summing to 1"
+        )
 
 
-def _check_shapes(logw: Tensor, means: Tensor, factors: Tensor, logdiag: Tensor | None) -> None:
+def _check_normalised(logw: Tensor, field: str) -> None:
+    """Every row of ``exp(logw)`` sums to 1 within :func:`normalisation_tolerance`."""
+    if logw.numel() == 0:
+        return
+    sums = torch.logsumexp(logw.double(), -1).exp()
+    tol = normalisation_tolerance(logw.dtype)
+    err = (sums - 1).abs()
+    i = int(err.argmax())
+    if float(err[i]) > tol:
+        what = "weights" if field == "weights" else "exp(log_weights)"
+        raise ValueError(
+            f"{field}: every row of {what} must sum to 1 (within {tol:g} for {logw.dtype}), "
+            f"row {i} sums to {float(sums[i]):.9g}; normalise them first (log_softmax)"
+        )
+
+
+def _check_log_diagonal(logdiag: Tensor, factors: Tensor) -> None:
+    """``precision_log_diagonal`` equals ``log diag(U)`` within the dtype's tolerance."""
+    if logdiag.numel() == 0:
+        return
+    if not bool((~torch.isnan(logdiag)).all()) or bool((logdiag == math.inf).any()):
+        raise ValueError("precision_log_diagonal: contains NaN or +inf")
+    diag = torch.diagonal(factors, dim1=-2, dim2=-1).double()
+    tiny = torch.finfo(factors.dtype).tiny
+    # a diagonal entry below the smallest normal number has too few digits for a log: the
+    # log value then only has to be that small too
+    normal = diag >= tiny
+    have = torch.where(normal, torch.log(diag.clamp_min(tiny)), math.log(tiny))
+    want = torch.where(normal, logdiag.double(), logdiag.double().clamp_min(math.log(tiny)))
+    err = (have - want).abs()
+    tol = normalisation_tolerance(factors.dtype)
+    flat = int(err.flatten().argmax())
+    if float(err.flatten()[flat]) > tol:
+        at = tuple(_index(flat, tuple(err.shape)))
+        raise ValueError(
+            f"precision_log_diagonal: must equal log(diag(precision_factors)) within {tol:g} "
+            f"for {factors.dtype}; largest disagreement {float(err[at]):.4g} at {list(at)} "
+            f"(precision_log_diagonal {float(logdiag[at]):.6g}, log U_jj {float(have[at]):.6g})"
+        )
+
+
+def _check_shapes(
+    logw: Tensor, means: Tensor, factors: Tensor, logdiag: Tensor | None, field: str
+) -> None:
     if means.dim() != 3 or means.shape[-1] != 3:
         raise ValueError(f"means: expected shape [B, K, 3], got {tuple(means.shape)}")
     b, k, _ = means.shape
     if k < 1:
         raise ValueError("means: a mixture needs at least one component (K >= 1)")
     if tuple(logw.shape) != (b, k):
-        raise ValueError(f"weights: expected shape [B={b}, K={k}], got {tuple(logw.shape)}")
+        raise ValueError(f"{field}: expected shape [B={b}, K={k}], got {tuple(logw.shape)}")
     if tuple(factors.shape) != (b, k, 3, 3):
         raise ValueError(
             f"precision_factors: expected shape [B={b}, K={k}, 3, 3], got {tuple(factors.shape)}"
@@ -374,15 +439,18 @@ def _check_shapes(logw: Tensor, means: Tensor, factors: Tensor, logdiag: Tensor 
         )
 
 
-def _check_values(logw: Tensor, means: Tensor, factors: Tensor) -> None:
+def _check_values(
+    logw: Tensor, means: Tensor, factors: Tensor, logdiag: Tensor | None, field: str
+) -> None:
     if not bool(torch.isfinite(means).all()):
         raise ValueError("means: contains NaN or inf")
     if not bool(torch.isfinite(factors).all()):
         raise ValueError("precision_factors: contains NaN or inf")
     if bool(torch.isnan(logw).any()) or bool((logw == math.inf).any()):
-        raise ValueError("weights: contains NaN or inf")
+        raise ValueError(f"{field}: contains NaN or +inf")
     if bool((torch.logsumexp(logw, -1) == -math.inf).any()):
-        raise ValueError("weights: a mixture has all weights zero")
+        raise ValueError(f"{field}: a mixture has all weights zero")
+    _check_normalised(logw, field)
     lower = torch.tril(factors, diagonal=-1)
     if bool((lower != 0).any()):
         raise ValueError(
@@ -394,3 +462,5 @@ def _check_values(logw: Tensor, means: Tensor, factors: Tensor) -> None:
         raise ValueError(
             f"precision_factors: diagonal must be positive, smallest entry {float(diag.min()):.3g}"
         )
+    if logdiag is not None:
+        _check_log_diagonal(logdiag, factors)

@@ -13,6 +13,7 @@ Every constructor argument is a plain number, string, list or dict, so a checkpo
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -26,6 +27,7 @@ from torch import Tensor, nn
 
 from tdcr_mdn.io import atomic_open
 from tdcr_mdn.models.mixture import GaussianMixture
+from tdcr_mdn.models.torch_files import load_torch_file
 from tdcr_mdn.robot.config import robot_config
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
@@ -40,17 +42,106 @@ NETWORK_FORMAT = "tdcr-mdn/network"
 NETWORK_FORMAT_VERSION = 1
 # URI schemes of MLflow-held models (tdcr_mdn.tracking.registry loads those)
 MLFLOW_SCHEMES = ("models:/", "runs:/", "mlflow-artifacts:/")
+# m: how far past the robot's displacement limits an input may lie (rounding of the limits)
+LIMIT_TOLERANCE = 1e-9
 
 
 def _vector(name: str, value: Sequence[float] | Tensor | np.ndarray | None, n: int, fill: float):
     if value is None:
         return torch.full((n,), fill, dtype=torch.float32)
-    t = torch.as_tensor(np.asarray(value, dtype=np.float64), dtype=torch.float32).reshape(-1)
+    try:
+        t = torch.as_tensor(np.asarray(value, dtype=np.float64), dtype=torch.float32).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r}: expected {n} numbers") from None
     if t.numel() != n:
         raise ValueError(f"{name}: expected {n} values, got {t.numel()}")
     if not bool(torch.isfinite(t).all()):
         raise ValueError(f"{name}: must be finite, got {t.tolist()}")
     return t
+
+
+def _integer(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ValueError(f"{name}={value!r}: expected an integer >= {low}")
+    return int(value)
+
+
+def _short(x: float) -> float:
+    """``x`` to 6 significant digits, for messages (``10.0``, ``-0.01``)."""
+    return float(f"{x:.6g}")
+
+
+def robot_limits(config: Any, n_tendons: int) -> tuple[Tensor, Tensor] | None:
+    """``(low [T], high [T])`` float64 displacement limits, m, of the robot ``config``
+    describes: a full robot description (``tdcr_mdn.robot.config.robot_config``) or any
+    mapping with ``displacement_limits`` (a pair or ``T`` pairs); None when it names no
+    limits (toy data). ValueError when the robot has another tendon count."""
+    if config is None:
+        return None
+    try:
+        robot = robot_config(config)
+    except (ValueError, TypeError):
+        robot = None
+    if robot is not None:
+        limits = np.asarray(robot.displacement_limits, dtype=np.float64)
+    elif isinstance(config, Mapping) and config.get("displacement_limits") is not None:
+        try:
+            limits = np.asarray(config["displacement_limits"], dtype=np.float64)
+        except (TypeError, ValueError):
+            limits = np.empty(0)
+        if limits.shape == (2,):
+            limits = np.stack([limits] * n_tendons)
+        if (
+            limits.ndim != 2
+            or limits.shape[1] != 2
+            or not np.isfinite(limits).all()
+            or not (limits[:, 0] < limits[:, 1]).all()
+        ):
+            raise ValueError(
+                f"robot_config.displacement_limits={config['displacement_limits']!r}: expected "
+                f"finite (low, high) m with low < high, or {n_tendons} such pairs"
+            )
+    else:
+        return None
+    if len(limits) != n_tendons:
+        raise ValueError(
+            f"robot_config: the robot has {len(limits)} tendons but n_tendons={n_tendons}"
+        )
+    return torch.from_numpy(limits[:, 0].copy()), torch.from_numpy(limits[:, 1].copy())
+
+
+def check_displacement_limits(
+    d: Tensor, limits: tuple[Tensor, Tensor] | None, name: str = "tendon_displacements"
+) -> None:
+    """ValueError unless every row of ``d [B, T]`` m is finite and (when ``limits`` are
+    known) within them, to :data:`LIMIT_TOLERANCE` plus the rounding of ``d``'s dtype.
+    The message names the entry, its value, the tendon's limits and a units hint."""
+    finite = torch.isfinite(d).all(dim=1)
+    if not bool(finite.all()):
+        bad = int((~finite).nonzero()[0, 0])
+        raise ValueError(
+            f"{name}: row {bad} is not finite ({d[bad].tolist()}); "
+            "displacements must be finite numbers in metres"
+        )
+    if limits is None:
+        return
+    x = d.detach().double()
+    lo, hi = (v.to(x.device) for v in limits)
+    eps = torch.finfo(d.dtype).eps if torch.is_floating_point(d) else 0.0
+    tol = LIMIT_TOLERANCE + 2 * eps * torch.maximum(lo.abs(), hi.abs())
+    out = (x < lo - tol) | (x > hi + tol)
+    if not bool(out.any()):
+        return
+    b, j = (int(v) for v in out.nonzero()[0])
+    value, low, high = float(x[b, j]), float(lo[j]), float(hi[j])
+    if low - float(tol[j]) <= value / 1000 <= high + float(tol[j]):
+        hint = "values in mm? divide by 1000"
+    else:
+        hint = "the model is defined inside the robot's displacement box only"
+    raise ValueError(
+        f"{name}[{b}, {j}]: {_short(value)!r} m is outside tendon {j}'s limits "
+        f"[{_short(low)!r}, {_short(high)!r}] m: {hint}"
+    )
 
 
 def canonical_json(obj: Any) -> str:
@@ -88,29 +179,31 @@ class MixtureDensityNetwork(nn.Module):
         data_format_version: int | None = None,
     ) -> None:
         super().__init__()
-        for name, value, low in (
-            ("n_tendons", n_tendons, 1),
-            ("n_components", n_components, 1),
-            ("width", width, 1),
-            ("depth", depth, 1),
-        ):
-            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < low:
-                raise ValueError(f"{name}={value!r}: must be an integer >= {low}")
-        if activation not in ACTIVATIONS:
+        self.n_tendons = _integer("n_tendons", n_tendons, 1)
+        self.n_components = _integer("n_components", n_components, 1)
+        self.width = _integer("width", width, 1)
+        self.depth = _integer("depth", depth, 1)
+        if not isinstance(activation, str) or activation not in ACTIVATIONS:
             raise ValueError(f"activation={activation!r}: allowed are {sorted(ACTIVATIONS)}")
-        self.n_tendons = int(n_tendons)
-        self.n_components = int(n_components)
-        self.width = int(width)
-        self.depth = int(depth)
         self.activation = activation
+        if robot_config is not None and not isinstance(robot_config, Mapping):
+            raise ValueError(
+                f"robot_config={robot_config!r}: expected a mapping (the robot's config) or None"
+            )
         # plain JSON types: checkpoints load with torch.load(weights_only=True)
         self.robot_config = _plain(robot_config) if robot_config is not None else None
-        self.data_format_version = None if data_format_version is None else int(data_format_version)
+        self.data_format_version = (
+            None
+            if data_format_version is None
+            else _integer("data_format_version", data_format_version, 0)
+        )
+        # not a buffer: derived from robot_config, so not part of the state dict
+        self._displacement_limits = robot_limits(self.robot_config, self.n_tendons)
 
         layers: list[nn.Module] = []
         size = self.n_tendons
         for _ in range(self.depth):
-            layers += [nn.Linear(size, self.width), ACTIVATIONS[activation]()]
+            layers += [nn.Linear(size, self.width), ACTIVATIONS[self.activation]()]
             size = self.width
         self.trunk = nn.Sequential(*layers)
         k = self.n_components
@@ -197,8 +290,22 @@ class MixtureDensityNetwork(nn.Module):
         logits, means, raw = self(self.normalise_displacements(tendon_displacements))
         return GaussianMixture.from_logits(logits, means, raw)
 
+    @property
+    def displacement_limits(self) -> tuple[Tensor, Tensor] | None:
+        """``(low [T], high [T])`` float64 m of the robot in ``robot_config`` (None: it names
+        no limits, e.g. toy data): the box ``predict`` and ``mixture`` accept."""
+        limits = self._displacement_limits
+        return None if limits is None else (limits[0].clone(), limits[1].clone())
+
+    def check_displacements(self, tendon_displacements: Tensor) -> None:
+        """ValueError unless ``[B, T]`` m is finite and inside the robot's displacement
+        limits (:func:`check_displacement_limits`)."""
+        check_displacement_limits(tendon_displacements, self._displacement_limits)
+
     def mixture(self, tendon_displacements: Tensor) -> GaussianMixture:
-        """``[B, T]`` m -> mixture in metres (differentiable, unchecked)."""
+        """``[B, T]`` m -> mixture in metres (differentiable; the input is checked against
+        the robot's displacement limits, the mixture is not re-validated)."""
+        self.check_displacements(tendon_displacements)
         gmm = self.normalised_mixture(tendon_displacements)
         return gmm.affine(self.output_scale, self.output_mean)
 
@@ -206,11 +313,18 @@ class MixtureDensityNetwork(nn.Module):
         """Predicted body distribution for ``[B, T]`` (or ``[T]``) displacements in metres.
 
         Returns a ``GaussianMixture`` in metres (float32, no gradient). Raises ValueError
-        for the wrong tendon count or NaN/inf displacements.
+        for the wrong tendon count, NaN/inf displacements, or displacements outside the
+        robot's limits (``displacement_limits``; e.g. millimetres given as metres).
         """
         d = tendon_displacements
         if not isinstance(d, Tensor):
-            d = torch.as_tensor(np.asarray(d))
+            try:
+                d = torch.as_tensor(np.asarray(d, dtype=np.float64))
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"tendon_displacements={tendon_displacements!r}: expected numbers "
+                    f"[B, T={self.n_tendons}] in metres"
+                ) from None
         if d.dim() == 1:
             d = d[None]
         if d.dim() != 2 or d.shape[1] != self.n_tendons:
@@ -220,16 +334,11 @@ class MixtureDensityNetwork(nn.Module):
             )
         if not torch.is_floating_point(d):
             d = d.to(torch.float32)
-        finite = torch.isfinite(d).all(dim=1)
-        if not bool(finite.all()):
-            bad = int((~finite).nonzero()[0, 0])
-            raise ValueError(
-                f"tendon_displacements: row {bad} is not finite ({d[bad].tolist()}); "
-                "displacements must be finite numbers in metres"
-            )
+        self.check_displacements(d)
         d = d.to(self.input_mean)
         with torch.inference_mode():
-            return self.mixture(d)
+            gmm = self.normalised_mixture(d)
+            return gmm.affine(self.output_scale, self.output_mean)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -247,34 +356,41 @@ class MixtureDensityNetwork(nn.Module):
 
     @classmethod
     def from_checkpoint_dict(cls, payload: Mapping[str, Any], source: str = "checkpoint"):
-        """Rebuild from a ``save`` payload or a Lightning checkpoint of ``MDNModule``."""
+        """Rebuild from a ``save`` payload or a Lightning checkpoint of ``MDNModule``.
+
+        ValueError naming ``source`` and the key for a payload of another kind, a missing
+        key, a value of the wrong type or weights that do not fit the configuration.
+        """
+        if not isinstance(payload, Mapping):
+            raise ValueError(
+                f"{source}: holds a {type(payload).__name__}, expected the dict that "
+                "MixtureDensityNetwork.save or a Lightning checkpoint writes"
+            )
         if payload.get("format") == NETWORK_FORMAT:
             if payload.get("version") != NETWORK_FORMAT_VERSION:
                 raise ValueError(
                     f"{source}: network format version {payload.get('version')!r}, "
                     f"this code reads {NETWORK_FORMAT_VERSION}"
                 )
-            config, state = dict(payload["config"]), payload["state_dict"]
+            config = _payload_mapping(payload, "config", source)
+            state = _payload_mapping(payload, "state_dict", source)
         elif "hyper_parameters" in payload and "state_dict" in payload:
-            hp = payload["hyper_parameters"]
+            hp = _payload_mapping(payload, "hyper_parameters", source)
             if "network_config" not in hp:
                 raise ValueError(f"{source}: Lightning checkpoint without network_config hparams")
-            config = dict(hp["network_config"])
+            config = _payload_mapping(hp, "network_config", source, "hyper_parameters.")
             prefix = "network."
             state = {
-                k.removeprefix(prefix): v
-                for k, v in payload["state_dict"].items()
-                if k.startswith(prefix)
+                str(k).removeprefix(prefix): v
+                for k, v in _payload_mapping(payload, "state_dict", source).items()
+                if str(k).startswith(prefix)
             }
         else:
             raise ValueError(
                 f"{source}: neither a tdcr-mdn network file nor a Lightning MDN checkpoint "
-                f"(keys {sorted(payload)[:8]})"
+                f"(keys {sorted(map(str, payload))[:8]})"
             )
-        net = cls(**config)
-        net.load_state_dict(state)
-        net.eval()
-        return net
+        return _build_network(cls, config, state, source)
 
     @classmethod
     def load(
@@ -293,8 +409,11 @@ class MixtureDensityNetwork(nn.Module):
                 (``models:/``, ``runs:/``) load with ``tdcr_mdn.tracking.registry.load_network``.
             n_components, n_tendons, robot_config: when given, the checkpoint must match
                 them, otherwise ValueError (catches a model of another K or robot).
+            map_location: the device the network goes to.
 
-        Returns the network in eval mode.
+        Returns the network in eval mode. FileNotFoundError for a missing file; ValueError
+        naming the file, the cause and the fix for an empty, text, truncated, corrupt or
+        foreign file.
         """
         text = str(path)
         if text.startswith(MLFLOW_SCHEMES):
@@ -304,12 +423,16 @@ class MixtureDensityNetwork(nn.Module):
             )
         if not Path(text).is_file():
             raise FileNotFoundError(f"model checkpoint {text} does not exist")
-        payload = torch.load(text, map_location=map_location, weights_only=True)
+        payload = load_torch_file(
+            text,
+            what="model checkpoint",
+            fix="retrain the model (tdcr-train) or point checkpoint.uri at an intact file",
+        )
         net = cls.from_checkpoint_dict(payload, source=text)
         net.check_compatible(
             n_components=n_components, n_tendons=n_tendons, robot_config=robot_config, source=text
         )
-        return net
+        return net.to(map_location)
 
     def check_compatible(
         self,
@@ -336,6 +459,52 @@ class MixtureDensityNetwork(nn.Module):
                     f"{source}: checkpoint was trained for another robot "
                     f"(robot_config {_diff_keys(have, want)} differ)"
                 )
+
+
+def _payload_mapping(
+    payload: Mapping[str, Any], key: str, source: str, prefix: str = ""
+) -> Mapping[str, Any]:
+    """``payload[key]``, a mapping, else ValueError naming ``source`` and the key."""
+    if key not in payload:
+        raise ValueError(f"{source}: the checkpoint has no {prefix}{key!r} (a damaged file?)")
+    value = payload[key]
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{source}: {prefix}{key} is a {type(value).__name__}, expected a mapping")
+    return value
+
+
+def _build_network(
+    cls: type[MixtureDensityNetwork],
+    config: Mapping[str, Any],
+    state: Mapping[str, Any],
+    source: str,
+) -> MixtureDensityNetwork:
+    """``cls(**config)`` with ``state`` loaded, in eval mode; ValueError naming the key."""
+    allowed = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    unknown = sorted(set(map(str, config)) - allowed)
+    if unknown:
+        raise ValueError(
+            f"{source}: config has unknown keys {unknown}; allowed are {sorted(allowed)}"
+        )
+    for key in ("n_tendons", "n_components"):
+        if key not in config:
+            raise ValueError(f"{source}: config has no {key!r} (a damaged file?)")
+    bad = sorted(str(k) for k, v in state.items() if not isinstance(v, Tensor))
+    if bad:
+        raise ValueError(f"{source}: state_dict entries {bad[:5]} are not tensors")
+    try:
+        net = cls(**config)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{source}: config: {err}") from None
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()
+        detail = " ".join(line.strip() for line in first[:3])[:400]
+        raise ValueError(
+            f"{source}: state_dict does not fit the network of its config ({detail})"
+        ) from None
+    return net.eval()
 
 
 def physical_robot(config: Any) -> Any:

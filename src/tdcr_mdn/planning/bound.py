@@ -79,20 +79,45 @@ _ON_SURFACE = 1e-12
 _PLANE_TOLERANCE = 1e-12
 
 
-def _to_numpy(name: str, value: Any) -> np.ndarray:
+def _to_numpy(name: str, value: Any) -> tuple[np.ndarray, float]:
+    """float64 copy of a torch or numpy array and the tolerance of its source dtype on a
+    sum of weights (float64 1e-8, float32 1e-4, half 1e-2, as ``GaussianMixture``)."""
     if hasattr(value, "detach"):
-        value = value.detach().cpu().numpy()
-    arr = np.asarray(value, dtype=np.float64)
+        value = value.detach().cpu()
+        size = value.element_size() if value.is_floating_point() else 8
+        value = value.double().numpy()
+    else:
+        dtype = getattr(value, "dtype", np.dtype(np.float64))
+        size = dtype.itemsize if np.issubdtype(dtype, np.floating) else 8
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"gmm.{name}: expected an array of numbers ({err})") from None
     if not np.isfinite(arr).all():
-        raise ValueError(f"gmm.{name}: contains NaN or inf")
-    return arr
+        bad = [int(i) for i in np.argwhere(~np.isfinite(arr))[0]]
+        raise ValueError(f"gmm.{name}: contains NaN or inf ({name}{bad}={arr[tuple(bad)]})")
+    return arr, 1e-8 if size >= 8 else 1e-4 if size >= 4 else 1e-2
+
+
+def check_environment(env: Any, name: str = "env") -> Environment:
+    """``env`` if it is an :class:`Environment`, else TypeError naming ``name``."""
+    if not isinstance(env, Environment):
+        raise TypeError(
+            f"{name}: expected a tdcr_mdn.planning.Environment (load_environment, "
+            f"make_cavity), got {type(env).__name__}"
+        )
+    return env
 
 
 def mixture_arrays(gmm: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """float64 ``(weights [B, K], means [B, K, 3] m, precision_factors [B, K, 3, 3] 1/m)``.
 
     Accepts a :class:`tdcr_mdn.models.GaussianMixture` (or anything with those three
-    attributes, torch or numpy).
+    attributes, torch or numpy) and checks what the bound relies on, raising ValueError
+    naming the field, the offending value and what is allowed: consistent shapes with
+    ``K >= 1``, finite values, weights non-negative with every row summing to 1 (within
+    1e-8 for float64 sources, 1e-4 for float32), ``U`` upper triangular (exact zeros below
+    the diagonal) with a positive diagonal.
     """
     try:
         w, mu, u = gmm.weights, gmm.means, gmm.precision_factors
@@ -101,16 +126,49 @@ def mixture_arrays(gmm: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             f"gmm: expected a GaussianMixture (weights, means, precision_factors), "
             f"got {type(gmm).__name__}"
         ) from err
-    w, mu, u = _to_numpy("weights", w), _to_numpy("means", mu), _to_numpy("precision_factors", u)
-    if w.ndim != 2 or mu.shape != (*w.shape, 3) or u.shape != (*w.shape, 3, 3):
+    (w, tol), (mu, _), (u, _) = (
+        _to_numpy(n, v) for n, v in (("weights", w), ("means", mu), ("precision_factors", u))
+    )
+    if w.ndim != 2 or mu.shape != (*w.shape, 3) or u.shape != (*w.shape, 3, 3) or w.shape[1] < 1:
         raise ValueError(
-            f"gmm: expected weights [B, K], means [B, K, 3], precision_factors [B, K, 3, 3]; "
-            f"got {w.shape}, {mu.shape}, {u.shape}"
+            f"gmm: expected weights [B, K >= 1], means [B, K, 3], precision_factors "
+            f"[B, K, 3, 3]; got {w.shape}, {mu.shape}, {u.shape}"
+        )
+    if w.size and w.min() < 0:
+        bad = [int(i) for i in np.unravel_index(w.argmin(), w.shape)]
+        raise ValueError(
+            f"gmm.weights: must be non-negative, weights{bad}={w[tuple(bad)]:.6g}; "
+            "allowed are non-negative rows summing to 1"
+        )
+    sums = w.sum(axis=1)
+    if len(sums) and np.abs(sums - 1).max() > tol:
+        i = int(np.abs(sums - 1).argmax())
+        raise ValueError(
+            f"gmm.weights: every row must sum to 1 (within {tol:g}), row {i} sums to "
+            f"{sums[i]:.9g}; the bound would be scaled by that sum"
+        )
+    lower = np.abs(np.tril(u, k=-1))
+    if lower.size and lower.max() > 0:
+        bad = [int(i) for i in np.unravel_index(lower.argmax(), lower.shape)]
+        raise ValueError(
+            f"gmm.precision_factors: must be upper triangular (U, precision U^T U), entry "
+            f"{bad}={u[tuple(bad)]:.6g} is below the diagonal; a lower factor L (precision "
+            "L L^T) is U = L^T"
         )
     diag = np.diagonal(u, axis1=-2, axis2=-1)
-    if not (diag > 0).all():
-        raise ValueError("gmm.precision_factors: diagonal must be positive")
-    return w, mu, np.triu(u)
+    if diag.size and diag.min() <= 0:
+        bad = [int(i) for i in np.unravel_index(diag.argmin(), diag.shape)]
+        raise ValueError(
+            f"gmm.precision_factors: diagonal must be positive, U{[*bad[:2], bad[2], bad[2]]}"
+            f"={diag[tuple(bad)]:.6g}"
+        )
+    return w, mu, u
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name}={value!r}: expected an integer >= 1")
+    return int(value)
 
 
 @dataclass
@@ -165,14 +223,28 @@ def component_bounds(
         terms ``[B, K]`` (``inf`` where the mean is on the surface or outside a closed
         cavity, i.e. where only the trivial bound 1 holds) and ``n_halfspaces [B, K]``.
     """
-    w, mu, u = mixture_arrays(gmm)
-    b, k = w.shape
+    _, mu, u = mixture_arrays(gmm)
+    return _component_bounds(mu, u, env, prefilter, tolerance, chunk_size)
+
+
+def _component_bounds(
+    mu: np.ndarray,
+    u: np.ndarray,
+    env: Environment,
+    prefilter: bool,
+    tolerance: float,
+    chunk_size: Any,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`component_bounds` of checked arrays (:func:`mixture_arrays`)."""
+    check_environment(env)
+    step = _positive_int("chunk_size", chunk_size)
+    b, k = mu.shape[:2]
     terms = np.empty((b, k))
     counts = np.empty((b, k), dtype=np.int64)
     index = _triangle_index(env)
     cutoff = prefilter_cutoff(env.n_triangles, tolerance) if prefilter else np.inf
-    for start in range(0, b, max(int(chunk_size), 1)):
-        sl = slice(start, start + max(int(chunk_size), 1))
+    for start in range(0, b, step):
+        sl = slice(start, start + step)
         t, c = _rows_bound(mu[sl].reshape(-1, 3), u[sl].reshape(-1, 3, 3), env, index, cutoff)
         terms[sl] = t.reshape(-1, k)
         counts[sl] = c.reshape(-1, k)
@@ -197,7 +269,8 @@ def point_bound(
 
     Args:
         gmm: mixture of batch ``B`` (weights ``[B, K]``, means ``[B, K, 3]`` m,
-            precision factors ``[B, K, 3, 3]``), in the environment's (robot-base) frame.
+            precision factors ``[B, K, 3, 3]``), in the environment's (robot-base) frame;
+            checked by :func:`mixture_arrays` (ValueError naming the field).
         env: the environment.
         prefilter: skip triangles that cannot matter (see the module docstring);
             ``False`` processes every triangle (reference for tests).
@@ -207,10 +280,8 @@ def point_bound(
     Returns:
         ``[B]`` float64 bounds in [0, 1].
     """
-    w, _, _ = mixture_arrays(gmm)
-    terms, _ = component_bounds(
-        gmm, env, prefilter=prefilter, tolerance=tolerance, chunk_size=chunk_size
-    )
+    w, mu, u = mixture_arrays(gmm)
+    terms, _ = _component_bounds(mu, u, env, prefilter, tolerance, chunk_size)
     terms = np.where(np.isinf(terms), 1.0, terms)  # only the trivial bound: w_i * 1
     return np.clip((w * terms).sum(axis=1), 0.0, 1.0)
 
@@ -408,9 +479,9 @@ def _sample_mixtures(
     (or one for all); a point's value counts where it is outside free space
     (:func:`_outside_free_space`), 0 elsewhere.
     """
-    if n_samples < 1:
-        raise ValueError(f"n_samples={n_samples}: must be >= 1")
+    n_samples = _positive_int("n_samples", n_samples)
     w, mu, u = mixture_arrays(gmm)
+    check_environment(env)
     u_inv = solve_triangular_batch(u.reshape(-1, 3, 3)).reshape(u.shape)
     values = np.zeros((len(w), n_samples))
     rows_per_call = max(_POINTS_PER_CALL // n_samples, 1)
@@ -451,7 +522,8 @@ def monte_carlo_point_hits(
     def nominal(rng: np.random.Generator, m: int) -> tuple[np.ndarray, float]:
         return rng.standard_normal((m, 3)), 1.0
 
-    values = _sample_mixtures(gmm, env, int(n_samples), np.random.default_rng(seed), nominal)
+    n = _positive_int("n_samples", n_samples)
+    values = _sample_mixtures(gmm, env, n, np.random.default_rng(seed), nominal)
     return values.sum(axis=1).round().astype(np.int64)
 
 
@@ -468,8 +540,9 @@ def monte_carlo_point_probability(
     Returns:
         ``(estimate [B], standard_error [B])``, the binomial ``sqrt(p (1 - p) / n)``.
     """
-    estimate = monte_carlo_point_hits(gmm, env, n_samples, seed=seed) / int(n_samples)
-    return estimate, np.sqrt(estimate * (1 - estimate) / int(n_samples))
+    n = _positive_int("n_samples", n_samples)
+    estimate = monte_carlo_point_hits(gmm, env, n, seed=seed) / n
+    return estimate, np.sqrt(estimate * (1 - estimate) / n)
 
 
 def importance_point_probability(
@@ -505,10 +578,10 @@ def importance_point_probability(
         ``(estimate [B], standard_error [B])``: the mean weight of the points outside and
         the sample standard deviation of the weights over ``sqrt(n_samples)``.
     """
-    if not (np.isfinite(scale) and scale > 1):
-        raise ValueError(f"scale={scale}: must be > 1")
-    if not 0 < defensive <= 1:
-        raise ValueError(f"defensive={defensive}: must be in (0, 1]")
+    if not isinstance(scale, int | float | np.number) or not (np.isfinite(scale) and scale > 1):
+        raise ValueError(f"scale={scale!r}: expected a number > 1")
+    if not isinstance(defensive, int | float | np.number) or not 0 < defensive <= 1:
+        raise ValueError(f"defensive={defensive!r}: expected a number in (0, 1]")
     wide = 1.0 - float(defensive)
 
     def proposal(rng: np.random.Generator, m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -519,7 +592,7 @@ def importance_point_probability(
             weight = 1.0 / (defensive + wide * scale**-3 * np.exp(exponent))
         return z, weight
 
-    n = int(n_samples)
+    n = _positive_int("n_samples", n_samples)
     values = _sample_mixtures(gmm, env, n, np.random.default_rng(seed), proposal)
     estimate = values.mean(axis=1)
     stderr = values.std(axis=1, ddof=1) / np.sqrt(n) if n > 1 else np.full(len(values), np.inf)

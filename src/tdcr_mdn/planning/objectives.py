@@ -38,6 +38,39 @@ from tdcr_mdn.planning.risk import NearBody, colliding_samples
 from tdcr_mdn.planning.rollouts import densify_path
 
 OBJECTIVES = ("p_robot", "point_bound")
+# m: how far past the robot's displacement limits a waypoint may lie (rounding)
+LIMIT_TOLERANCE = 1e-9
+
+
+def checked_path(path: Any, n_tendons: int | None = None, limits: Any = None) -> np.ndarray:
+    """``path [N, T]`` m as float64, else ValueError naming the waypoint, the value and
+    what is allowed: finite, ``T == n_tendons`` (when given) and inside ``limits``
+    (``(low [T], high [T])`` m, when given, to :data:`LIMIT_TOLERANCE`)."""
+    try:
+        p = np.asarray(path, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"path={path!r}: expected numbers [N, T] in metres") from None
+    if p.ndim != 2 or (n_tendons is not None and p.shape[1] != n_tendons) or len(p) < 1:
+        want = "T" if n_tendons is None else f"T={n_tendons}"
+        raise ValueError(f"path: expected shape [N >= 1, {want}] in metres, got {p.shape}")
+    if not np.isfinite(p).all():
+        t = int(np.flatnonzero(~np.isfinite(p).all(axis=1))[0])
+        raise ValueError(f"path[{t}]={p[t].tolist()}: waypoints must be finite, in metres")
+    if limits is not None:
+        lo, hi = (np.asarray(v.numpy() if hasattr(v, "numpy") else v, np.float64) for v in limits)
+        out = (p < lo - LIMIT_TOLERANCE) | (p > hi + LIMIT_TOLERANCE)
+        if out.any():
+            t, j = (int(v) for v in np.argwhere(out)[0])
+            hint = (
+                "values in mm? divide by 1000"
+                if lo[j] <= p[t, j] / 1000 <= hi[j]
+                else "waypoints must stay inside the robot's displacement box"
+            )
+            raise ValueError(
+                f"path[{t}, {j}]: {float(p[t, j]):.6g} m is outside tendon {j}'s limits "
+                f"[{float(lo[j]):.6g}, {float(hi[j]):.6g}] m: {hint}"
+            )
+    return p
 
 
 @dataclass
@@ -69,11 +102,25 @@ class PointBoundObjective:
         self.bound_fn = bound_fn
 
     def _bounds(self, d: np.ndarray) -> np.ndarray:
-        return np.asarray(self.bound_fn(np.atleast_2d(d)), dtype=np.float64).reshape(len(d))
+        d = checked_path(np.atleast_2d(d))
+        p = np.asarray(self.bound_fn(d), dtype=np.float64)
+        if p.size != len(d) or not (np.isfinite(p) & (p >= 0) & (p <= 1)).all():
+            raise ValueError(
+                f"bound_fn: expected {len(d)} point bounds in [0, 1] for {len(d)} "
+                f"configurations, got shape {p.shape} (values {p.reshape(-1)[:4].tolist()})"
+            )
+        return p.reshape(len(d))
 
     def evaluate(self, path: np.ndarray, values: Any = None) -> Score:
         """The score of ``path [N, T]`` (``values``: its waypoint bounds, if known)."""
-        bounds = self._bounds(path) if values is None else np.array(values, dtype=np.float64)
+        if values is None:
+            bounds = self._bounds(path)
+        else:
+            bounds = np.array(values, dtype=np.float64)
+            if bounds.shape != (len(path),) or not ((bounds >= 0) & (bounds <= 1)).all():
+                raise ValueError(
+                    f"values: expected {len(path)} point bounds in [0, 1], got {bounds.tolist()}"
+                )
         return Score(float(trajectory_point_bound(bounds)), bounds.copy(), bounds)
 
     def replaced(
@@ -181,8 +228,10 @@ class RobotRiskObjective:
     def evaluate(self, path: np.ndarray, values: Any = None) -> Score:
         """The score of ``path [N, T]``: ``total`` the members' mean colliding fraction
         (1 where the nominal rod cannot be solved), ``weights`` the collisions first met on
-        the motions into and out of each waypoint."""
-        p = np.asarray(path, dtype=np.float64)
+        the motions into and out of each waypoint. ValueError for waypoints outside the
+        robot's displacement limits (:func:`checked_path`)."""
+        robot = self.risk.robot
+        p = checked_path(path, robot.n_tendons, robot.displacement_limits)
         parts = [self._start(p[0])] + [self._segment(a, b) for a, b in itertools.pairwise(p)]
         n = len(self.uniforms)
         if not all(s.converged for s in parts):

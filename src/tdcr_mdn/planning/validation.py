@@ -55,6 +55,7 @@ from scipy.special import ndtr
 from scipy.stats import binom
 
 from tdcr_mdn.planning.bound import (
+    check_environment,
     importance_point_probability,
     mixture_arrays,
     monte_carlo_point_hits,
@@ -110,23 +111,33 @@ class ValidationSettings:
 
     def __post_init__(self) -> None:
         # OmegaConf's to_object passes lists for tuple fields
+        if isinstance(self.rollout_trajectories, str):
+            self.rollout_trajectories = (self.rollout_trajectories,)
         self.rollout_trajectories = tuple(str(v) for v in self.rollout_trajectories)
+        for name, low, allowed in (
+            ("mc_samples", 1, ">= 1"),
+            ("importance_samples", 0, ">= 0"),
+            ("n_rollouts", 0, ">= 0"),
+            ("risk_samples", 1, ">= 1"),
+            ("seed", None, "an integer"),
+        ):
+            value = getattr(self, name)
+            is_int = isinstance(value, int | np.integer) and not isinstance(value, bool)
+            if not is_int or (low is not None and value < low):
+                raise ValueError(f"validation.{name}={value!r}: must be {allowed} (an integer)")
         for name, ok, allowed in (
-            ("mc_samples", int(self.mc_samples) >= 1, ">= 1"),
-            ("mc_alpha", 0 < self.mc_alpha < 0.5, "in (0, 0.5)"),
-            ("importance_samples", int(self.importance_samples) >= 0, ">= 0"),
-            ("importance_below", 0 <= self.importance_below <= 1, "in [0, 1]"),
-            ("importance_scale", np.isfinite(self.importance_scale)
-             and self.importance_scale > 1, "> 1"),
-            ("importance_defensive", 0 < self.importance_defensive <= 1, "in (0, 1]"),
-            ("n_rollouts", int(self.n_rollouts) >= 0, ">= 0"),
-            ("path_step", np.isfinite(self.path_step) and self.path_step > 0, "> 0 (metres)"),
-            ("body_clearance", self.body_clearance >= 0, ">= 0"),
-            ("risk_samples", int(self.risk_samples) >= 1, ">= 1"),
-            ("max_body_step", self.max_body_step > 0, "> 0 (metres)"),
-        ):  # fmt: skip
-            if not ok:
-                raise ValueError(f"validation.{name}={getattr(self, name)}: must be {allowed}")
+            ("mc_alpha", lambda v: 0 < v < 0.5, "in (0, 0.5)"),
+            ("importance_below", lambda v: 0 <= v <= 1, "in [0, 1]"),
+            ("importance_scale", lambda v: np.isfinite(v) and v > 1, "> 1"),
+            ("importance_defensive", lambda v: 0 < v <= 1, "in (0, 1]"),
+            ("path_step", lambda v: np.isfinite(v) and v > 0, "> 0 (metres)"),
+            ("body_clearance", lambda v: np.isfinite(v) and v >= 0, ">= 0 (metres)"),
+            ("max_body_step", lambda v: np.isfinite(v) and v > 0, "> 0 (metres)"),
+        ):
+            value = getattr(self, name)
+            number = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+            if not number or not ok(float(value)):
+                raise ValueError(f"validation.{name}={value!r}: must be {allowed} (a number)")
         unknown = set(self.rollout_trajectories) - set(TRAJECTORIES)
         if unknown:
             raise ValueError(
@@ -378,10 +389,16 @@ def monte_carlo_check(
     whose bound is below ``importance_below``.
     """
     s = ValidationSettings() if settings is None else settings
+    if not isinstance(s, ValidationSettings):
+        raise TypeError(f"settings: expected ValidationSettings, got {type(s).__name__}")
+    check_environment(env)
     w, mu, u = mixture_arrays(gmm)
     p = point_bound(gmm, env) if bound is None else np.asarray(bound, dtype=np.float64)
     if p.shape != (len(w),):
         raise ValueError(f"bound: expected shape ({len(w)},), got {p.shape}")
+    if not (np.isfinite(p) & (p >= 0) & (p <= 1)).all():
+        i = int(np.flatnonzero(~(np.isfinite(p) & (p >= 0) & (p <= 1)))[0])
+        raise ValueError(f"bound[{i}]={p[i]!r}: point bounds must be probabilities in [0, 1]")
     hits = monte_carlo_point_hits(gmm, env, int(s.mc_samples), seed=_seed_child(seed, 0))
     estimate, stderr = np.full(len(w), np.nan), np.full(len(w), np.nan)
     rows = np.flatnonzero(p < s.importance_below) if s.importance_samples > 0 else []
@@ -425,6 +442,9 @@ def body_collisions(
         the surface) or an edge crossing the surface. Shapes with NaN vertices (an
         unconverged solve) are reported as not colliding; callers count them apart.
     """
+    check_environment(env)
+    if not (np.isfinite(clearance) and clearance >= 0):
+        raise ValueError(f"clearance={clearance!r}: must be >= 0 m")
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 3 or v.shape[2] != 3:
         raise ValueError(f"vertices: expected shape [B, V, 3], got {v.shape}")
