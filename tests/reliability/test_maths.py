@@ -134,6 +134,20 @@ def test_the_point_bound_checks_the_mixture_it_bounds(name: str, gmm, match: str
 
 
 @pytest.mark.parametrize("name", sorted(BOUND_FUNCTIONS))
+def test_float32_weights_carried_in_float64_pass(name: str) -> None:
+    # the planner's Monte Carlo check hands the network's float32 softmax on as float64:
+    # rows then sum to 1 only within float32 rounding (a 1e-8 tolerance refused them)
+    logits = torch.randn(64, 10, generator=torch.Generator().manual_seed(3))
+    w = torch.softmax(logits, -1).double().numpy()
+    assert np.abs(w.sum(1) - 1).max() > 1e-8
+    gmm = SimpleNamespace(
+        weights=w, means=np.zeros((64, 10, 3)),
+        precision_factors=np.broadcast_to(U_GOOD, (64, 10, 3, 3)).copy(),
+    )  # fmt: skip
+    assert BOUND_FUNCTIONS[name](gmm, _plane_env(0.02)) is not None  # no ValueError
+
+
+@pytest.mark.parametrize("name", sorted(BOUND_FUNCTIONS))
 def test_the_point_bound_checks_its_environment(name: str) -> None:
     with pytest.raises(TypeError, match=r"env: expected a tdcr_mdn\.planning\.Environment"):
         BOUND_FUNCTIONS[name](_arrays([1.0]), SimpleNamespace(triangles=np.zeros((1, 3, 3))))

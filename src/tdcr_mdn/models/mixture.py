@@ -352,9 +352,14 @@ def upper_triangular_from_raw(raw: Tensor) -> Tensor:
 
 def normalisation_tolerance(dtype: torch.dtype) -> float:
     """How far from 1 a row of weights may sum (and ``log diag U`` from
-    ``precision_log_diagonal``) in a dtype: float64 1e-8, float32 1e-4, half 1e-2."""
+    ``precision_log_diagonal``) in a dtype: float64 1e-6, float32 1e-4, half 1e-2.
+
+    float64 gets 1e-6, not its own rounding: float64 arrays often carry weights computed
+    in float32 (a K = 10 row of float32 softmax weights sums to 1 within about 6e-7); an
+    error of 1e-6 changes a probability by one part in a million, while the faults this
+    guards against (unnormalised logits, weights summing to 0.2 or 2) are far larger."""
     eps = torch.finfo(dtype).eps
-    return 1e-8 if eps < 1e-10 else 1e-4 if eps < 1e-5 else 1e-2
+    return 1e-6 if eps < 1e-10 else 1e-4 if eps < 1e-5 else 1e-2
 
 
 def _index(flat: int, shape: tuple[int, ...]) -> list[int]:

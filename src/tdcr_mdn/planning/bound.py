@@ -81,7 +81,7 @@ _PLANE_TOLERANCE = 1e-12
 
 def _to_numpy(name: str, value: Any) -> tuple[np.ndarray, float]:
     """float64 copy of a torch or numpy array and the tolerance of its source dtype on a
-    sum of weights (float64 1e-8, float32 1e-4, half 1e-2, as ``GaussianMixture``)."""
+    sum of weights (float64 1e-6, float32 1e-4, half 1e-2: ``normalisation_tolerance``)."""
     if hasattr(value, "detach"):
         value = value.detach().cpu()
         size = value.element_size() if value.is_floating_point() else 8
@@ -96,7 +96,7 @@ def _to_numpy(name: str, value: Any) -> tuple[np.ndarray, float]:
     if not np.isfinite(arr).all():
         bad = [int(i) for i in np.argwhere(~np.isfinite(arr))[0]]
         raise ValueError(f"gmm.{name}: contains NaN or inf ({name}{bad}={arr[tuple(bad)]})")
-    return arr, 1e-8 if size >= 8 else 1e-4 if size >= 4 else 1e-2
+    return arr, 1e-6 if size >= 8 else 1e-4 if size >= 4 else 1e-2
 
 
 def check_environment(env: Any, name: str = "env") -> Environment:
@@ -116,7 +116,7 @@ def mixture_arrays(gmm: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     attributes, torch or numpy) and checks what the bound relies on, raising ValueError
     naming the field, the offending value and what is allowed: consistent shapes with
     ``K >= 1``, finite values, weights non-negative with every row summing to 1 (within
-    1e-8 for float64 sources, 1e-4 for float32), ``U`` upper triangular (exact zeros below
+    1e-6 for float64 sources, 1e-4 for float32), ``U`` upper triangular (exact zeros below
     the diagonal) with a positive diagonal.
     """
     try:
