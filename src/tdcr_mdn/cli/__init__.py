@@ -12,12 +12,16 @@ outside an app (tests, notebooks), ``import tdcr_mdn.cli.schemas`` first.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import contextlib
+import os
+import sys
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
 
 from tdcr_mdn.config import CheckpointConfig, PathsConfig, TrackingConfig
+from tdcr_mdn.io import exclusive
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 """Absolute path of the repository's ``conf/`` folder."""
@@ -35,6 +39,21 @@ def register_configs(blocks: Mapping[str, type] | None = None, **groups: type) -
         store.store(group=group, name="schema", node=schema)
     for name, schema in (blocks or {}).items():
         store.store(group="schema", name=name, node=schema)
+
+
+@contextlib.contextmanager
+def one_run_at_a_time(output: str | os.PathLike[str], stage: str) -> Iterator[None]:
+    """Hold the lock ``<output>.lock`` for the block: a second run of ``stage`` on the same
+    outputs waits (saying so on stderr, naming the first run's pid) until the first has
+    finished, so two runs never write one folder or one MLflow run at the same time."""
+    output = Path(output)
+    lock = output.with_name(output.name + ".lock")
+
+    def waiting(message: str) -> None:
+        print(f"{stage}: {message}", file=sys.stderr, flush=True)
+
+    with exclusive(lock, f"{stage} output {output}", wait=True, on_wait=waiting):
+        yield
 
 
 # the blocks every app composes

@@ -13,7 +13,7 @@ from omegaconf import DictConfig
 
 from tdcr_mdn import evaluation as E
 from tdcr_mdn.bench.mdn import measure_latency
-from tdcr_mdn.cli import CONF_DIR, register_configs
+from tdcr_mdn.cli import CONF_DIR, one_run_at_a_time, register_configs
 from tdcr_mdn.config import build, path_name
 from tdcr_mdn.data import load_split
 from tdcr_mdn.data.presets import DataPreset
@@ -39,13 +39,14 @@ def _log(tracker: Tracker, cfg: DictConfig, report: Any, files: dict, source: An
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate one model (see the module docstring); return the headline dict."""
-    with compute_threads(cfg.threads):
-        return _run(cfg, time.perf_counter())
-
-
-def _run(cfg: DictConfig, started: float) -> dict[str, Any]:
-    settings = build(E.EvaluationSettings, cfg.metrics, field="metrics")
     name = E.output_name(cfg.outputs.name, cfg.checkpoint.k)
+    output = Path(cfg.outputs.dir) / name
+    with compute_threads(cfg.threads), one_run_at_a_time(output, "tdcr-evaluate"):
+        return _run(cfg, name, time.perf_counter())
+
+
+def _run(cfg: DictConfig, name: str, started: float) -> dict[str, Any]:
+    settings = build(E.EvaluationSettings, cfg.metrics, field="metrics")
     tracker = Tracker.from_config(cfg.tracking)
     ref = resolve_model(
         cfg.checkpoint, cfg.paths.sweep_summary, client=getattr(tracker, "client", None)

@@ -16,7 +16,7 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from tdcr_mdn.cli import CONF_DIR, register_configs
+from tdcr_mdn.cli import CONF_DIR, one_run_at_a_time, register_configs
 from tdcr_mdn.config import to_plain
 from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.planning import pipeline, report
@@ -42,7 +42,7 @@ register_configs(  # the schemas of the config groups this app composes
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Plan every task of the set; write the reports and the MLflow runs; return the summary."""
-    with compute_threads(cfg.threads):
+    with compute_threads(cfg.threads), one_run_at_a_time(cfg.outputs.dir, "tdcr-plan"):
         t0, robot = time.perf_counter(), TendonRobot.from_config(cfg.robot)
         tracker = Tracker.from_config(cfg.tracking)
         ref = resolve_model(

@@ -14,7 +14,7 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from tdcr_mdn.cli import CONF_DIR, register_configs
+from tdcr_mdn.cli import CONF_DIR, one_run_at_a_time, register_configs
 from tdcr_mdn.config import build, to_plain
 from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.planning import risk_validation as V
@@ -33,7 +33,7 @@ register_configs({"motions": V.PathSetSettings}, robot=RobotSpec, uncertainty=Hy
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Validate in every environment of ``cfg.environments``; write, log, return the summary."""
-    with compute_threads(cfg.threads):
+    with compute_threads(cfg.threads), one_run_at_a_time(cfg.outputs.dir, "tdcr-risk"):
         robot = TendonRobot.from_config(cfg.robot)
         tracker = Tracker.from_config(cfg.tracking)
         client = tracker.client if tracker is not None else None

@@ -14,7 +14,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from tdcr_mdn.cli import CONF_DIR, register_configs
+from tdcr_mdn.cli import CONF_DIR, one_run_at_a_time, register_configs
 from tdcr_mdn.config import build, to_plain
 from tdcr_mdn.data import load_split
 from tdcr_mdn.data.presets import DataPreset
@@ -44,7 +44,7 @@ register_configs(
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Fit the captures, train the offset network, write and log everything; the summary."""
-    with compute_threads(cfg.threads):
+    with compute_threads(cfg.threads), one_run_at_a_time(cfg.outputs.model, "tdcr-train-risk"):
         split_dir = cfg.split_path or Path(cfg.paths.data_dir) / str(cfg.data.name) / "train"
         split, robot_config = load_split(split_dir), to_plain(cfg.robot)
         recorded = split.meta.get("robot")
