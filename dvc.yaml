@@ -104,6 +104,7 @@ stages:
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/module.py
       - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/models/torch_files.py
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
@@ -174,6 +175,7 @@ stages:
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/models/torch_files.py
       - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py
@@ -233,6 +235,7 @@ stages:
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/models/torch_files.py
       - src/tdcr_mdn/planning/__init__.py
       - src/tdcr_mdn/planning/bound.py
       - src/tdcr_mdn/planning/cache.py
@@ -306,6 +309,7 @@ stages:
       - src/tdcr_mdn/models/figures.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/models/torch_files.py
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
@@ -357,6 +361,7 @@ stages:
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
+      - src/tdcr_mdn/models/torch_files.py
       - src/tdcr_mdn/planning/__init__.py
       - src/tdcr_mdn/planning/bound.py
       - src/tdcr_mdn/planning/cache.py

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from tdcr_mdn.cli import bench as bench_cli
-from tdcr_mdn.config import path_name
+from tdcr_mdn.config import build, path_name
+from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.evaluation.report import _clear_report_folder, output_name
 from tdcr_mdn.planning.study import study_records
 from tdcr_mdn.planning.tasks import Task, load_tasks
@@ -60,7 +61,9 @@ def test_task_files_with_a_bom_load_and_utf16_is_refused_naming_the_file(tmp_pat
     assert [t.name for t in load_tasks(bom, 4)] == ["t1"]
     wide = tmp_path / "wide.csv"
     wide.write_bytes(text.encode("utf-16"))
-    with pytest.raises(ValueError, match=r"wide\.csv: the text is UTF-16.*save it as UTF-8"):
+    with pytest.raises(
+        ValueError, match=r"tasks file .*wide\.csv: text encoded as UTF-16.*expected UTF-8"
+    ):
         load_tasks(wide, 4)
 
 
@@ -103,3 +106,32 @@ def test_a_benchmark_name_with_a_path_is_refused_before_anything_runs(tmp_path: 
     with pytest.raises(ValueError, match=r"bench\.name='\.\./\.\./evil'"):
         bench_cli.run(cfg)
     assert not any(tmp_path.parent.parent.glob("evil*"))
+
+
+def test_a_data_set_name_with_a_path_is_refused_when_the_preset_is_built() -> None:
+    # the data set is written to <paths.data_dir>/<data.name>/{train,test}
+    cfg = compose_config("simulate", "data=nano", "data.name=../../elsewhere")
+    with pytest.raises(ValueError, match=r"data\.name='\.\./\.\./elsewhere'"):
+        build(DataPreset, cfg.data, field="data")
+
+
+def test_job_and_sweep_names_never_leave_the_models_folder(tmp_path: Path) -> None:
+    from omegaconf import OmegaConf
+
+    from tdcr_mdn.training.job import job_name
+    from tdcr_mdn.training.sweep import ParentRun, start_parent
+
+    swept = ["model.n_components", "model.hidden_sizes", "data.root"]
+    parent = ParentRun(key="x", sweep_name="s", swept_keys=swept)
+    cfg = OmegaConf.create(
+        {"model": {"n_components": 3, "hidden_sizes": [64, 64]}, "data": {"root": "../../x"}}
+    )
+    # a swept value with separators or brackets is folded into one safe folder name
+    assert job_name(cfg, parent) == "k03-hidden_sizes=_64_64_-root=____x"
+    for bad in ("abc", 0, True, 2.5):
+        cfg.model.n_components = bad
+        with pytest.raises(ValueError, match=r"model.n_components=.*allowed is an integer >= 1"):
+            job_name(cfg, None)
+    cfg = OmegaConf.create({"sweep_name": "../elsewhere", "tracking": {"enabled": False}})
+    with pytest.raises(ValueError, match=r"sweep_name='../elsewhere': not allowed as a name"):
+        start_parent(cfg, [])

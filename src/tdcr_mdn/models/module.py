@@ -13,6 +13,8 @@ Metrics (per epoch):
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -24,6 +26,65 @@ from tdcr_mdn.models.collapse import collapse_metrics
 from tdcr_mdn.models.network import MixtureDensityNetwork
 
 SPLITS = ("train", "val", "test")
+
+# settings of optimizers and schedulers that must be numbers: (low, low allowed, high,
+# high allowed, integer)
+_NUMBER_RULES: dict[str, tuple[float, bool, float, bool, bool]] = {
+    "lr": (0.0, False, math.inf, False, False),
+    "weight_decay": (0.0, True, math.inf, False, False),
+    "eps": (0.0, False, math.inf, False, False),
+    "momentum": (0.0, True, 1.0, True, False),
+    "dampening": (0.0, True, 1.0, True, False),
+    "alpha": (0.0, True, 1.0, True, False),
+    "factor": (0.0, False, 1.0, False, False),
+    "gamma": (0.0, False, math.inf, False, False),
+    "threshold": (0.0, True, math.inf, False, False),
+    "min_lr": (0.0, True, math.inf, False, False),
+    "eta_min": (0.0, True, math.inf, False, False),
+    "patience": (0.0, True, math.inf, False, True),
+    "cooldown": (0.0, True, math.inf, False, True),
+    "step_size": (1.0, True, math.inf, False, True),
+    "T_max": (1.0, True, math.inf, False, True),
+}
+
+
+def _allowed(low: float, low_ok: bool, high: float, high_ok: bool, integer: bool) -> str:
+    kind = "an integer" if integer else "a finite number"
+    lower = f"{'>=' if low_ok else '>'} {low:g}"
+    upper = "" if math.isinf(high) else f" and {'<=' if high_ok else '<'} {high:g}"
+    return f"{kind} {lower}{upper}"
+
+
+def check_factory_settings(factory: Any, field: str) -> None:
+    """Check the numeric settings of an optimizer or scheduler partial (``lr``,
+    ``weight_decay``, ``betas``, ``factor``, ``patience``, ...); errors name ``field.key``,
+    the value and what is allowed."""
+    if not callable(factory):
+        raise ValueError(
+            f"{field}={factory!r}: allowed is a partial of a class (_target_ with _partial_: true)"
+        )
+    settings = factory.keywords if isinstance(factory, functools.partial) else {}
+    for key, value in settings.items():
+        if key == "betas":
+            ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
+            ok = ok and all(_in_range(b, 0.0, True, 1.0, False, False) for b in value)
+            if not ok:
+                raise ValueError(f"{field}.betas={value!r}: allowed are two numbers in [0, 1)")
+        elif key in _NUMBER_RULES and not _in_range(value, *_NUMBER_RULES[key]):
+            raise ValueError(f"{field}.{key}={value!r}: allowed is {_allowed(*_NUMBER_RULES[key])}")
+
+
+def _in_range(
+    value: Any, low: float, low_ok: bool, high: float, high_ok: bool, integer: bool
+) -> bool:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if integer and not float(value).is_integer():
+        return False
+    v = float(value)
+    above = v >= low if low_ok else v > low
+    below = v <= high if high_ok else v < high
+    return math.isfinite(v) and above and below
 
 
 class MDNModule(pl.LightningModule):
@@ -56,8 +117,11 @@ class MDNModule(pl.LightningModule):
         data_format_version: int | None = None,
     ) -> None:
         super().__init__()
-        if not 0.0 <= float(dead_weight) < 1.0:
-            raise ValueError(f"dead_weight={dead_weight!r}: allowed is 0 <= dead_weight < 1")
+        if not _in_range(dead_weight, 0.0, True, 1.0, False, False):
+            raise ValueError(f"model.dead_weight={dead_weight!r}: allowed is 0 <= dead_weight < 1")
+        check_factory_settings(optimizer, "model.optimizer")
+        if scheduler is not None:
+            check_factory_settings(scheduler, "model.scheduler")
         normalisation = dict(normalisation or {})
         allowed = {"input_mean", "input_scale", "output_mean", "output_scale"}
         if set(normalisation) - allowed:

@@ -17,7 +17,10 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import os
+import types
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,12 +57,78 @@ def _record(cls: type[R], data: Any, source: str) -> R:
             + (f"; unknown fields {unknown}" if unknown else "")
             + " (written by another version? delete it or rerun the stage that writes it)"
         )
-    return cls(**data)
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for name, value in data.items():
+        try:
+            values[name] = _typed(value, hints[name])
+        except TypeError as err:
+            raise ValueError(
+                f"{source}: field {name}={value!r}: allowed is {err} "
+                "(delete it or rerun the stage that writes it)"
+            ) from None
+    return cls(**values)
+
+
+def _typed(value: Any, hint: Any) -> Any:
+    """``value`` as JSON gives it, checked against ``hint`` (TypeError names what is
+    allowed); a null float is NaN (strict JSON writes NaN as null)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _typed(value, inner)
+    if hint is Any:
+        return value
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, Mapping):
+            raise TypeError(f"a {hint.__name__} object")
+        return value  # checked field by field by the owner (SweepSummary.jobs)
+    if hint is float:
+        if value is None:
+            return math.nan
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError("a number")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise TypeError("an integer")
+        return value
+    if hint in (str, bool):
+        if not isinstance(value, hint):
+            raise TypeError("a string" if hint is str else "true or false")
+        return value
+    if origin is dict:
+        if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+            raise TypeError("an object with string keys")
+        return {k: _typed(v, args[1]) for k, v in value.items()}
+    if origin is list:
+        if not isinstance(value, list):
+            raise TypeError("a list")
+        return [_typed(v, args[0]) for v in value]
+    raise TypeError(f"a {hint}")  # a field type this reader does not know: a bug here
 
 
 def _read(cls: type[R], path: str | os.PathLike[str]) -> R | None:
-    data = read_json(path)
-    return None if data is None else _record(cls, data, str(path))
+    """The record at ``path`` (None when there is no such file); every error names it."""
+    if Path(path).exists() and not Path(path).is_file():
+        raise ValueError(f"{path}: a folder, not a {cls.__name__} JSON file; remove it")
+    try:
+        data = read_json(path)
+    except (UnicodeDecodeError, OSError) as err:
+        raise ValueError(
+            f"{path}: cannot be read as a {cls.__name__} JSON file ({err}); "
+            "delete it or rerun the stage that writes it"
+        ) from None
+    if data is None:
+        return None
+    try:
+        return _record(cls, data, str(path))
+    except ValueError as err:
+        if str(path) in str(err):
+            raise
+        raise ValueError(f"{path}: {err}") from None
 
 
 # ---------------------------------------------------------------------- training jobs
@@ -145,6 +214,7 @@ class SweepJob:
     model_dir: str
     run_id: str | None
     selected: bool = False
+    key: str | None = None  # the job's key (summaries written before it have none)
 
     @property
     def network_file(self) -> Path:
@@ -194,15 +264,7 @@ class SweepSummary:
     @classmethod
     def read(cls, path: str | os.PathLike[str]) -> SweepSummary | None:
         """The summary at ``path``, or None when there is none."""
-        data = read_json(path)
-        if data is None:
-            return None
-        try:
-            return _record(cls, data, str(path))
-        except ValueError as err:
-            if str(path) in str(err):
-                raise
-            raise ValueError(f"{path}: {err}") from None
+        return _read(cls, path)
 
     def write(self, path: str | os.PathLike[str]) -> None:
         atomic_write_json(path, self.to_dict())
@@ -275,6 +337,7 @@ def resolve_model(
         return _given_model(str(checkpoint.uri), summary, client)
     if summary is not None:
         job = select_model(summary, checkpoint.k, str(summary_path))
+        check_sweep_job(summary, job, summary_path)
         try:
             uri = summary.jobs[job].checkpoint_uri(tracking=client is not None)
         except FileNotFoundError as err:
@@ -291,6 +354,34 @@ def resolve_model(
         + ": run `tdcr-train -m sweep=n_components` first or pass "
         "checkpoint.uri=<checkpoint file or MLflow URI>"
     )
+
+
+def check_sweep_job(summary: SweepSummary, name: str, summary_path: str | os.PathLike[str]) -> None:
+    """The job folder a summary names holds that job: its ``result.json`` (when there is
+    one) has the summary's job name, K, run and key. A mismatch (the folder was retrained
+    or replaced since the sweep) is a ValueError naming both."""
+    job = summary.jobs[name]
+    result_file = Path(job.model_dir) / "result.json"
+    result = JobResult.read(result_file)
+    if result is None:
+        return
+    pairs = [
+        ("job", name, result.job),
+        ("n_components", job.n_components, result.n_components),
+        ("run_id", job.run_id, result.run_id),
+        ("key", job.key, result.key),
+    ]
+    wrong = [
+        f"{field} {mine!r} in the summary, {theirs!r} in {result_file}"
+        for field, mine, theirs in pairs
+        if mine is not None and theirs is not None and mine != theirs
+    ]
+    if wrong:
+        raise ValueError(
+            f"{summary_path}: sweep {summary.sweep} selected job {name} in {job.model_dir}, "
+            f"but that folder now holds another model: {'; '.join(wrong)}; rerun the sweep "
+            "(tdcr-train -m ...) to update the summary, or set checkpoint.uri"
+        )
 
 
 def load_model(uri: str, *, tracking_uri: str | None = None) -> MixtureDensityNetwork:

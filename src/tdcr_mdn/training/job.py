@@ -7,20 +7,29 @@ checkpoints ``best.ckpt``/``last.ckpt``, and ``result.json`` once finished. Runn
 again with the same key skips it when finished and resumes it from ``last.ckpt`` in the same
 MLflow run otherwise, so an interrupted Hydra multirun is finished by running the same
 command again; a changed key starts the folder afresh.
+
+Two processes never run the same job at once: :func:`job_lock` holds the lock file
+``<models_dir>/<sweep_name>/.<job>.lock`` (beside the folder, which a fresh start removes)
+for the whole job, and a second process waits for it, then finds the job finished.
+A job that starts afresh never reuses a run that already holds metrics (it is marked
+superseded), and a resumed job never logs a metric twice at the same step.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import re
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from tdcr_mdn.io import sha256_json
+from tdcr_mdn.config import path_name
+from tdcr_mdn.io import exclusive, sha256_json
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import JobResult, JobState
 from tdcr_mdn.tracking.runs import Tracker, config_dict, params_of
@@ -74,22 +83,32 @@ def data_hashes(dm: Any) -> dict[str, dict[str, str]]:
     return out
 
 
+_NOT_IN_NAME = re.compile(r"[^A-Za-z0-9._+=-]")
+
+
 def job_key(cfg: DictConfig, hashes: Mapping[str, Any]) -> str:
     """Hash of everything that changes what a job computes (config + data content)."""
     return sha256_json({"config": job_config(cfg), "data": hashes})[:16]
 
 
 def job_name(cfg: DictConfig, parent: ParentRun | None) -> str:
-    """``kXX`` plus ``-<leaf>=<value>`` for every other swept key (``k03-depth=2``)."""
-    name = f"k{int(cfg.model.n_components):02d}"
+    """``kXX`` plus ``-<leaf>=<value>`` for every other swept key (``k03-depth=2``).
+
+    The name becomes the job's folder: characters a name may not hold (``/``, ``[``,
+    ``,``, spaces) become ``_``, and the result passes :func:`tdcr_mdn.config.path_name`.
+    """
+    k = cfg.model.n_components
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ValueError(f"model.n_components={k!r}: allowed is an integer >= 1")
+    name = f"k{k:02d}"
     for key in parent.swept_keys if parent else []:
         if key == "model.n_components":
             continue
         value = OmegaConf.select(cfg, key, default=None)
-        leaf = key.rsplit(".", 1)[-1].replace("/", "_")
-        text = str(value).replace("/", "_").replace(" ", "")
-        name += f"-{leaf}={text}"
-    return name
+        leaf = key.rsplit(".", 1)[-1]
+        text = str(value).replace(" ", "")
+        name += _NOT_IN_NAME.sub("_", f"-{leaf}={text}").replace("..", "_")
+    return path_name("job name (from the swept keys)", name)
 
 
 @dataclass
@@ -123,6 +142,24 @@ class Job:
         return JobState(
             key=self.key, job=self.name, run_id=run_id, parent_key=self.parent_key, **extra
         )
+
+
+@contextlib.contextmanager
+def job_lock(folder: Path) -> Iterator[Path]:
+    """Hold the job's lock file (``.<job>.lock`` beside ``folder``) for the block; wait,
+    saying so, while another process holds it. Yields the lock file."""
+    lock = folder.parent / f".{folder.name}.lock"
+    with exclusive(lock, f"training job {folder}", wait=True, on_wait=log.warning):
+        yield lock
+
+
+def logged_steps(tracker: Tracker, run_id: str) -> dict[str, int]:
+    """The last step of every metric the run holds."""
+    client = tracker.client
+    return {
+        key: max(m.step for m in client.get_metric_history(run_id, key))
+        for key in client.get_run(run_id).data.metrics
+    }
 
 
 def open_job(
@@ -167,14 +204,25 @@ def open_job_run(
     params (logged once), overrides, status and resolved ``config.yaml``."""
     lock = job.folder.parent / ".mlflow-runs.lock"
     parent_id = parent.run_id if parent is not None else None
-    run_id, _ = tracker.find_or_create(
-        job.name,
-        {T.JOB_KEY: job.key},
-        tags={T.STAGE: "train", T.STATUS: "running"},
-        parent_id=parent_id,
-        top_level=parent is None,
-        lock=lock,
-    )
+
+    def find_or_create() -> tuple[str, bool]:
+        return tracker.find_or_create(
+            job.name,
+            {T.JOB_KEY: job.key},
+            tags={T.STAGE: "train", T.STATUS: "running"},
+            parent_id=parent_id,
+            top_level=parent is None,
+            lock=lock,
+        )
+
+    run_id, created = find_or_create()
+    if not created and job.state is None and tracker.client.get_run(run_id).data.metrics:
+        # the folder starts afresh (force, or it was removed): its old curves are of other
+        # weights, so the new training gets a run of its own
+        log.info("job %s: run %s holds an earlier training: superseded", job.name, run_id)
+        tracker.set_tags(run_id, {T.JOB_KEY: f"{job.key}-superseded", T.STATUS: "superseded"})
+        tracker.finish(run_id, status="KILLED")
+        run_id, _ = find_or_create()
     tracker.log_params(run_id, {**params_of(job_config(cfg)), "data.sha256": data_sha256})
     tracker.set_tags(run_id, {T.OVERRIDES: " ".join(overrides) or "(none)", T.STATUS: "running"})
     tracker.log_dict(run_id, config_dict(cfg), "config.yaml")
@@ -182,10 +230,13 @@ def open_job_run(
 
 
 def close_job_run(tracker: Tracker, run_id: str, job: Job, result: JobResult) -> None:
-    """Log the finished job's metrics and files to its run and end the run."""
-    tracker.log_metrics(
-        run_id, {**result.metrics, "best/epoch": float(result.best_epoch)}, step=result.epochs
-    )
+    """Log the finished job's metrics (those the run does not hold at that step yet: the
+    job may have been interrupted after logging them) and files to its run; end the run."""
+    last = logged_steps(tracker, run_id)
+    metrics = {**result.metrics, "best/epoch": float(result.best_epoch)}
+    fresh = {k: v for k, v in metrics.items() if result.epochs > last.get(k, -1)}
+    if fresh:
+        tracker.log_metrics(run_id, fresh, step=result.epochs)
     tracker.log_artifacts(run_id, [(job.folder / f, folder) for f, folder in RUN_ARTIFACTS])
     tracker.set_tags(run_id, {T.STATUS: "done"})
     tracker.finish(run_id)

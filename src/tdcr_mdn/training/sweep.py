@@ -24,6 +24,7 @@ from typing import Any
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig
 
+from tdcr_mdn.config import path_name
 from tdcr_mdn.io import atomic_savefig, atomic_write_text, sha256_json
 from tdcr_mdn.models.figures import nll_vs_k_figure
 from tdcr_mdn.tracking import tags as T
@@ -77,7 +78,7 @@ def start_parent(
     """
     overrides = [str(o) for o in overrides]
     swept = swept_keys_of(overrides, sweeper_params)
-    sweep_name = str(cfg.sweep_name)
+    sweep_name = path_name("sweep_name", str(cfg.sweep_name))
     key = sha256_json(
         {
             "sweep_name": sweep_name,
@@ -145,6 +146,7 @@ def sweep_job(result: JobResult) -> SweepJob:
         mean_weights=[v for k, v in sorted(m.items()) if k.startswith("test/mode/weight_k")],
         model_dir=result.model_dir,
         run_id=result.run_id,
+        key=result.key,
     )
 
 

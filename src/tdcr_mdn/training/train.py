@@ -15,6 +15,7 @@ from typing import Any
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from tdcr_mdn.config import path_name
 from tdcr_mdn.io import sha256_json
 from tdcr_mdn.models.collapse import is_collapsed
 from tdcr_mdn.tracking.artifacts import JobResult
@@ -25,6 +26,7 @@ from tdcr_mdn.training.job import (
     close_job_run,
     data_hashes,
     job_key,
+    job_lock,
     job_name,
     open_job,
     open_job_run,
@@ -44,6 +46,9 @@ def train_job(
 ) -> dict[str, Any]:
     """Train (or skip / resume) the job of ``cfg``; return its result record.
 
+    The owner holds the job's lock (:func:`tdcr_mdn.training.job.job_lock`) throughout: a
+    second process of the same job waits, then finds it finished.
+
     Args:
         cfg: the composed ``train`` config.
         parent: the multirun's parent (None for a single run).
@@ -57,9 +62,26 @@ def train_job(
     """
     dm = instantiate(cfg.datamodule)
     dm.setup(None)
-    hashes = data_hashes(dm)
     name = job_name(cfg, parent)
-    folder = Path(cfg.paths.models_dir) / str(cfg.sweep_name) / name
+    folder = Path(cfg.paths.models_dir) / path_name("sweep_name", str(cfg.sweep_name)) / name
+    if not owner:  # a DDP rank that only trains, inside the owner's lock
+        return _train_job(cfg, dm, folder, parent, overrides, tracker, owner=False)
+    with job_lock(folder):
+        return _train_job(cfg, dm, folder, parent, overrides, tracker, owner=True)
+
+
+def _train_job(
+    cfg: DictConfig,
+    dm: Any,
+    folder: Path,
+    parent: ParentRun | None,
+    overrides: Sequence[str],
+    tracker: Tracker | None,
+    *,
+    owner: bool,
+) -> dict[str, Any]:
+    hashes = data_hashes(dm)
+    name = folder.name
     job = open_job(folder, name, job_key(cfg, hashes), parent, force=cfg.force, owner=owner)
     if job.finished is not None:
         return {**job.finished.to_dict(), "skipped": True}
@@ -68,13 +90,13 @@ def train_job(
         run_id = open_job_run(
             tracker, cfg, job, parent, data_sha256=sha256_json(hashes)[:16], overrides=overrides
         )
-    resumed_from = fit.resumed_epoch(job)
+    module = fit.build_module(cfg, dm)
+    resumed_from = fit.resumed_epoch(job, module)
     state = job.state
     fit_done = state is not None and state.fit_done
     if owner:
         kept = {} if state is None else {"fit_done": state.fit_done, "epochs": state.epochs}
         job.state_record(run_id, **kept).write(folder / "state.json")
-    module = fit.build_module(cfg, dm)
     started = time.perf_counter()
     if fit_done:
         epochs = int(state.epochs)  # type: ignore[union-attr, arg-type]
