@@ -97,14 +97,7 @@ stages:
       - src/tdcr_mdn/data/presets.py
       - src/tdcr_mdn/data/split.py
       - src/tdcr_mdn/io.py
-      - src/tdcr_mdn/models/__init__.py
-      - src/tdcr_mdn/models/actuation.py
-      - src/tdcr_mdn/models/collapse.py
-      - src/tdcr_mdn/models/figures.py
-      - src/tdcr_mdn/models/mixture.py
-      - src/tdcr_mdn/models/module.py
-      - src/tdcr_mdn/models/network.py
-      - src/tdcr_mdn/models/torch_files.py
+      - src/tdcr_mdn/models
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
@@ -173,6 +166,7 @@ stages:
       - src/tdcr_mdn/models/actuation.py
       - src/tdcr_mdn/models/collapse.py
       - src/tdcr_mdn/models/fast.py
+      - src/tdcr_mdn/models/limits.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
       - src/tdcr_mdn/models/torch_files.py
@@ -233,6 +227,7 @@ stages:
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
       - src/tdcr_mdn/models/fast.py
+      - src/tdcr_mdn/models/limits.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
       - src/tdcr_mdn/models/torch_files.py
@@ -306,7 +301,9 @@ stages:
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
+      - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/figures.py
+      - src/tdcr_mdn/models/limits.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
       - src/tdcr_mdn/models/torch_files.py
@@ -359,6 +356,7 @@ stages:
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
       - src/tdcr_mdn/models/fast.py
+      - src/tdcr_mdn/models/limits.py
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
       - src/tdcr_mdn/models/torch_files.py

@@ -234,14 +234,14 @@ def test_the_fused_paths_check_the_input_space(robot_network, fused_class, batch
 
 def test_the_planning_objectives_check_the_waypoints() -> None:
     limits = (np.full(4, -0.01), np.full(4, 0.04))
-    with pytest.raises(ValueError, match=r"path\[1, 3\]: 20 m is outside tendon 3's .*mm\?"):
+    with pytest.raises(ValueError, match=r"path\[1, 3\]: 20\.0 m is outside tendon 3's .*mm\?"):
         checked_path([[0, 0, 0, 0], [0, 0, 0, 20.0]], 4, limits)
     with pytest.raises(ValueError, match=r"path: expected shape \[N >= 1, T=4\]"):
         checked_path(np.zeros((2, 3)), 4, limits)
     objective = PointBoundObjective(lambda d: np.full(len(d), 2.0))
     with pytest.raises(ValueError, match=r"bound_fn: expected 2 point bounds in \[0, 1\]"):
         objective.evaluate(np.zeros((2, 4)))
-    with pytest.raises(ValueError, match=r"path\[0\]=.*waypoints must be finite"):
+    with pytest.raises(ValueError, match=r"path: row 0 is not finite"):
         PointBoundObjective(lambda d: np.zeros(len(d))).evaluate(np.full((2, 4), np.nan))
 
 

@@ -7,7 +7,9 @@ Records (one dict each):
 * ``case=matmul_peak``: this machine's measured fp32 matrix-multiply rate (square GEMM,
   numpy and torch, best of both) on the threads set for the run.
 * ``case=mdn``, ``path`` in ``torch_autograd`` (plain forward, autograd on),
-  ``torch_predict`` (``predict``: checked input, inference mode, mixture in metres) and
+  ``predict`` (the public ``MixtureDensityNetwork.predict``: checked input, a
+  ``GaussianMixture`` in metres; up to ``FUSED_MAX_BATCH`` configurations through the
+  float64 fused forward, larger batches through torch in inference mode) and
   ``numpy_fused`` (``FusedMDN``, lowest overhead for one configuration) and
   ``torch_fused`` (``FusedTorchMDN``, cache-sized chunks for batches), both checked
   against ``predict``: per ``batch``, microseconds per
@@ -16,7 +18,8 @@ Records (one dict each):
 * ``case=cosserat``: ``TendonRobot.solve_displacements`` per configuration (cold start).
 * ``case=summary``: Cosserat time per configuration over the MDN's (one configuration
   against one, a batch against a batch), the best batched share of the peak, and whether
-  the targets (<= 10 us single, >= 60 % of peak batched, >= 100x) are met.
+  the targets (<= 10 us single, by any path and through ``predict`` itself, >= 60 % of
+  peak batched, >= 100x) are met.
 
 :func:`measure_latency` is the quick in-process timing of ``predict`` that an evaluation
 reports when no benchmark report is given.
@@ -149,7 +152,7 @@ def run_benchmark(
     peak = _matmul_record(int(gemm_size), **timing)
     paths = {
         "torch_autograd": net.mixture,
-        "torch_predict": net.predict,
+        "predict": net.predict,
         "numpy_fused": fused,
         "torch_fused": fused_torch,
     }
@@ -263,6 +266,10 @@ def _summary_record(
     against a batch) and whether the targets are met."""
     inf = float("inf")
     best_single = min((r["us_per_config"] for r in mdn if r["batch"] == 1), default=inf)
+    predict_single = min(
+        (r["us_per_config"] for r in mdn if r["batch"] == 1 and r["path"] == "predict"),
+        default=inf,
+    )
     best_batched = min((r["us_per_config"] for r in mdn if r["batch"] != 1), default=inf)
     best_pct = max((r["pct_of_peak"] for r in mdn if r["batch"] != 1), default=0.0)
     singles = [r["us_per_config"] for r in cosserat if r["batch"] == 1]
@@ -273,6 +280,7 @@ def _summary_record(
     return {
         "case": "summary",
         "mdn_single_us": best_single,
+        "predict_single_us": predict_single,
         "mdn_batched_us": best_batched,
         "cosserat_single_us": cosserat_single,
         "cosserat_batched_us": cosserat_batched,
@@ -280,6 +288,7 @@ def _summary_record(
         "batched_speedup": batched_ratio,
         "batched_pct_of_peak": best_pct,
         "single_le_10us": bool(best_single <= 10.0),
+        "predict_single_le_10us": bool(predict_single <= 10.0),
         "batched_ge_60pct_peak": bool(best_pct >= 60.0),
         "speedup_ge_100x": bool(min(single_ratio, batched_ratio) >= 100.0),
     }

@@ -37,12 +37,8 @@ from torch import Tensor, nn
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
 from tdcr_mdn.io import atomic_open
-from tdcr_mdn.models.network import (
-    ACTIVATIONS,
-    _plain,
-    check_displacement_limits,
-    robot_limits,
-)
+from tdcr_mdn.models.limits import check_displacement_limits, robot_limits
+from tdcr_mdn.models.network import ACTIVATIONS, _plain
 
 ACTUATION_FORMAT = "tdcr-mdn/actuation"
 ACTUATION_FORMAT_VERSION = 1

@@ -14,24 +14,21 @@ softmax, on preallocated buffers. ``check_against`` compares it with the torch n
 
 from __future__ import annotations
 
-from math import exp
+from math import exp, log
 
 import numpy as np
 import torch
 from scipy.special import erf, expit
+from torch import nn
 
+from tdcr_mdn.models.limits import LIMIT_TOLERANCE, check_displacement_limits
 from tdcr_mdn.models.mixture import GaussianMixture
-from tdcr_mdn.models.network import (
-    LIMIT_TOLERANCE,
-    MixtureDensityNetwork,
-    check_displacement_limits,
-)
 
 _UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
 
 
 def _in_place(fn):
-    """Wrap an out-of-place activation so it writes back into its float32 buffer."""
+    """Wrap an out-of-place activation so it writes back into its buffer."""
 
     def apply(x: np.ndarray) -> np.ndarray:
         np.copyto(x, fn(x))
@@ -41,7 +38,7 @@ def _in_place(fn):
 
 
 def _activation(name: str):
-    """In-place numpy activation on a float32 buffer (same maths as ``ACTIVATIONS``)."""
+    """In-place numpy activation on a float32 or float64 buffer (as ``ACTIVATIONS``)."""
     if name == "relu":
         return lambda x: np.maximum(x, 0.0, out=x)
     if name == "silu":
@@ -51,18 +48,18 @@ def _activation(name: str):
     if name == "elu":
         return _in_place(lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))))
     if name == "leaky_relu":
-        return _in_place(lambda x: np.where(x > 0, x, np.float32(0.01) * x))
+        return _in_place(lambda x: np.where(x > 0, x, 0.01 * x))
     if name == "gelu":
-        return _in_place(lambda x: 0.5 * x * (1.0 + erf(x * np.float32(1 / np.sqrt(2.0)))))
+        return _in_place(lambda x: 0.5 * x * (1.0 + erf(x * float(1 / np.sqrt(2.0)))))
     raise ValueError(f"activation={name!r}: no fused implementation")
 
 
 class _InputCheck:
     """The network's input check for the fused paths: one comparison against the limits
     widened by float32 rounding (NaN fails it too); the message comes from
-    :func:`tdcr_mdn.models.network.check_displacement_limits`."""
+    :func:`tdcr_mdn.models.limits.check_displacement_limits`."""
 
-    def __init__(self, network: MixtureDensityNetwork) -> None:
+    def __init__(self, network: nn.Module) -> None:
         self.limits = network.displacement_limits
         self.n_tendons = network.n_tendons
         if self.limits is None:
@@ -73,6 +70,8 @@ class _InputCheck:
                 np.abs(lo), np.abs(hi)
             )
             self.low, self.high = lo - tol, hi + tol
+            # one configuration is compared in plain Python (numpy's per-call cost is ~1 us)
+            self.bounds = list(zip(self.low.tolist(), self.high.tolist(), strict=True))
 
     def numpy(self, d: np.ndarray) -> None:
         """ValueError unless ``d [B, T]`` m is finite and inside the limits."""
@@ -81,8 +80,13 @@ class _InputCheck:
                 f"tendon_displacements: expected shape [B, T={self.n_tendons}] in metres, "
                 f"got {tuple(d.shape)}"
             )
-        ok = np.isfinite(d).all() if self.low is None else ((d >= self.low) & (d <= self.high))
-        if not np.all(ok):
+        if self.low is None:
+            ok = np.isfinite(d).all()
+        elif d.shape[0] == 1:  # NaN fails every comparison
+            ok = all(lo <= v <= hi for v, (lo, hi) in zip(d[0].tolist(), self.bounds, strict=True))
+        else:
+            ok = np.all((d >= self.low) & (d <= self.high))
+        if not ok:
             check_displacement_limits(torch.from_numpy(np.array(d)), self.limits)
 
     def torch(self, d: torch.Tensor) -> None:
@@ -94,14 +98,14 @@ class _InputCheck:
         check_displacement_limits(d, self.limits)
 
 
-def fold_network(network: MixtureDensityNetwork) -> dict:
+def fold_network(network: nn.Module) -> dict:
     """Fold normalisation and the metre conversion into float64 weights (module docstring).
 
     Returns ``{"layers": [(W [in, out], b [out])], "head": (W [width, 13 K], b [13 K]),
     "activation", "n_components", "n_tendons"}``; head columns are
     ``[logits (K) | U (9 K, row-major 3x3, lower entries 0) | means (3 K)]``.
     """
-    net = network.eval()
+    net = network  # no mode change: the network has no dropout or batch norm
     k = net.n_components
     linears = [m for m in net.trunk if isinstance(m, torch.nn.Linear)]
     weights = [lin.weight.detach().double().numpy().T.copy() for lin in linears]
@@ -145,7 +149,8 @@ def fold_network(network: MixtureDensityNetwork) -> dict:
 
 
 class FusedMDN:
-    """Numpy float32 forward pass equivalent to ``MixtureDensityNetwork.predict``.
+    """Numpy forward pass (float32, or float64 with ``dtype``) equivalent to
+    ``MixtureDensityNetwork.predict``.
 
     ``fused(d)`` with ``d [B, T]`` m returns ``(weights [B, K], means [B, K, 3] m,
     precision_factors [B, K, 3, 3] 1/m)``. They are views of an internal buffer that the
@@ -158,17 +163,20 @@ class FusedMDN:
     strided view: no gathers, no copies.
     """
 
-    def __init__(self, network: MixtureDensityNetwork) -> None:
+    def __init__(self, network: nn.Module, dtype: type = np.float32) -> None:
         folded = fold_network(network)
-        self.layers = [
-            (w.astype(np.float32), b.astype(np.float32)[None]) for w, b in folded["layers"]
-        ]
+        self.dtype = np.dtype(dtype)
+        if self.dtype not in (np.float32, np.float64):
+            raise ValueError(f"FusedMDN: dtype={dtype!r}: allowed float32 or float64")
+        self.layers = [(w.astype(dtype), b.astype(dtype)[None]) for w, b in folded["layers"]]
         head_w, head_b = folded["head"]
-        self.head = (head_w.astype(np.float32), head_b.astype(np.float32)[None])
+        self.head = (head_w.astype(dtype), head_b.astype(dtype)[None])
         self.activation = _activation(folded["activation"])
         self.n_components = folded["n_components"]
         self.n_tendons = folded["n_tendons"]
         self.check = _InputCheck(network)
+        # bytes from one 3x3 factor to the next, and along its diagonal
+        self._diagonal_steps = (9 * self.dtype.itemsize, 4 * self.dtype.itemsize)
         self._plans: dict[int, tuple] = {}
         self._single = self._single_plan(folded)
 
@@ -177,15 +185,15 @@ class FusedMDN:
         the end of every (input and hidden) row buffer, so a layer is one ``dot`` and one
         in-place activation; the softmax of K numbers runs in plain Python."""
         k = self.n_components
-        mats = [np.vstack([w, b[None]]).astype(np.float32) for w, b in folded["layers"]]
+        mats = [np.vstack([w, b[None]]).astype(self.dtype) for w, b in folded["layers"]]
         head_w, head_b = folded["head"]
-        head = np.vstack([head_w, head_b[None]]).astype(np.float32)
-        rows = [np.ones((1, m.shape[0]), dtype=np.float32) for m in [*mats, head]]
+        head = np.vstack([head_w, head_b[None]]).astype(self.dtype)
+        rows = [np.ones((1, m.shape[0]), dtype=self.dtype) for m in [*mats, head]]
         views = [r[:, :-1] for r in rows]  # what a layer writes; the trailing 1 stays
-        out = np.empty((1, head.shape[1]), dtype=np.float32)
+        out = np.empty((1, head.shape[1]), dtype=self.dtype)
         steps = list(zip(mats, views[1:], strict=True))
         diag = np.lib.stride_tricks.as_strided(
-            out[:, k:], shape=(1, k, 3), strides=(out.strides[0], 36, 16)
+            out[:, k:], shape=(1, k, 3), strides=(out.strides[0], *self._diagonal_steps)
         )
         return (
             rows[0],
@@ -200,16 +208,22 @@ class FusedMDN:
             out[:, 10 * k :].reshape(1, k, 3),
         )
 
-    def single(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``d [1, T]`` float32 -> views ``(weights [1, K], means [1, K, 3], U [1, K, 3, 3])``."""
-        self.check.numpy(d)
-        x, x_in, steps, head, out, diag, logits, weights, factors, means = self._single
+    def _head_single(self, d: np.ndarray) -> np.ndarray:
+        """The head's raw output ``[1, 13 K]`` of a checked ``d [1, T]`` (a buffer)."""
+        x, x_in, steps, head, out = self._single[:5]
         act = self.activation
         x_in[...] = d
         for w, h in steps:
             np.dot(x, w, out=h)
             x = act(h).base
         np.dot(x, head, out=out)
+        return out
+
+    def single(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``d [1, T]`` float32 -> views ``(weights [1, K], means [1, K, 3], U [1, K, 3, 3])``."""
+        self.check.numpy(d)
+        self._head_single(d)
+        diag, logits, weights, factors, means = self._single[5:]
         np.exp(diag, out=diag)
         values = logits.tolist()
         top = max(values)
@@ -223,12 +237,12 @@ class FusedMDN:
         plan = self._plans.get(b)
         if plan is None:
             k = self.n_components
-            hidden = [np.empty((b, w.shape[1]), dtype=np.float32) for w, _ in self.layers]
+            hidden = [np.empty((b, w.shape[1]), dtype=self.dtype) for w, _ in self.layers]
             biases = [
                 np.ascontiguousarray(np.broadcast_to(bias, h.shape)) if b <= 64 else bias
                 for (_, bias), h in zip(self.layers, hidden, strict=True)
             ]
-            out = np.empty((b, self.head[0].shape[1]), dtype=np.float32)
+            out = np.empty((b, self.head[0].shape[1]), dtype=self.dtype)
             head_b = (
                 np.ascontiguousarray(np.broadcast_to(self.head[1], out.shape))
                 if b <= 64
@@ -237,10 +251,10 @@ class FusedMDN:
             logits = out[:, :k]
             factors = out[:, k : 10 * k].reshape(b, k, 3, 3)
             diag = np.lib.stride_tricks.as_strided(
-                out[:, k:], shape=(b, k, 3), strides=(out.strides[0], 36, 16)
+                out[:, k:], shape=(b, k, 3), strides=(out.strides[0], *self._diagonal_steps)
             )
             means = out[:, 10 * k :].reshape(b, k, 3)
-            norm = np.empty((b, 1), dtype=np.float32)
+            norm = np.empty((b, 1), dtype=self.dtype)
             plan = (
                 list(zip(self.layers, hidden, biases, strict=True)),
                 out,
@@ -256,11 +270,11 @@ class FusedMDN:
             self._plans[b] = plan
         return plan
 
-    def __call__(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if d.shape[0] == 1:
-            return self.single(d)
-        self.check.numpy(d)
-        layers, out, head_b, logits, factors, diag, means, norm = self._plan(d.shape[0])
+    def _head_batch(self, d: np.ndarray) -> tuple:
+        """The head's raw output ``[B, 13 K]`` of a checked ``d [B, T]`` and the views of
+        the batch's plan (:meth:`_plan`)."""
+        plan = self._plan(d.shape[0])
+        layers, out, head_b = plan[:3]
         act = self.activation
         x = d
         for (w, _), h, bias in layers:
@@ -269,6 +283,13 @@ class FusedMDN:
             x = act(h)
         np.dot(x, self.head[0], out=out)
         np.add(out, head_b, out=out)
+        return plan
+
+    def __call__(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if d.shape[0] == 1:
+            return self.single(d)
+        self.check.numpy(d)
+        _, _, _, logits, factors, diag, means, norm = self._head_batch(d)
         np.exp(diag, out=diag)
         np.maximum.reduce(logits, axis=1, keepdims=True, out=norm)
         np.subtract(logits, norm, out=logits)
@@ -278,9 +299,41 @@ class FusedMDN:
         return logits, means, factors
 
     def mixture(self, d: np.ndarray) -> GaussianMixture:
-        """The same ``GaussianMixture`` as ``MixtureDensityNetwork.predict`` (float32)."""
-        w, mu, u = (a.copy() for a in self(np.ascontiguousarray(d, dtype=np.float32)))
-        return GaussianMixture.from_numpy(w, mu, u, validate=False)
+        """The ``GaussianMixture`` of ``MixtureDensityNetwork.predict`` (float32 tensors of
+        their own: no buffer is shared), for ``d [B, T]`` m, checked as by ``predict``.
+
+        It is built from the head's raw output as ``GaussianMixture.from_logits`` builds
+        it: log-weights by a log-softmax, ``log diag U`` from the raw diagonal (not the log
+        of its exp), so nothing is computed twice and no validation runs on values the
+        forward made consistent by construction. With ``dtype=float64`` the forward runs
+        in float64 and only the result is rounded to float32 (what ``predict`` uses).
+        """
+        d = np.ascontiguousarray(d, dtype=self.dtype)
+        self.check.numpy(d)
+        b, k = d.shape[0], self.n_components
+        if b == 1:
+            raw, diag = self._head_single(d), self._single[5]
+        else:
+            plan = self._head_batch(d)
+            raw, diag = plan[1], plan[5]
+        log_diag = diag.astype(np.float32)
+        np.exp(diag, out=diag)
+        logits = raw[:, :k]
+        if b == 1:
+            values = logits[0].tolist()
+            top = max(values)
+            shift = top + log(sum(exp(v - top) for v in values))
+            logits[0] = [v - shift for v in values]
+        else:
+            top = logits.max(axis=1, keepdims=True)
+            logits -= top + np.log(np.exp(logits - top).sum(axis=1, keepdims=True))
+        out = raw.astype(np.float32)  # log-weights | U | means, one array of their own
+        return GaussianMixture.from_parts(
+            torch.from_numpy(out[:, :k]),
+            torch.from_numpy(out[:, 10 * k :].reshape(b, k, 3)),
+            torch.from_numpy(out[:, k : 10 * k].reshape(b, k, 3, 3)),
+            torch.from_numpy(log_diag),
+        )
 
 
 _TORCH_ACTIVATIONS = {
@@ -302,7 +355,7 @@ class FusedTorchMDN:
     next call with the same batch size. Inputs are checked as by ``predict``.
     """
 
-    def __init__(self, network: MixtureDensityNetwork, chunk: int = 1024) -> None:
+    def __init__(self, network: nn.Module, chunk: int = 1024) -> None:
         folded = fold_network(network)
         self.layers = [
             (torch.from_numpy(w.astype(np.float32)), torch.from_numpy(b.astype(np.float32)))
@@ -349,13 +402,12 @@ class FusedTorchMDN:
         return out[:, :k], means, factors
 
 
-def max_relative_error(
-    network: MixtureDensityNetwork, fused: FusedMDN | FusedTorchMDN, d: np.ndarray
-) -> float:
-    """Largest difference of a fused forward to ``network.predict`` over the mixture
-    parameters, relative to each parameter's largest magnitude."""
+def max_relative_error(network: nn.Module, fused: FusedMDN | FusedTorchMDN, d: np.ndarray) -> float:
+    """Largest difference of a fused forward to the torch forward (``network.mixture``)
+    over the mixture parameters, relative to each parameter's largest magnitude."""
     d = np.ascontiguousarray(d, dtype=np.float32)
-    ref = network.predict(torch.from_numpy(d)).to_numpy()
+    with torch.inference_mode():  # the torch forward (predict itself may be fused)
+        ref = network.mixture(torch.from_numpy(d)).to_numpy()
     outputs = fused(d) if isinstance(fused, FusedMDN) else fused(torch.from_numpy(d))
     worst = 0.0
     for key, value in zip(("weights", "means", "precision_factors"), outputs, strict=True):

@@ -102,6 +102,23 @@ class GaussianMixture:
 
     # ------------------------------------------------------------------ construction
     @classmethod
+    def from_parts(
+        cls, log_weights: Tensor, means: Tensor, precision_factors: Tensor, log_diagonal: Tensor
+    ) -> GaussianMixture:
+        """The mixture of parts that are consistent by construction (normalised
+        ``log_weights [B, K]``, ``means [B, K, 3]``, upper-triangular ``precision_factors
+        [B, K, 3, 3]`` whose diagonal is ``exp(log_diagonal [B, K, 3])``, one float dtype),
+        taken as they are: no conversion, no validation. For the forward passes that
+        compute them so (``tdcr_mdn.models.fast.FusedMDN.mixture``); anything else should
+        use the constructor, which checks."""
+        mixture = cls.__new__(cls)
+        mixture._log_weights = log_weights
+        mixture._means = means
+        mixture._factors = precision_factors
+        mixture._log_diag = log_diagonal
+        return mixture
+
+    @classmethod
     def from_logits(
         cls,
         logits: Tensor,

@@ -26,6 +26,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor, nn
 
 from tdcr_mdn.io import atomic_open
+from tdcr_mdn.models.fast import FusedMDN
+from tdcr_mdn.models.limits import check_displacement_limits, robot_limits
 from tdcr_mdn.models.mixture import GaussianMixture
 from tdcr_mdn.models.torch_files import load_torch_file
 from tdcr_mdn.robot.config import robot_config
@@ -42,8 +44,8 @@ NETWORK_FORMAT = "tdcr-mdn/network"
 NETWORK_FORMAT_VERSION = 1
 # URI schemes of MLflow-held models (tdcr_mdn.tracking.registry loads those)
 MLFLOW_SCHEMES = ("models:/", "runs:/", "mlflow-artifacts:/")
-# m: how far past the robot's displacement limits an input may lie (rounding of the limits)
-LIMIT_TOLERANCE = 1e-9
+# predict runs batches up to this size on the CPU through the fused numpy forward
+FUSED_MAX_BATCH = 64
 
 
 def _vector(name: str, value: Sequence[float] | Tensor | np.ndarray | None, n: int, fill: float):
@@ -64,84 +66,6 @@ def _integer(name: str, value: Any, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
         raise ValueError(f"{name}={value!r}: expected an integer >= {low}")
     return int(value)
-
-
-def _short(x: float) -> float:
-    """``x`` to 6 significant digits, for messages (``10.0``, ``-0.01``)."""
-    return float(f"{x:.6g}")
-
-
-def robot_limits(config: Any, n_tendons: int) -> tuple[Tensor, Tensor] | None:
-    """``(low [T], high [T])`` float64 displacement limits, m, of the robot ``config``
-    describes: a full robot description (``tdcr_mdn.robot.config.robot_config``) or any
-    mapping with ``displacement_limits`` (a pair or ``T`` pairs); None when it names no
-    limits (toy data). ValueError when the robot has another tendon count."""
-    if config is None:
-        return None
-    try:
-        robot = robot_config(config)
-    except (ValueError, TypeError):
-        robot = None
-    if robot is not None:
-        limits = np.asarray(robot.displacement_limits, dtype=np.float64)
-    elif isinstance(config, Mapping) and config.get("displacement_limits") is not None:
-        try:
-            limits = np.asarray(config["displacement_limits"], dtype=np.float64)
-        except (TypeError, ValueError):
-            limits = np.empty(0)
-        if limits.shape == (2,):
-            limits = np.stack([limits] * n_tendons)
-        if (
-            limits.ndim != 2
-            or limits.shape[1] != 2
-            or not np.isfinite(limits).all()
-            or not (limits[:, 0] < limits[:, 1]).all()
-        ):
-            raise ValueError(
-                f"robot_config.displacement_limits={config['displacement_limits']!r}: expected "
-                f"finite (low, high) m with low < high, or {n_tendons} such pairs"
-            )
-    else:
-        return None
-    if len(limits) != n_tendons:
-        raise ValueError(
-            f"robot_config: the robot has {len(limits)} tendons but n_tendons={n_tendons}"
-        )
-    return torch.from_numpy(limits[:, 0].copy()), torch.from_numpy(limits[:, 1].copy())
-
-
-def check_displacement_limits(
-    d: Tensor, limits: tuple[Tensor, Tensor] | None, name: str = "tendon_displacements"
-) -> None:
-    """ValueError unless every row of ``d [B, T]`` m is finite and (when ``limits`` are
-    known) within them, to :data:`LIMIT_TOLERANCE` plus the rounding of ``d``'s dtype.
-    The message names the entry, its value, the tendon's limits and a units hint."""
-    finite = torch.isfinite(d).all(dim=1)
-    if not bool(finite.all()):
-        bad = int((~finite).nonzero()[0, 0])
-        raise ValueError(
-            f"{name}: row {bad} is not finite ({d[bad].tolist()}); "
-            "displacements must be finite numbers in metres"
-        )
-    if limits is None:
-        return
-    x = d.detach().double()
-    lo, hi = (v.to(x.device) for v in limits)
-    eps = torch.finfo(d.dtype).eps if torch.is_floating_point(d) else 0.0
-    tol = LIMIT_TOLERANCE + 2 * eps * torch.maximum(lo.abs(), hi.abs())
-    out = (x < lo - tol) | (x > hi + tol)
-    if not bool(out.any()):
-        return
-    b, j = (int(v) for v in out.nonzero()[0])
-    value, low, high = float(x[b, j]), float(lo[j]), float(hi[j])
-    if low - float(tol[j]) <= value / 1000 <= high + float(tol[j]):
-        hint = "values in mm? divide by 1000"
-    else:
-        hint = "the model is defined inside the robot's displacement box only"
-    raise ValueError(
-        f"{name}[{b}, {j}]: {_short(value)!r} m is outside tendon {j}'s limits "
-        f"[{_short(low)!r}, {_short(high)!r}] m: {hint}"
-    )
 
 
 def canonical_json(obj: Any) -> str:
@@ -315,23 +239,35 @@ class MixtureDensityNetwork(nn.Module):
         Returns a ``GaussianMixture`` in metres (float32, no gradient). Raises ValueError
         for the wrong tendon count, NaN/inf displacements, or displacements outside the
         robot's limits (``displacement_limits``; e.g. millimetres given as metres).
+
+        Batches of up to :data:`FUSED_MAX_BATCH` on the CPU run through the fused numpy
+        forward of the current weights (:meth:`fused`), which a per-call torch forward
+        would take ten times longer for; larger batches, other devices and float64
+        networks through torch. Both give the same mixture to float32 rounding.
         """
         d = tendon_displacements
         if not isinstance(d, Tensor):
             try:
-                d = torch.as_tensor(np.asarray(d, dtype=np.float64))
+                d = np.asarray(d, dtype=np.float64)
             except (TypeError, ValueError):
                 raise ValueError(
                     f"tendon_displacements={tendon_displacements!r}: expected numbers "
                     f"[B, T={self.n_tendons}] in metres"
                 ) from None
-        if d.dim() == 1:
+        if d.ndim == 1:
             d = d[None]
-        if d.dim() != 2 or d.shape[1] != self.n_tendons:
+        if d.ndim != 2 or d.shape[1] != self.n_tendons:
             raise ValueError(
                 f"tendon_displacements: expected shape [B, T={self.n_tendons}] in metres, "
                 f"got {tuple(d.shape)}"
             )
+        fused = self._fused_forward() if d.shape[0] <= FUSED_MAX_BATCH else None
+        if isinstance(d, np.ndarray):
+            if fused is not None:
+                return fused.mixture(d)
+            d = torch.from_numpy(d)
+        elif fused is not None and d.device.type == "cpu":
+            return fused.mixture(d.detach().numpy())
         if not torch.is_floating_point(d):
             d = d.to(torch.float32)
         self.check_displacements(d)
@@ -339,6 +275,47 @@ class MixtureDensityNetwork(nn.Module):
         with torch.inference_mode():
             gmm = self.normalised_mixture(d)
             return gmm.affine(self.output_scale, self.output_mean)
+
+    def fused(self) -> FusedMDN:
+        """The fused numpy forward (:class:`tdcr_mdn.models.fast.FusedMDN`, in float64: only
+        the result is rounded to float32, so it is as close to the exact mixture as the
+        torch float32 forward is) of the current weights, folded again whenever a parameter
+        or buffer changed since: an optimizer step, ``load_state_dict``, an in-place edit
+        under ``no_grad`` (each bumps the tensor's version), ``.to()`` or a replaced layer
+        (new storage). Writes through ``.data``, which bypass the version counter as they
+        bypass autograd, are not seen: call :meth:`forget_fused` after them. ValueError for
+        a network on another device or in another dtype than float32 (those use torch)."""
+        fused = self._fused_forward()
+        if fused is None:
+            mean = self._buffers["input_mean"]
+            raise ValueError(
+                f"fused: the network is {mean.dtype} on {mean.device}; the fused forward "
+                "folds a float32 network on the CPU"
+            )
+        return fused
+
+    def _fused_forward(self) -> FusedMDN | None:
+        """:meth:`fused`, or None where it does not apply (another device or dtype)."""
+        # read through the modules' own dicts (nn.Module.__getattr__ costs ~1 us a call):
+        # every call sees the tensors the network holds now, replaced ones included
+        modules = self._modules
+        layers = [*modules["trunk"]._modules.values()]
+        layers += [modules["means_head"], modules["precision_head"], modules["logits_head"]]
+        tensors = [*self._buffers.values()]
+        for layer in layers:
+            tensors += layer._parameters.values()
+        key = [(t.data_ptr(), t._version) for t in tensors]
+        cached = self.__dict__.get("_fused")
+        if cached is None or cached[0] != key:
+            mean = self._buffers["input_mean"]
+            cpu32 = mean.device.type == "cpu" and mean.dtype == torch.float32
+            fused = FusedMDN(self, dtype=np.float64) if cpu32 else None
+            cached = self.__dict__["_fused"] = (key, fused)
+        return cached[1]
+
+    def forget_fused(self) -> None:
+        """Drop the fused forward; the next small ``predict`` folds the weights again."""
+        self.__dict__.pop("_fused", None)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -32,20 +32,19 @@ from typing import Any
 
 import numpy as np
 
+from tdcr_mdn.models.limits import check_displacement_limits
 from tdcr_mdn.planning.bound import trajectory_point_bound
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.risk import NearBody, colliding_samples
 from tdcr_mdn.planning.rollouts import densify_path
 
 OBJECTIVES = ("p_robot", "point_bound")
-# m: how far past the robot's displacement limits a waypoint may lie (rounding)
-LIMIT_TOLERANCE = 1e-9
 
 
 def checked_path(path: Any, n_tendons: int | None = None, limits: Any = None) -> np.ndarray:
     """``path [N, T]`` m as float64, else ValueError naming the waypoint, the value and
     what is allowed: finite, ``T == n_tendons`` (when given) and inside ``limits``
-    (``(low [T], high [T])`` m, when given, to :data:`LIMIT_TOLERANCE`)."""
+    (``(low [T], high [T])`` m, when given: ``check_displacement_limits``)."""
     try:
         p = np.asarray(path, dtype=np.float64)
     except (TypeError, ValueError):
@@ -53,23 +52,7 @@ def checked_path(path: Any, n_tendons: int | None = None, limits: Any = None) ->
     if p.ndim != 2 or (n_tendons is not None and p.shape[1] != n_tendons) or len(p) < 1:
         want = "T" if n_tendons is None else f"T={n_tendons}"
         raise ValueError(f"path: expected shape [N >= 1, {want}] in metres, got {p.shape}")
-    if not np.isfinite(p).all():
-        t = int(np.flatnonzero(~np.isfinite(p).all(axis=1))[0])
-        raise ValueError(f"path[{t}]={p[t].tolist()}: waypoints must be finite, in metres")
-    if limits is not None:
-        lo, hi = (np.asarray(v.numpy() if hasattr(v, "numpy") else v, np.float64) for v in limits)
-        out = (p < lo - LIMIT_TOLERANCE) | (p > hi + LIMIT_TOLERANCE)
-        if out.any():
-            t, j = (int(v) for v in np.argwhere(out)[0])
-            hint = (
-                "values in mm? divide by 1000"
-                if lo[j] <= p[t, j] / 1000 <= hi[j]
-                else "waypoints must stay inside the robot's displacement box"
-            )
-            raise ValueError(
-                f"path[{t}, {j}]: {float(p[t, j]):.6g} m is outside tendon {j}'s limits "
-                f"[{float(lo[j]):.6g}, {float(hi[j]):.6g}] m: {hint}"
-            )
+    check_displacement_limits(p, limits, "path")
     return p
 
 
