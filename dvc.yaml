@@ -252,6 +252,7 @@ stages:
       - src/tdcr_mdn/planning/search.py
       - src/tdcr_mdn/planning/stats.py
       - src/tdcr_mdn/planning/tasks.py
+      - src/tdcr_mdn/planning/triangle_index.py
       - src/tdcr_mdn/planning/validation.py
       - src/tdcr_mdn/planning/validity.py
       - src/tdcr_mdn/plotting.py
@@ -380,6 +381,7 @@ stages:
       - src/tdcr_mdn/planning/search.py
       - src/tdcr_mdn/planning/stats.py
       - src/tdcr_mdn/planning/tasks.py
+      - src/tdcr_mdn/planning/triangle_index.py
       - src/tdcr_mdn/planning/validation.py
       - src/tdcr_mdn/planning/validity.py
       - src/tdcr_mdn/plotting.py

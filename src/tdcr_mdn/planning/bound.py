@@ -34,12 +34,12 @@ taken in increasing order of distance, so every triangle at whitened distance ab
 ``c`` can only create half-spaces with ``b > c``, and at most one per triangle. With
 ``c = -Phi^-1(tolerance / F)`` for ``F`` triangles their total is below ``tolerance``
 (default 1e-16, below the resolution of a float64 probability near 1), so they are
-skipped. Skipping them is safe to decide in world space first: a triangle with a
-point at whitened distance <= c meets the ellipsoid ``|U (x - mu)| <= c``, which lies
-in the box ``mu +- c sqrt(diag Sigma)``; an R-tree of the triangles' bounding boxes
-returns the triangles whose boxes meet it. Of those, a triangle within ``rho`` of its
-centroid ``g`` is at whitened distance at least ``|U (g - mu)| - |U|_2 rho``; only the
-triangles whose lower bound is <= c are whitened and get exact closest points.
+skipped. Skipping them is safe to decide before whitening a triangle: every point
+within ``rho`` of a centre ``g`` is at whitened distance at least
+``|U (g - mu)| - |U|_2 rho``. The triangles are grouped into spatial clusters with bounding
+spheres (:mod:`tdcr_mdn.planning.triangle_index`): a cluster whose lower bound exceeds
+``c`` is skipped whole, and of the rest only the triangles whose own bounding-sphere
+bound is <= c are whitened and get exact closest points.
 
 Along a trajectory of waypoint bounds ``p_t``:
 
@@ -62,15 +62,14 @@ weights stay below ``1 / defensive``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import rtree
 from scipy.special import ndtr, ndtri
 
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.geometry import closest_to_origin_soa
+from tdcr_mdn.planning.triangle_index import TriangleIndex, near_triangles, triangle_index
 
 DEFAULT_TOLERANCE = 1e-16
 # Whitened distance below which a mean counts as lying on the surface.
@@ -171,37 +170,6 @@ def _positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
-@dataclass
-class _TriangleIndex:
-    """Per-environment geometry for the prefilter, built once and cached on the environment."""
-
-    coords: np.ndarray  # [9, F] triangle coordinates as rows (ax, ay, az, bx, ..., cz)
-    centroids: np.ndarray  # [3, F]
-    radii: np.ndarray  # [F] largest centroid-to-vertex distance
-    tree: rtree.index.Index  # axis-aligned boxes of the triangles
-
-
-def _triangle_index(env: Environment) -> _TriangleIndex:
-    cached = env.__dict__.get("_bound_index")
-    if cached is None:
-        tri = env.triangles
-        lo, hi = tri.min(axis=1), tri.max(axis=1)
-        prop = rtree.index.Property()
-        prop.dimension = 3
-        tree = rtree.index.Index(
-            ((i, (*lo[i], *hi[i]), None) for i in range(len(tri))), properties=prop
-        )
-        centroids = tri.mean(axis=1)
-        cached = _TriangleIndex(
-            coords=np.ascontiguousarray(tri.reshape(-1, 9).T),
-            centroids=np.ascontiguousarray(centroids.T),
-            radii=np.linalg.norm(tri - centroids[:, None], axis=-1).max(axis=1),
-            tree=tree,
-        )
-        env.__dict__["_bound_index"] = cached
-    return cached
-
-
 def prefilter_cutoff(n_triangles: int, tolerance: float = DEFAULT_TOLERANCE) -> float:
     """Whitened distance beyond which triangles are skipped: ``-Phi^-1(tolerance / F)``."""
     if not 0 < tolerance < 1:
@@ -241,7 +209,7 @@ def _component_bounds(
     b, k = mu.shape[:2]
     terms = np.empty((b, k))
     counts = np.empty((b, k), dtype=np.int64)
-    index = _triangle_index(env)
+    index = triangle_index(env)
     cutoff = prefilter_cutoff(env.n_triangles, tolerance) if prefilter else np.inf
     for start in range(0, b, step):
         sl = slice(start, start + step)
@@ -314,7 +282,7 @@ def trajectory_point_bound_sum(waypoint_bounds: Any) -> np.ndarray:
 
 
 def _rows_bound(
-    mu: np.ndarray, u: np.ndarray, env: Environment, index: _TriangleIndex, cutoff: float
+    mu: np.ndarray, u: np.ndarray, env: Environment, index: TriangleIndex, cutoff: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bound terms for R components (``mu [R, 3]``, ``u [R, 3, 3]``) -> ``[R]``, ``[R]``."""
     r = len(mu)
@@ -323,26 +291,9 @@ def _rows_bound(
     if env.is_closed:
         trivial |= ~env.inside(mu)
 
-    # --- world-space prefilter: triangles that can reach whitened distance <= cutoff.
+    # --- prefilter: the triangles that can reach whitened distance <= cutoff
     if np.isfinite(cutoff):
-        # The ellipsoid |U (x - mu)| <= cutoff lies in the box mu +- cutoff sqrt(diag Sigma).
-        u_inv = solve_triangular_batch(u)
-        half = cutoff * np.sqrt(np.einsum("rij,rij->ri", u_inv, u_inv))
-        tri_id, per_row = index.tree.intersection_v(mu - half, mu + half)
-        row_id = np.repeat(np.arange(r), per_row.astype(np.int64))
-        tri_id = tri_id.astype(np.int64)
-        # Every point of a triangle is within radius_f of its centroid c_f, so its
-        # whitened distance is at least |U (c_f - mu)| - |U|_2 radius_f.
-        c0 = index.centroids[0, tri_id] - mu[row_id, 0]
-        c1 = index.centroids[1, tri_id] - mu[row_id, 1]
-        c2 = index.centroids[2, tri_id] - mu[row_id, 2]
-        y0 = u[row_id, 0, 0] * c0 + u[row_id, 0, 1] * c1 + u[row_id, 0, 2] * c2
-        y1 = u[row_id, 1, 1] * c1 + u[row_id, 1, 2] * c2
-        y2 = u[row_id, 2, 2] * c2
-        spectral = np.linalg.svd(u, compute_uv=False)[:, 0]
-        lower = np.sqrt(y0 * y0 + y1 * y1 + y2 * y2) - spectral[row_id] * index.radii[tri_id]
-        near = lower <= cutoff
-        row_id, tri_id = row_id[near], tri_id[near]
+        row_id, tri_id = near_triangles(mu, u, index, cutoff)
     else:
         row_id = np.repeat(np.arange(r), n_tri)
         tri_id = np.tile(np.arange(n_tri), r)
