@@ -1,4 +1,4 @@
-# tdcr-bench mdn: MDN latency/throughput (torch autograd, torch predict, fused numpy),
+# tdcr-bench mdn: MDN latency/throughput (torch autograd, the public predict, fused numpy and torch),
 # measured fp32 matmul peak and the displacement-controlled Cosserat solve, same machine,
 # on `threads` (conf/bench.yaml: 1, "on one core").
 # Targets: single configuration <= 10 us on one core; batched >= 60 % of the matmul peak
