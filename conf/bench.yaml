@@ -10,7 +10,9 @@ defaults:
   - sensor: d405_pair
   - bench: robot
 
-# compute threads (torch intra-op and BLAS) of every benchmark: 1 by default (the figures
-# are per core; the solver's, the MDN's and the bound's kernels are small, and on a busy
-# 2-core machine two threads spin-wait on each other); null = the libraries' default.
-threads: 1
+# compute threads (torch intra-op and BLAS) of every benchmark: each benchmark runs once
+# per entry and every record says its count, so 1 and 2 threads sit side by side (the
+# figures per core, and what a second core adds: the solver's, the MDN's and the bound's
+# kernels are small, and on a busy 2-core machine two threads can spin-wait on each
+# other). One number runs once; null = the libraries' default.
+threads: [1, 2]

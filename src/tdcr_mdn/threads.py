@@ -14,14 +14,15 @@ from threadpoolctl import threadpool_limits
 
 
 @contextlib.contextmanager
-def compute_threads(threads: int | None, field: str = "threads") -> Iterator[None]:
+def compute_threads(threads: int | None, field: str = "threads") -> Iterator[int]:
     """Run the block with ``threads`` torch intra-op threads and as many BLAS/OpenMP threads
-    for numpy and scipy (threadpoolctl); ``None``/0 leaves both as they are.
+    for numpy and scipy (threadpoolctl); ``None``/0 leaves both as they are. Yields the
+    torch thread count in effect.
 
     ``field`` names the config key in the error for a bad value.
     """
     if not threads:
-        yield
+        yield torch.get_num_threads()
         return
     if isinstance(threads, bool) or int(threads) != threads or int(threads) < 1:
         raise ValueError(f"{field}={threads!r}: must be a positive integer or null")
@@ -29,6 +30,6 @@ def compute_threads(threads: int | None, field: str = "threads") -> Iterator[Non
     torch.set_num_threads(int(threads))
     try:
         with threadpool_limits(limits=int(threads)):
-            yield
+            yield int(threads)
     finally:
         torch.set_num_threads(previous)

@@ -20,10 +20,10 @@ def fake_benchmark(scale=1.0, client="absent"):
     ]
 
 
-def _cfg(tmp_path, run, *, tracking=True):
+def _cfg(tmp_path, run, *, tracking=True, threads=1):
     return OmegaConf.create(
         {
-            "threads": None,
+            "threads": threads,
             "bench": {"name": "fake", "run": run},
             "paths": {"reports_dir": str(tmp_path / "reports")},
             "tracking": {
@@ -68,7 +68,7 @@ def test_run_writes_report_and_logs(tmp_path, monkeypatch):
     report = bench.run(_cfg(tmp_path, run))
     written = json.loads((tmp_path / "reports" / "bench" / "fake.json").read_text())
     assert written == report and report["target"] == "fake"
-    assert report["records"][:2] == fake_benchmark()[:2]
+    assert report["records"][:2] == [{**r, "threads": 1} for r in fake_benchmark()[:2]]
     assert report["records"][2]["given"]  # the tracker's client reached the benchmark
     assert report["machine"]["cpu_count"] >= 1
 
@@ -77,9 +77,10 @@ def test_run_writes_report_and_logs(tmp_path, monkeypatch):
     (logged,) = client.search_runs([experiment.experiment_id])
     assert logged.info.run_name == "bench-fake"
     assert logged.data.tags[T.STAGE] == "bench" and logged.data.tags[T.BENCH] == "fake"
-    assert logged.data.metrics["bench/a/b1/configs_per_s"] == 10.0
-    assert logged.data.metrics["bench/a/b100/seconds_per_config"] == 6.7e-6
-    assert "bench/a/b1/batch" not in logged.data.metrics
+    assert logged.data.metrics["bench/a/b1/t1/configs_per_s"] == 10.0
+    assert logged.data.metrics["bench/a/b100/t1/seconds_per_config"] == 6.7e-6
+    assert "bench/a/b1/t1/batch" not in logged.data.metrics
+    assert "bench/a/b1/t1/threads" not in logged.data.metrics
     assert logged.data.params["bench"] == "fake"
     assert logged.data.params["bench.run.scale"] == "1.0"
     assert "bench.run.client" not in logged.data.params
@@ -103,9 +104,31 @@ def test_robot_target_runs_through_the_command_line(tmp_path):
         "bench.run.repeats=1",
         f"paths.root_dir={tmp_path}",
         "tracking.enabled=false",
+        "threads=1",
     )
     report = bench.run(cfg)
     (record,) = report["records"]
     assert record["case"] == "tension_noload" and record["batch"] == 2
     assert record["threads"] == cfg.threads == 1
     assert json.loads((tmp_path / "reports" / "bench" / "robot.json").read_text()) == report
+
+
+def test_thread_counts_run_side_by_side(tmp_path, monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    run = {"_target_": f"{__name__}.fake_benchmark", "client": None}
+    report = bench.run(_cfg(tmp_path, run, threads=[1, 2]))
+    assert [r["threads"] for r in report["records"]] == [1, 1, 1, 2, 2, 2]
+    assert [r["batch"] for r in report["records"] if "batch" in r] == [1, 100, 1, 100]
+    client = MlflowClient(f"sqlite:///{tmp_path}/m.db")
+    (experiment,) = [e for e in client.search_experiments() if e.name == "bench-test"]
+    (logged,) = client.search_runs([experiment.experiment_id])
+    for threads in (1, 2):  # one metric per thread count, never one over the other
+        assert logged.data.metrics[f"bench/a/b100/t{threads}/configs_per_s"] == 1.5e5
+    assert logged.data.params["threads"] == "[1, 2]"
+
+
+@pytest.mark.parametrize("threads", [0, -1, [1, 1], [], "two", [1, True], 1.5])
+def test_bad_thread_counts_are_refused_naming_the_key(tmp_path, threads):
+    run = {"_target_": f"{__name__}.fake_benchmark"}
+    with pytest.raises(ValueError, match=r"threads=.*allowed is a positive integer, null"):
+        bench.run(_cfg(tmp_path, run, tracking=False, threads=threads))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -95,7 +96,8 @@ def test_imported_style_split_skips_shape_and_baselines(arc_data: dict, tmp_path
     assert report.model.shape is None and not report.baselines and report.k1 is None
     assert {"shape", "baseline/cosserat", "baseline/constant_curvature"} <= set(report.skipped)
     assert report.timing and report.timing[0]["case"] == "inline_latency"
-    assert "timing/inline_latency/predict/b1/us_per_config" in report.metrics()
+    latency = re.compile(r"timing/inline_latency/predict/b1/t\d+/us_per_config")
+    assert any(latency.fullmatch(k) for k in report.metrics())
     assert "shape/tip_error" not in report.metrics()
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -62,8 +63,11 @@ def test_timing_records_become_metrics_named_like_the_benchmark(report: Evaluati
     bench = [{"case": "mdn", "path": "torch", "batch": 64, "us_per_config": 2.0, "ok": True}]
     assert record_metrics(bench, "timing") == {"timing/mdn/torch/b64/us_per_config": 2.0}
     metrics = report.metrics()
-    assert "timing/inline_latency/predict/b64/us_per_config" in metrics
-    assert "inline_latency/predict/b1/us_per_config" in report.headline()["timing"]
+    # named by the thread count the evaluation ran on, like the benchmark's records
+    latency = re.compile(r"timing/inline_latency/predict/b64/t\d+/us_per_config")
+    assert any(latency.fullmatch(k) for k in metrics)
+    headline = report.headline()["timing"]
+    assert any(re.fullmatch(r"inline_latency/predict/b1/t\d+/us_per_config", k) for k in headline)
 
 
 def test_curve_points_hdr_level_in_percent_and_k(report: EvaluationReport) -> None:

@@ -36,17 +36,21 @@ register_configs(
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
-    """Run the benchmark of ``cfg.bench``; return the report written to
-    ``<paths.reports_dir>/bench/<name>.json`` (``target``, ``machine``, ``records``)."""
+    """Run the benchmark of ``cfg.bench`` on each thread count of ``cfg.threads``; return
+    the report written to ``<paths.reports_dir>/bench/<name>.json`` (``target``,
+    ``machine``, ``records``, each record with the ``threads`` it ran on)."""
     name = path_name("bench.name", str(cfg.bench.name))
     tracker = Tracker.from_config(cfg.tracking)
     context = {"client": tracker.client if tracker else None} if "client" in cfg.bench.run else {}
     # built as a partial and called here, so a benchmark's own errors reach the user as
     # they are (Hydra would wrap them in an InstantiationException)
     benchmark = instantiate(cfg.bench.run, _partial_=True, **context)
-    with compute_threads(cfg.threads):
-        records = benchmark()
-        report = {"target": name, "machine": machine_info(), "records": records}
+    records = []
+    for threads in thread_counts(cfg.threads):
+        with compute_threads(threads) as in_effect:
+            # every record says the thread count it ran on, so runs sit side by side
+            records += [{**r, "threads": in_effect} for r in benchmark()]
+    report = {"target": name, "machine": machine_info(), "records": records}
     print(f"\ntdcr-bench {name}\n" + format_table(records))
     out = Path(cfg.paths.reports_dir) / "bench" / f"{name}.json"
     atomic_write_json(out, report)
@@ -56,13 +60,32 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     return report
 
 
+def thread_counts(value: Any) -> list[int | None]:
+    """``threads`` as the list of thread counts to run on: one count (or null, the
+    libraries' default) or a list of counts, e.g. ``[1, 2]`` for 1 and 2 side by side."""
+    counts = list(value) if OmegaConf.is_list(value) or isinstance(value, list) else [value]
+    ok = all(
+        c is None or (isinstance(c, int) and not isinstance(c, bool) and c >= 1) for c in counts
+    )
+    if not counts or not ok or len(set(counts)) < len(counts):
+        raise ValueError(
+            f"threads={value!r}: allowed is a positive integer, null, or a list of distinct "
+            "positive integers (e.g. [1, 2])"
+        )
+    return counts
+
+
 def _log_run(tracker: Tracker, cfg: DictConfig, report: dict[str, Any], out: Path) -> None:
     """One MLflow run: the benchmark's config and machine as params, its records as
     metrics ``bench/<string fields>/b<batch>/<field>``, the JSON report as artifact."""
     name = report["target"]
     bench = OmegaConf.to_container(cfg.bench, resolve=True)
     bench["run"].pop("client", None)
-    plain = {"threads": cfg.threads, "machine": report["machine"], "bench": bench}
+    plain = {
+        "threads": OmegaConf.to_container(cfg, resolve=True)["threads"],
+        "machine": report["machine"],
+        "bench": bench,
+    }
     tags = {T.STAGE: "bench", T.BENCH: name}
     with tracker.finishing(tracker.create_run(f"bench-{name}", tags)) as run_id:
         tracker.log_params(run_id, {"bench": name, **params_of(plain)})

@@ -63,20 +63,25 @@ def metric_name_part(text: str) -> str:
     return _NOT_IN_METRIC_NAMES.sub("_", text)
 
 
-def record_metrics(records: Sequence[Mapping[str, Any]], prefix: str) -> dict[str, float]:
-    """Benchmark-style records as ``{prefix/<string fields>/b<batch>/<numeric field>}``.
+# numeric fields that identify a record rather than measure it, and their name tags
+_ID_NUMBERS = (("batch", "b"), ("threads", "t"))
 
-    A record's string values (and its ``batch``) identify it, with characters MLflow
-    refuses replaced (``metric_name_part``); its other finite numbers are the metrics
-    (booleans left out).
+
+def record_metrics(records: Sequence[Mapping[str, Any]], prefix: str) -> dict[str, float]:
+    """Benchmark-style records as
+    ``{prefix/<string fields>/b<batch>/t<threads>/<numeric field>}``.
+
+    A record's string values (and its ``batch`` and ``threads``, where it has them)
+    identify it, with characters MLflow refuses replaced (``metric_name_part``); its
+    other finite numbers are the metrics (booleans left out).
     """
     out: dict[str, float] = {}
     for record in records:
         ids = [metric_name_part(v) for v in record.values() if isinstance(v, str)]
-        if "batch" in record:
-            ids.append(f"b{record['batch']}")
+        ids += [f"{tag}{record[key]}" for key, tag in _ID_NUMBERS if key in record]
         head = "/".join([prefix, *ids])
         for key, value in record.items():
-            if key != "batch" and not isinstance(value, bool) and finite_number(value):
+            numeric = not isinstance(value, bool) and finite_number(value)
+            if key not in ("batch", "threads") and numeric:
                 out[f"{head}/{key}"] = float(value)
     return out
