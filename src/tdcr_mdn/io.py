@@ -64,13 +64,19 @@ class DiskFullError(OSError):
         return type(self), (str(self.path), self.cause, self.hint)
 
 
-def _is_disk_full(err: BaseException) -> bool:
-    """ENOSPC or EDQUOT, also numpy's errno-less ``"<n> requested and <m> written"``."""
-    if not isinstance(err, OSError):
-        return False
-    if err.errno in (errno.ENOSPC, errno.EDQUOT):
-        return True
-    return err.errno is None and "requested and" in str(err) and "written" in str(err)
+def _disk_full_cause(err: BaseException) -> OSError | None:
+    """The ENOSPC/EDQUOT error (also numpy's errno-less ``"<n> requested and <m> written"``)
+    behind ``err``: itself, or one it was raised from or during (torch's zip writer turns a
+    full disk into a RuntimeError of its own); None when a full disk is not the cause."""
+    seen: BaseException | None = err
+    while seen is not None:
+        if isinstance(seen, OSError) and (
+            seen.errno in (errno.ENOSPC, errno.EDQUOT)
+            or (seen.errno is None and "requested and" in str(seen) and "written" in str(seen))
+        ):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
 
 
 @contextlib.contextmanager
@@ -87,7 +93,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[A
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as err:
-        if _is_disk_full(err):
+        if _disk_full_cause(err) is not None:
             raise DiskFullError(path, err) from err
         raise
     try:
@@ -99,8 +105,9 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[A
     except BaseException as err:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        if _is_disk_full(err) and not isinstance(err, DiskFullError):
-            raise DiskFullError(path, err) from err
+        cause = None if isinstance(err, DiskFullError) else _disk_full_cause(err)
+        if cause is not None:
+            raise DiskFullError(path, cause) from err
         raise
 
 

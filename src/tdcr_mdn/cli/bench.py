@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tdcr_mdn.bench.measure import format_table, machine_info
 from tdcr_mdn.cli import CONF_DIR, register_configs
-from tdcr_mdn.config import path_name
+from tdcr_mdn.config import path_name, to_plain
 from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.robot.config import RobotSpec
@@ -63,7 +63,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 def thread_counts(value: Any) -> list[int | None]:
     """``threads`` as the list of thread counts to run on: one count (or null, the
     libraries' default) or a list of counts, e.g. ``[1, 2]`` for 1 and 2 side by side."""
-    counts = list(value) if OmegaConf.is_list(value) or isinstance(value, list) else [value]
+    value = to_plain(value)
+    counts = value if isinstance(value, list) else [value]
     ok = all(
         c is None or (isinstance(c, int) and not isinstance(c, bool) and c >= 1) for c in counts
     )
@@ -81,11 +82,7 @@ def _log_run(tracker: Tracker, cfg: DictConfig, report: dict[str, Any], out: Pat
     name = report["target"]
     bench = OmegaConf.to_container(cfg.bench, resolve=True)
     bench["run"].pop("client", None)
-    plain = {
-        "threads": OmegaConf.to_container(cfg, resolve=True)["threads"],
-        "machine": report["machine"],
-        "bench": bench,
-    }
+    plain = {"threads": to_plain(cfg.threads), "machine": report["machine"], "bench": bench}
     tags = {T.STAGE: "bench", T.BENCH: name}
     with tracker.finishing(tracker.create_run(f"bench-{name}", tags)) as run_id:
         tracker.log_params(run_id, {"bench": name, **params_of(plain)})

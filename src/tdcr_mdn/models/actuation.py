@@ -36,9 +36,9 @@ import torch
 from torch import Tensor, nn
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
-from tdcr_mdn.io import atomic_open
 from tdcr_mdn.models.limits import check_displacement_limits, robot_limits
 from tdcr_mdn.models.network import ACTIVATIONS, _plain
+from tdcr_mdn.models.torch_files import save_torch_file_atomically
 
 ACTUATION_FORMAT = "tdcr-mdn/actuation"
 ACTUATION_FORMAT_VERSION = 1
@@ -239,9 +239,7 @@ class ActuationMDN(nn.Module):
             "config": self.config,
             "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
         }
-        with atomic_open(path, "wb") as f:
-            torch.save(payload, f)
-        return Path(path)
+        return save_torch_file_atomically(payload, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> ActuationMDN:
@@ -316,9 +314,7 @@ class ActuationEnsemble:
         }
         if self.support is not None:
             payload["support"] = torch.as_tensor(self.support)
-        with atomic_open(path, "wb") as f:
-            torch.save(payload, f)
-        return Path(path)
+        return save_torch_file_atomically(payload, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> ActuationEnsemble:

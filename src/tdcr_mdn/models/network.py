@@ -25,11 +25,10 @@ import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor, nn
 
-from tdcr_mdn.io import atomic_open
 from tdcr_mdn.models.fast import FusedMDN
 from tdcr_mdn.models.limits import check_displacement_limits, robot_limits
 from tdcr_mdn.models.mixture import GaussianMixture
-from tdcr_mdn.models.torch_files import load_torch_file
+from tdcr_mdn.models.torch_files import load_torch_file, save_torch_file_atomically
 from tdcr_mdn.robot.config import robot_config
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
@@ -320,16 +319,13 @@ class MixtureDensityNetwork(nn.Module):
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``{format, version, config, state_dict}`` atomically; return the path."""
-        path = Path(path)
         payload = {
             "format": NETWORK_FORMAT,
             "version": NETWORK_FORMAT_VERSION,
             "config": self.config,
             "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
         }
-        with atomic_open(path, "wb") as f:
-            torch.save(payload, f)
-        return path
+        return save_torch_file_atomically(payload, path)
 
     @classmethod
     def from_checkpoint_dict(cls, payload: Mapping[str, Any], source: str = "checkpoint"):

@@ -85,19 +85,9 @@ def load_torch_file(path: str | os.PathLike[str], *, what: str, fix: str) -> Any
 
 def save_torch_file_atomically(obj: Any, path: str | os.PathLike[str]) -> Path:
     """``torch.save(obj)`` to ``path`` through a temporary file in the same folder (fsync,
-    rename): ``path`` holds the old file or the whole new one, never a part."""
+    rename): ``path`` holds the old file or the whole new one, never a part; a full disk
+    raises :class:`tdcr_mdn.io.DiskFullError` naming ``path``."""
     path = Path(path)
-    try:
-        with atomic_open(path, "wb") as f:
-            torch.save(obj, f)
-    except (OSError, RuntimeError) as err:
-        # torch's zip writer turns a full disk into a RuntimeError of its own: find the cause
-        cause: BaseException | None = err
-        while cause is not None and not isinstance(cause, OSError):
-            cause = cause.__context__
-        if cause is None:
-            raise
-        raise OSError(
-            cause.errno, f"{path}: cannot write it ({cause.strerror}); the file there is kept"
-        ) from err
+    with atomic_open(path, "wb") as f:
+        torch.save(obj, f)
     return path

@@ -41,6 +41,7 @@ __all__ = [
     "check_reachable",
     "config_dict",
     "flatten",
+    "last_steps",
     "metrics_of",
     "open_store",
     "params_of",
@@ -161,6 +162,15 @@ def _find_or_create_experiment(experiment: str, artifact_location: str | None) -
         if exp is None:
             raise
         return exp.experiment_id
+
+
+def last_steps(client: MlflowClient, run_id: str) -> dict[str, int]:
+    """The last step of every metric the run ``run_id`` holds (a resumed job logs only
+    later steps: MLflow cannot replace a value)."""
+    return {
+        key: max(m.step for m in client.get_metric_history(run_id, key))
+        for key in client.get_run(run_id).data.metrics
+    }
 
 
 def config_dict(cfg: Any) -> dict[str, Any]:

@@ -35,6 +35,7 @@ from tdcr_mdn.io import atomic_savefig, atomic_write_bytes
 from tdcr_mdn.models.figures import samples_figure
 from tdcr_mdn.models.module import MDNModule
 from tdcr_mdn.models.torch_files import load_torch_file, save_torch_file_atomically
+from tdcr_mdn.tracking.runs import last_steps
 from tdcr_mdn.training.job import Job
 
 log = logging.getLogger(__name__)
@@ -119,11 +120,7 @@ class ResumableMLFlowLogger(MLFlowLogger):
 
     def _last_steps(self) -> dict[str, int]:
         if self._logged is None:
-            client, run_id = self.experiment, self.run_id
-            keys = list(client.get_run(run_id).data.metrics)
-            self._logged = {
-                key: max(m.step for m in client.get_metric_history(run_id, key)) for key in keys
-            }
+            self._logged = last_steps(self.experiment, self.run_id)
         return self._logged
 
     def log_metrics(self, metrics: Mapping[str, float], step: int | None = None) -> None:

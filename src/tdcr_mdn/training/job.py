@@ -32,7 +32,7 @@ from tdcr_mdn.config import path_name
 from tdcr_mdn.io import exclusive, sha256_json
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import JobResult, JobState
-from tdcr_mdn.tracking.runs import Tracker, config_dict, params_of
+from tdcr_mdn.tracking.runs import Tracker, config_dict, last_steps, params_of
 from tdcr_mdn.training.sweep import ParentRun
 
 log = logging.getLogger(__name__)
@@ -153,15 +153,6 @@ def job_lock(folder: Path) -> Iterator[Path]:
         yield lock
 
 
-def logged_steps(tracker: Tracker, run_id: str) -> dict[str, int]:
-    """The last step of every metric the run holds."""
-    client = tracker.client
-    return {
-        key: max(m.step for m in client.get_metric_history(run_id, key))
-        for key in client.get_run(run_id).data.metrics
-    }
-
-
 def open_job(
     folder: Path, name: str, key: str, parent: ParentRun | None, *, force: bool, owner: bool
 ) -> Job:
@@ -232,7 +223,7 @@ def open_job_run(
 def close_job_run(tracker: Tracker, run_id: str, job: Job, result: JobResult) -> None:
     """Log the finished job's metrics (those the run does not hold at that step yet: the
     job may have been interrupted after logging them) and files to its run; end the run."""
-    last = logged_steps(tracker, run_id)
+    last = last_steps(tracker.client, run_id)
     metrics = {**result.metrics, "best/epoch": float(result.best_epoch)}
     fresh = {k: v for k, v in metrics.items() if result.epochs > last.get(k, -1)}
     if fresh:
