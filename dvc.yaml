@@ -22,6 +22,8 @@ stages:
       - src/tdcr_mdn/robot/constant_curvature.py
       - src/tdcr_mdn/robot/figures.py
       - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/kernel_local.py
+      - src/tdcr_mdn/robot/kernels.py
       - src/tdcr_mdn/robot/lie.py
       - src/tdcr_mdn/robot/robot.py
       - src/tdcr_mdn/robot/routing.py
@@ -57,6 +59,8 @@ stages:
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
       - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/kernel_local.py
+      - src/tdcr_mdn/robot/kernels.py
       - src/tdcr_mdn/robot/lie.py
       - src/tdcr_mdn/robot/robot.py
       - src/tdcr_mdn/robot/routing.py
@@ -102,6 +106,8 @@ stages:
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
       - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/kernel_local.py
+      - src/tdcr_mdn/robot/kernels.py
       - src/tdcr_mdn/robot/lie.py
       - src/tdcr_mdn/robot/robot.py
       - src/tdcr_mdn/robot/routing.py
@@ -175,6 +181,8 @@ stages:
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
       - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/kernel_local.py
+      - src/tdcr_mdn/robot/kernels.py
       - src/tdcr_mdn/robot/lie.py
       - src/tdcr_mdn/robot/robot.py
       - src/tdcr_mdn/robot/routing.py
@@ -260,6 +268,8 @@ stages:
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
       - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/kernel_local.py
+      - src/tdcr_mdn/robot/kernels.py
       - src/tdcr_mdn/robot/lie.py
       - src/tdcr_mdn/robot/robot.py
       - src/tdcr_mdn/robot/routing.py
@@ -313,6 +323,8 @@ stages:
       - src/tdcr_mdn/robot/constant_curvature.py
       - src/tdcr_mdn/robot/geometry.py
       - src/tdcr_mdn/robot/inverse.py
+      - src/tdcr_mdn/robot/kernel_local.py
+      - src/tdcr_mdn/robot/kernels.py
       - src/tdcr_mdn/robot/lie.py
       - src/tdcr_mdn/robot/robot.py
       - src/tdcr_mdn/robot/routing.py
@@ -389,6 +401,8 @@ stages:
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
       - src/tdcr_mdn/robot/geometry.py
+      - src/tdcr_mdn/robot/kernel_local.py
+      - src/tdcr_mdn/robot/kernels.py
       - src/tdcr_mdn/robot/lie.py
       - src/tdcr_mdn/robot/robot.py
       - src/tdcr_mdn/robot/routing.py

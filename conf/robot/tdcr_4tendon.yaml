@@ -56,7 +56,9 @@ n_nodes: 10              # arc-length nodes: one segment per disk interval. The 
 solver:
   tolerance: 1.0e-9      # dimensionless residual below which a configuration is converged
   max_iterations: 200    # Newton iterations / relaxation sweeps (typically 5-8 / 7-9)
-  chunk_size: 0          # configurations per solver chunk (0 = automatic)
+  chunk_size: 0          # configurations per chunk of the torch backend (0 = automatic)
+  backend: compiled      # compiled: per-configuration kernels (numba), configurations in
+                         # parallel; torch: batched tensor operations (the reference)
 mesh:                    # body mesh (backbone tube + disks) handed to the cameras / planner
   circle_vertices: 16    # vertices per cross-section circle
   rings_per_segment: 4   # tube rings per solver segment (sub-rings placed on the solved shape)

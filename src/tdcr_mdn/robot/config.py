@@ -84,6 +84,9 @@ class Disks:
             object.__setattr__(self, "arc_lengths", s)
 
 
+SOLVER_BACKENDS = ("compiled", "torch")
+
+
 @dataclass(frozen=True)
 class SolverSettings:
     """Numerical settings of the rod solver.
@@ -93,12 +96,17 @@ class SolverSettings:
             (local equilibrium in strain units, tendon-length and complementarity errors
             relative to the length) is below this.
         max_iterations: Newton iterations / relaxation sweeps per solve.
-        chunk_size: configurations solved together (0 = automatic, sized for the CPU cache).
+        chunk_size: configurations solved together by the torch backend (0 = automatic,
+            sized for the CPU cache).
+        backend: ``compiled`` (each configuration solved in compiled scalar loops,
+            configurations in parallel: ``robot.kernels``) or ``torch`` (batched tensor
+            operations: ``robot.statics``, the reference it is tested against).
     """
 
     tolerance: float = 1e-9
     max_iterations: int = 200
     chunk_size: int = 0
+    backend: str = "compiled"
 
     def __post_init__(self) -> None:
         tol = _positive("solver.tolerance", self.tolerance, "")
@@ -113,6 +121,8 @@ class SolverSettings:
             if value < low:
                 raise ValueError(f"solver.{name}={value!r}: must be >= {low}")
             object.__setattr__(self, name, int(value))
+        if self.backend not in SOLVER_BACKENDS:
+            raise ValueError(f"solver.backend={self.backend!r}: allowed: {list(SOLVER_BACKENDS)}")
 
 
 @dataclass(frozen=True)
@@ -329,6 +339,7 @@ class SolverSpec:
     tolerance: float = SolverSettings.tolerance
     max_iterations: int = SolverSettings.max_iterations
     chunk_size: int = SolverSettings.chunk_size
+    backend: str = SolverSettings.backend
 
 
 def _identity() -> list[list[float]]:

@@ -14,6 +14,7 @@ import trimesh
 from tdcr_mdn.robot.config import Disks, RobotConfig, SolverSettings, robot_config
 from tdcr_mdn.robot.constant_curvature import ConstantCurvatureSolution, solve_constant_curvature
 from tdcr_mdn.robot.geometry import BodyMesh
+from tdcr_mdn.robot.kernels import solve_chunk_compiled
 from tdcr_mdn.robot.routing import Tendon
 from tdcr_mdn.robot.statics import CosseratRod, StrainState, solve_chunk
 
@@ -303,8 +304,16 @@ class TendonRobot:
 
     # ------------------------------------------------------------- solving
     def _chunks(self, batch: int) -> list[slice]:
+        if self.solver.backend == "compiled":
+            return [slice(0, batch)]  # every configuration is its own solve
         size = self.solver.chunk_size or max(1, _AUTO_CHUNK_NODES // self.rod.n_gauss)
         return [slice(i, min(i + size, batch)) for i in range(0, batch, size)]
+
+    def _solve_chunk(self, *args: Any) -> tuple[StrainState, torch.Tensor, torch.Tensor]:
+        """One chunk through the configured backend (``solver.backend``)."""
+        if self.solver.backend == "compiled":
+            return solve_chunk_compiled(self.rod, *args)
+        return solve_chunk(self.rod, *args)
 
     def solve_tensions(
         self,
@@ -333,7 +342,7 @@ class TendonRobot:
         for sl in self._chunks(B):
             xi0 = None if init is None else init.strains[sl].to(_DTYPE)
             ff = None if f is None else f[sl]
-            parts.append(solve_chunk(self.rod, "tension", tau[sl], ff, xi0, None, tol, iters))
+            parts.append(self._solve_chunk("tension", tau[sl], ff, xi0, None, tol, iters))
         return self._assemble(parts)
 
     def solve_displacements(
@@ -370,7 +379,7 @@ class TendonRobot:
             if init is not None:
                 xi0, tau0 = init.strains[sl].to(_DTYPE), init.tensions[sl].to(_DTYPE)
             ff = None if f is None else f[sl]
-            parts.append(solve_chunk(self.rod, "displacement", free[sl], ff, xi0, tau0, tol, iters))
+            parts.append(self._solve_chunk("displacement", free[sl], ff, xi0, tau0, tol, iters))
         return self._assemble(parts)
 
     def _assemble(self, parts: list[tuple[StrainState, torch.Tensor, torch.Tensor]]) -> RodSolution:
