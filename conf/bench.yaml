@@ -16,3 +16,8 @@ defaults:
 # kernels are small, and on a busy 2-core machine two threads can spin-wait on each
 # other). One number runs once; null = the libraries' default.
 threads: [1, 2]
+
+# side of the square fp32/fp64 matrix multiply timed on each thread count in every
+# benchmark run (records `case: gemm_peak`): the hardware figure to judge the others by;
+# 0 skips it
+gemm_size: 1024

@@ -13,6 +13,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.pop("MLFLOW_TRACKING_URI", None)
 
 import tdcr_mdn.cli.schemas  # noqa: F401  (registers the config schemas before any compose)
+from tests.helpers.plan_models import tiny_model, tiny_risk  # noqa: F401  (fixtures)
 
 
 @pytest.fixture

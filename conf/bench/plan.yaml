@@ -1,11 +1,19 @@
-# tdcr-bench plan: time of the point bound (the bound on the probability that a point drawn
-# from the mixture lies outside free space) per configuration (target <= 2 ms for K = 5
-# against a ~6,000-triangle mesh on one core), on synthetic body-shaped mixtures.
+# tdcr-bench plan: the planner's figures (tdcr_mdn.bench.plan, tdcr_mdn.bench.tasks)
+#   point_bound: time of the point bound (the bound on the probability that a point drawn
+#                from the mixture lies outside free space) per configuration, on synthetic
+#                body-shaped mixtures of K components;
+#   robot_risk:  time of P_robot (the robot's collision probability along the motion) of a
+#                planned 20-waypoint trajectory with 1,000 realisations;
+#   task:        planning one task: the lazy PRM, then 50 BO iterations per objective.
+# robot_risk and task use the trained models of `make run` (skipped without them).
 # Environments whose mesh file is absent (../shared/data) are reported as skipped.
+#   tdcr-bench plan 'bench.run.cases=[point_bound]'    # the bound alone (no models needed)
 defaults:
   - /env@run.envs.cavity: cavity
   - /env@run.envs.collapse: collapse
   - /env@run.envs.effusion: effusion
+  - /planner@run.tasks.planner: prm_bo
+  - /schema/checkpoint@run.tasks.checkpoint
   - _self_
 
 name: plan
@@ -19,3 +27,19 @@ run:
   seed: 0
   sigma_along: 0.012   # m, component spread along the body
   sigma_across: 0.002  # m, across it
+  cases: [point_bound, robot_risk, task]
+  client: null         # the MLflow client (set by tdcr-bench)
+  tasks:               # tdcr_mdn.bench.tasks.run_task_benchmark
+    robot: ${robot}
+    sweep_summary: ${paths.sweep_summary}
+    risk_model: ${paths.models_dir}/risk/actuation.pt
+    checkpoint:        # which trained MDN (as tdcr-plan's checkpoint block)
+      uri: null
+      k: null
+      registry: tdcr-mdn
+    n_tasks: 5         # generated tasks per environment (as tdcr-plan generates them)
+    seed: 0
+    risk_samples: 1000 # realisations of the timed P_robot
+    repeats: 3         # timed P_robot runs (the fastest counts)
+    bo_iterations: 50  # BO iterations per task and objective (no evaluation budget)
+    objectives: [p_robot, point_bound]

@@ -20,10 +20,11 @@ def fake_benchmark(scale=1.0, client="absent"):
     ]
 
 
-def _cfg(tmp_path, run, *, tracking=True, threads=1):
+def _cfg(tmp_path, run, *, tracking=True, threads=1, gemm_size=0):
     return OmegaConf.create(
         {
             "threads": threads,
+            "gemm_size": gemm_size,
             "bench": {"name": "fake", "run": run},
             "paths": {"reports_dir": str(tmp_path / "reports")},
             "tracking": {
@@ -105,9 +106,16 @@ def test_robot_target_runs_through_the_command_line(tmp_path):
         f"paths.root_dir={tmp_path}",
         "tracking.enabled=false",
         "threads=1",
+        "gemm_size=64",
     )
     report = bench.run(cfg)
-    (record,) = report["records"]
+    record, *peaks = report["records"]
+    # the machine's measured fp32 and fp64 GEMM rates come with every run
+    assert [(p["case"], p["dtype"], p["threads"]) for p in peaks] == [
+        ("gemm_peak", "fp32", 1),
+        ("gemm_peak", "fp64", 1),
+    ]
+    assert all(p["gflops"] > 0 and p["size"] == 64 for p in peaks)
     assert record["case"] == "tension_noload" and record["batch"] == 2
     assert record["threads"] == cfg.threads == 1
     assert json.loads((tmp_path / "reports" / "bench" / "robot.json").read_text()) == report

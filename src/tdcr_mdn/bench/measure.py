@@ -47,6 +47,29 @@ def best_of(fn: Callable[[], R], repeats: int) -> tuple[float, float, R]:
     return best_wall, best_cpu, result
 
 
+def gemm_peaks(size: int = 1024, *, min_seconds: float = 0.2, repeats: int = 3) -> list[dict]:
+    """This machine's measured fp32 and fp64 matrix-multiply rates (torch, square GEMM of
+    ``size``): the hardware figure every benchmark's numbers can be judged against."""
+    records = []
+    for name, dtype in (("fp32", torch.float32), ("fp64", torch.float64)):
+        g = torch.Generator().manual_seed(0)
+        a = torch.randn(size, size, generator=g, dtype=dtype)
+        b = torch.randn(size, size, generator=g, dtype=dtype)
+        c = torch.empty(size, size, dtype=dtype)
+        seconds = time_per_call(
+            lambda a=a, b=b, c=c: torch.mm(a, b, out=c), min_seconds=min_seconds, repeats=repeats
+        )
+        records.append(
+            {
+                "case": "gemm_peak",
+                "dtype": name,
+                "size": size,
+                "gflops": 2.0 * size**3 / seconds / 1e9,
+            }
+        )
+    return records
+
+
 def machine_info() -> dict[str, Any]:
     """What the figures were measured on (torch threads as set now)."""
     return {

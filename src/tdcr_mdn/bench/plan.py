@@ -15,14 +15,15 @@ from typing import Any
 
 import numpy as np
 import torch
-from hydra.errors import InstantiationException
-from hydra.utils import instantiate
 
 from tdcr_mdn.bench.measure import best_of
+from tdcr_mdn.bench.tasks import environment_or_skip, run_task_benchmark
 from tdcr_mdn.models import GaussianMixture
 from tdcr_mdn.planning.bound import component_bounds, point_bound
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.robot.constant_curvature import bending_arcs
+
+CASES = ("point_bound", "robot_risk", "task")
 
 
 def synthetic_mixtures(
@@ -79,18 +80,6 @@ def time_point_bound(
     }
 
 
-def _environment(name: str, env_cfg: Mapping[str, Any]) -> Environment | dict[str, Any]:
-    """The environment of ``env_cfg``, or a ``skipped`` record when its mesh file is absent."""
-    try:
-        return instantiate(env_cfg, _convert_="all")
-    except (FileNotFoundError, InstantiationException) as err:
-        # A real mesh outside the repository is absent (Hydra wraps the error).
-        cause = err if isinstance(err, FileNotFoundError) else err.__cause__
-        if not isinstance(cause, FileNotFoundError):
-            raise
-        return {"env": name, "skipped": str(cause)}
-
-
 def run_benchmark(
     envs: Mapping[str, Mapping[str, Any]],
     *,
@@ -100,8 +89,13 @@ def run_benchmark(
     seed: int = 0,
     sigma_along: float = 0.012,
     sigma_across: float = 0.002,
+    cases: Sequence[str] = ("point_bound",),
+    tasks: Mapping[str, Any] | None = None,
+    client: Any = None,
 ) -> list[dict[str, Any]]:
-    """Records per environment and K: point-bound time per configuration and half-space counts.
+    """Records per environment and K: point-bound time per configuration and half-space
+    counts (case ``point_bound``); with ``robot_risk`` or ``task`` in ``cases``, those of
+    :func:`tdcr_mdn.bench.tasks.run_task_benchmark` with the keywords of ``tasks``.
 
     Args:
         envs: environment configs by name (``conf/env/``, with ``_target_``); built here one
@@ -111,10 +105,36 @@ def run_benchmark(
         repeats: timed runs per environment and K (the fastest counts).
         seed: seed of the synthetic mixtures.
         sigma_along, sigma_across: component spread along and across the body, m.
+        cases: a subset of :data:`CASES`.
+        tasks: the keywords of the task cases (robot, planner, models, counts).
+        client: the MLflow client (a registry model URI).
     """
+    unknown = sorted(set(cases) - set(CASES))
+    if unknown:
+        raise ValueError(f"bench.run.cases: unknown {unknown}; allowed: {list(CASES)}")
+    records = []
+    if "point_bound" in cases:
+        spread = (float(sigma_along), float(sigma_across))
+        records += _point_bound_records(envs, n_configs, n_components, repeats, seed, *spread)
+    task_cases = [c for c in cases if c != "point_bound"]
+    if task_cases:
+        records += run_task_benchmark(envs, cases=task_cases, client=client, **dict(tasks or {}))
+    return records
+
+
+def _point_bound_records(
+    envs: Mapping[str, Mapping[str, Any]],
+    n_configs: int,
+    n_components: Sequence[int],
+    repeats: int,
+    seed: int,
+    sigma_along: float,
+    sigma_across: float,
+) -> list[dict[str, Any]]:
+    """The ``point_bound`` case's records (see :func:`run_benchmark`)."""
     records: list[dict[str, Any]] = []
     for env_name, env_cfg in envs.items():
-        env = _environment(str(env_name), env_cfg)
+        env = environment_or_skip(str(env_name), env_cfg)
         if isinstance(env, dict):
             records.append(env)
             continue
@@ -130,6 +150,7 @@ def run_benchmark(
             _, counts = component_bounds(gmm, env)
             records.append(
                 {
+                    "case": "point_bound",
                     "env": str(env_name),
                     "triangles": env.n_triangles,
                     "K": int(k),

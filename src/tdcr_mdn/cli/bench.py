@@ -17,7 +17,7 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from tdcr_mdn.bench.measure import format_table, machine_info
+from tdcr_mdn.bench.measure import format_table, gemm_peaks, machine_info
 from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.config import path_name, to_plain
 from tdcr_mdn.data.presets import DataPreset
@@ -38,7 +38,8 @@ register_configs(
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Run the benchmark of ``cfg.bench`` on each thread count of ``cfg.threads``; return
     the report written to ``<paths.reports_dir>/bench/<name>.json`` (``target``,
-    ``machine``, ``records``, each record with the ``threads`` it ran on)."""
+    ``machine``, ``records``, each record with the ``threads`` it ran on; the fp32 and
+    fp64 GEMM peaks of each thread count among them, ``case: gemm_peak``)."""
     name = path_name("bench.name", str(cfg.bench.name))
     tracker = Tracker.from_config(cfg.tracking)
     context = {"client": tracker.client if tracker else None} if "client" in cfg.bench.run else {}
@@ -49,7 +50,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     for threads in thread_counts(cfg.threads):
         with compute_threads(threads) as in_effect:
             # every record says the thread count it ran on, so runs sit side by side
-            records += [{**r, "threads": in_effect} for r in benchmark()]
+            # the measured GEMM peak in the same run, to judge the figures against
+            found = benchmark() + (gemm_peaks(int(cfg.gemm_size)) if cfg.gemm_size else [])
+            records += [{**r, "threads": in_effect} for r in found]
     report = {"target": name, "machine": machine_info(), "records": records}
     print(f"\ntdcr-bench {name}\n" + format_table(records))
     out = Path(cfg.paths.reports_dir) / "bench" / f"{name}.json"
