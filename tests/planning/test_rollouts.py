@@ -232,3 +232,11 @@ def test_body_collider_agrees_with_body_collisions(robot, free_space):
     expected = body_collisions(env, sweep, edges)
     assert expected.any() and not expected.all()
     assert np.array_equal(ours, expected)
+    # many bodies sharing one memory row in one call (the planner's validity checks)
+    shared = collider.memory(1)
+    for clearance in (0.0, 2e-3):
+        for chunk in np.array_split(np.arange(len(bodies)), 3):
+            got = collider.collides(
+                env, bodies[chunk], clearance, memory=shared, rows=np.zeros(len(chunk), int)
+            )
+            assert np.array_equal(got, body_collisions(env, bodies[chunk], edges, clearance))

@@ -6,19 +6,23 @@ or the paper's point bound in its trajectory form ``1 - prod(1 - p)``
 (:class:`~tdcr_mdn.planning.objectives.PointBoundObjective`, paper mode). Each iteration
 picks an intermediate waypoint (with probability proportional to its share of the
 objective; uniformly when no waypoint has any), samples candidate replacements in a box of
-half-width ``radius`` around it, keeps the valid ones and then, by ``method``:
+half-width ``radius`` around it, orders them and asks the validity rule about them in that
+order, only as far as the method needs valid ones (a state check solves the rod and tests
+its body: checking all of them dominated an iteration), and then, by ``method``:
 
 ``"bo"``
     Bayesian optimisation: a GP surrogate of the log objective (botorch ``SingleTaskGP``,
     on the data the objective says are comparable: every configuration for the point
     bound, the moves of this waypoint between its current neighbours for the risk) ranks
-    the candidates by the probability of improvement over the current value; the best
-    candidate whose motions to its neighbours are valid is evaluated (one evaluation).
+    the candidates by the probability of improvement over the current value; of the best
+    ``max_motion_checks`` valid candidates, the first whose motions to its neighbours are
+    valid is evaluated (one evaluation).
 ``"random"``
-    the baseline with the same loop and the same evaluation count: a random valid
-    candidate instead of the acquisition's.
+    the baseline with the same loop and the same evaluation count: the candidates in a
+    random order instead of the acquisition's.
 ``"exhaustive"``
-    evaluate every candidate (up to ``exhaustive_candidates``) and take the best whose
+    evaluate every valid candidate (the first ``exhaustive_candidates`` valid ones in the
+    order drawn, when set) and take the best whose
     motions are valid: the same iterations as BO with many more evaluations, a fair
     competitor where evaluations are cheap (the point bound costs milliseconds).
 
@@ -199,15 +203,15 @@ def optimize_trajectory(
             break
         t = _pick_waypoint(rng, search.score.weights, len(path))
         picked.append(t)
-        cands = _valid_candidates(rng, path[t], radius, int(n_candidates), lower, upper, validity)
+        cands = _draw_candidates(rng, path[t], radius, int(n_candidates), lower, upper)
         if method == "exhaustive":
             per = int(min(exhaustive_candidates or len(cands), left))
-            kept = search.best_of(t, cands[:per], validity, max_motion_checks)
+            valid = _valid_in_order(cands, np.arange(len(cands)), validity, per)
+            kept = search.best_of(t, valid, validity, max_motion_checks)
         else:
             order = search.candidate_order(cands, t, surrogate if method == "bo" else None, rng)
-            chosen = _first_connected(
-                cands[order[: int(max_motion_checks)]], validity, path[t - 1], path[t + 1]
-            )
+            valid = _valid_in_order(cands, order, validity, int(max_motion_checks))
+            chosen = _first_connected(valid, validity, path[t - 1], path[t + 1])
             kept = chosen is not None and search.try_waypoint(t, chosen)
         accepted.append(kept)
         history.append(search.score.total)
@@ -363,20 +367,34 @@ def _pick_waypoint(rng: np.random.Generator, weights: np.ndarray, n: int) -> int
     return int(rng.choice(inner, p=w / w.sum()))
 
 
-def _valid_candidates(
+def _draw_candidates(
     rng: np.random.Generator,
     centre: np.ndarray,
     radius: float,
     n_candidates: int,
     lower: np.ndarray,
     upper: np.ndarray,
-    validity: ConfigurationValidity,
 ) -> np.ndarray:
-    """The valid ones of ``n_candidates`` uniform draws in the box of half-width ``radius``
-    around ``centre`` (clipped to the limits): ``[C, T]`` m."""
+    """``n_candidates`` uniform draws in the box of half-width ``radius`` around ``centre``
+    (clipped to the limits): ``[C, T]`` m."""
     cands = centre + rng.uniform(-radius, radius, (n_candidates, lower.size))
-    cands = np.clip(cands, lower, upper)
-    return cands[validity.states_valid(cands)]
+    return np.clip(cands, lower, upper)
+
+
+def _valid_in_order(
+    candidates: np.ndarray, order: np.ndarray, validity: ConfigurationValidity, wanted: int
+) -> np.ndarray:
+    """The first ``wanted`` valid ``candidates`` in ``order`` (fewer if fewer are valid):
+    the states are checked in batches along the order, and no further than needed."""
+    found: list[np.ndarray] = []
+    n_found, start, batch = 0, 0, max(int(wanted), 8)
+    while n_found < wanted and start < len(order):
+        chunk = candidates[order[start : start + batch]]
+        ok = chunk[np.asarray(validity.states_valid(chunk), dtype=bool)]
+        found.append(ok[: wanted - n_found])
+        n_found += len(found[-1])
+        start, batch = start + batch, 2 * batch
+    return np.concatenate(found) if found else candidates[:0]
 
 
 def _first_connected(

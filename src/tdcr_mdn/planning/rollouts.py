@@ -326,7 +326,8 @@ class BodyCollider:
             clearance: margin a vertex keeps from the surface, m.
             memory: what earlier calls learnt about ``env`` (updated in place).
             rows: ``[B]`` the bodies' rows in ``memory`` (default, or without a memory:
-                ``0 .. B - 1``).
+                ``0 .. B - 1``); bodies may share a row (a free ball is a fact about the
+                environment, whichever body found it).
         """
         v = np.asarray(vertices, dtype=np.float64)
         if v.ndim != 3 or v.shape[1:] != (self.n_vertices, 3):
@@ -356,7 +357,10 @@ class BodyCollider:
         blocked[far] = body_collisions(env, centre[far][:, None], np.zeros((1, 2), np.int64))
         collided = np.zeros(len(vf), dtype=bool)
         collided[body[far & blocked]] = True
-        keep = far & ~blocked
+        keep = np.flatnonzero(far & ~blocked)
+        # one ball per memory slot (bodies may share a row: the facts are the environment's)
+        _, first = np.unique(ids[body[keep]] * len(self.parts) + part[keep], return_index=True)
+        keep = keep[first]
         memory.centre[ids[body[keep]], part[keep]] = centre[keep]
         memory.distance[ids[body[keep]], part[keep]] = distance[keep]
         for g in np.unique(part[~far]):

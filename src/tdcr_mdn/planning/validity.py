@@ -196,8 +196,14 @@ class RobotValidity:
             if finite.size == 0:
                 return np.zeros(len(vertices), dtype=bool)
             self._collider = BodyCollider(self.robot.body_faces(), vertices[finite[0]])
+            # the free balls found so far, one per body part, shared by every later check
+            # (the planner's checks stay in one region: most parts are proven clear by them)
+            self._memory = self._collider.memory(1)
         self.n_states += len(vertices)
-        return self._collider.collides(self.env, vertices, clearance)
+        rows = np.zeros(len(vertices), dtype=np.int64)
+        return self._collider.collides(
+            self.env, vertices, clearance, memory=self._memory, rows=rows
+        )
 
     def _in_support(self, d: np.ndarray) -> np.ndarray:
         return np.ones(len(d), dtype=bool) if self.support is None else self.support.contains(d)
