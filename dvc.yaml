@@ -170,6 +170,7 @@ stages:
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
+      - src/tdcr_mdn/models/actuation_kernels.py
       - src/tdcr_mdn/models/collapse.py
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/limits.py
@@ -234,6 +235,7 @@ stages:
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
+      - src/tdcr_mdn/models/actuation_kernels.py
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/limits.py
       - src/tdcr_mdn/models/mixture.py
@@ -312,6 +314,7 @@ stages:
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
+      - src/tdcr_mdn/models/actuation_kernels.py
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/figures.py
       - src/tdcr_mdn/models/limits.py
@@ -368,6 +371,7 @@ stages:
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
+      - src/tdcr_mdn/models/actuation_kernels.py
       - src/tdcr_mdn/models/fast.py
       - src/tdcr_mdn/models/limits.py
       - src/tdcr_mdn/models/mixture.py

@@ -36,6 +36,7 @@ import torch
 from torch import Tensor, nn
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
+from tdcr_mdn.models.actuation_kernels import pick_offsets
 from tdcr_mdn.models.limits import check_displacement_limits, robot_limits
 from tdcr_mdn.models.network import ACTIVATIONS, _plain
 from tdcr_mdn.models.torch_files import save_torch_file_atomically
@@ -210,7 +211,7 @@ class ActuationMDN(nn.Module):
         )
         u = np.asarray(uniforms, dtype=np.float64).reshape(-1, 1)  # [S, 1]
         z = np.asarray(normals, dtype=np.float64).reshape(len(u), 1, self.n_tendons)
-        out = _pick(weights[None], means[None], tril[None], u, z)
+        out = pick_offsets(weights, means, tril, u, z)
         return out if memory is None else out + gain[None] * np.asarray(memory)
 
     def sample_each(
@@ -227,7 +228,7 @@ class ActuationMDN(nn.Module):
         )
         u = np.asarray(uniforms, dtype=np.float64).reshape(1, -1)  # [1, B]
         z = np.asarray(normals, dtype=np.float64).reshape(1, len(weights), self.n_tendons)
-        out = _pick(weights[None], means[None], tril[None], u, z)[0]
+        out = pick_offsets(weights, means, tril, u, z)[0]
         return out if memory is None else out + gain * np.asarray(memory)
 
     # ------------------------------------------------------------------ persistence
@@ -372,20 +373,6 @@ def _build_member(path: str | os.PathLike[str], item: Mapping[str, Any], what: s
             f"({type(err).__name__}: {err})"
         ) from err
     return net.eval()
-
-
-def _pick(
-    weights: np.ndarray, means: np.ndarray, tril: np.ndarray, u: np.ndarray, z: np.ndarray
-) -> np.ndarray:
-    """``mu_k + L_k z`` with ``k`` the inverse-CDF pick of ``u`` under ``weights``.
-
-    ``weights [1, B, K]``, ``means [1, B, K, T]``, ``tril [1, B, K, T, T]`` broadcast against
-    ``u [S, B']`` and ``z [S, B', T]`` (``B'`` is ``B`` or 1); returns ``[S, B, T]``.
-    """
-    k = (u[..., None] > np.cumsum(weights, axis=-1)).sum(-1).clip(max=weights.shape[-1] - 1)
-    b = np.broadcast_to(np.arange(k.shape[1])[None], k.shape)
-    mean, factor = means[0][b, k], tril[0][b, k]  # [S, B, T], [S, B, T, T]
-    return mean + np.einsum("sbij,sbj->sbi", factor, np.broadcast_to(z, mean.shape))
 
 
 def motion_memory(commanded: np.ndarray, starts: np.ndarray, width: float) -> np.ndarray:

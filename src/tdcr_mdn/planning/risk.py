@@ -72,12 +72,8 @@ from typing import Any
 
 import numpy as np
 
-from tdcr_mdn.models.actuation import (
-    ActuationEnsemble,
-    ActuationMDN,
-    advance_memory,
-    motion_memory,
-)
+from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
+from tdcr_mdn.models.actuation_kernels import play_memory
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.rollouts import densify_path
 from tdcr_mdn.planning.stats import RateEstimate
@@ -298,12 +294,7 @@ class RiskModel:
         ``starts [n, T]`` m, for a play of half-width ``width`` (None: no memory)."""
         if width is None:
             return None
-        n = len(starts)
-        out = np.empty((n, *states.shape))
-        out[:, 0] = motion_memory(states[0], starts, width)
-        for w in range(1, len(states)):
-            out[:, w] = advance_memory(out[:, w - 1], states[w - 1], states[w], width)
-        return out
+        return play_memory(states, starts, width)
 
     # ------------------------------------------------------------------ the estimate
     def collision_probability(
