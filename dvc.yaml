@@ -245,6 +245,7 @@ stages:
       - src/tdcr_mdn/planning/bound.py
       - src/tdcr_mdn/planning/cache.py
       - src/tdcr_mdn/planning/cavity.py
+      - src/tdcr_mdn/planning/collider.py
       - src/tdcr_mdn/planning/compare.py
       - src/tdcr_mdn/planning/environment.py
       - src/tdcr_mdn/planning/figures.py
@@ -381,6 +382,7 @@ stages:
       - src/tdcr_mdn/planning/bound.py
       - src/tdcr_mdn/planning/cache.py
       - src/tdcr_mdn/planning/cavity.py
+      - src/tdcr_mdn/planning/collider.py
       - src/tdcr_mdn/planning/compare.py
       - src/tdcr_mdn/planning/environment.py
       - src/tdcr_mdn/planning/figures.py

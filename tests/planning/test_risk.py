@@ -11,9 +11,10 @@ import trimesh
 
 from tdcr_mdn.models.actuation import ActuationEnsemble
 from tdcr_mdn.planning import Environment
+from tdcr_mdn.planning.collider import BodyCollider
 from tdcr_mdn.planning.risk import RiskModel, colliding_samples
 from tdcr_mdn.planning.risk_validation import body_clearance
-from tdcr_mdn.planning.rollouts import BodyCollider, densify_path, simulated_collision_rate
+from tdcr_mdn.planning.rollouts import dense_motion, densify_path, simulated_collision_rate
 from tdcr_mdn.robot import TendonRobot
 from tests.helpers.risk import gaussian_actuation
 from tests.helpers.robot_configs import robot_cfg
@@ -152,3 +153,21 @@ def test_load_save_and_bad_input(robot, tmp_path: Path, obstacle_env, monkeypatc
         RiskModel.load(gaussian_actuation(3e-4).save(tmp_path / "b.pt"))
     with pytest.raises(ValueError, match=r"path: expected finite displacements \[W, T=4\]"):
         loaded.collision_probability(np.zeros((3, 2)), obstacle_env)
+
+
+def test_the_dense_motions_nominal_shapes_are_reused(robot, near_contact) -> None:
+    """``linearised_body`` on the shapes ``dense_motion`` solved equals a fresh solve (to the
+    solver's tolerance), and a motion of other states is refused."""
+    risk = RiskModel(gaussian_actuation(3e-4), robot)
+    motion = dense_motion(robot, near_contact, 1e-3)
+    fresh, reused = risk.linearised_body(motion.states), risk.linearised_body(motion.states, motion)
+    assert fresh.converged.all() and reused.converged.all()
+    np.testing.assert_allclose(reused.vertices, fresh.vertices, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(reused.jacobian, fresh.jacobian, rtol=0, atol=1e-3)
+    assert np.abs(fresh.jacobian).max() > 0.1  # m per m: the tolerance is tight against it
+    part = motion[1:]
+    assert len(part.states) == len(motion.states) - 1 and part.nominal.batch_size == len(
+        part.states
+    )
+    with pytest.raises(ValueError, match="nominal"):
+        risk.linearised_body(motion.states[1:], motion)

@@ -8,12 +8,8 @@ from omegaconf import OmegaConf
 
 from tdcr_mdn.config import build
 from tdcr_mdn.planning import Environment
-from tdcr_mdn.planning.rollouts import (
-    BodyCollider,
-    densify_path,
-    simulate_motion,
-    simulated_collision_rate,
-)
+from tdcr_mdn.planning.collider import BodyCollider
+from tdcr_mdn.planning.rollouts import densify_path, simulate_motion, simulated_collision_rate
 from tdcr_mdn.planning.validation import body_collisions, body_edges, simulate_rollouts
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.sim.hysteresis import HysteresisConfig

@@ -36,7 +36,7 @@ from tdcr_mdn.models.limits import check_displacement_limits
 from tdcr_mdn.planning.bound import trajectory_point_bound
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.risk import NearBody, colliding_samples
-from tdcr_mdn.planning.rollouts import densify_path
+from tdcr_mdn.planning.rollouts import DenseMotion, dense_motion
 
 OBJECTIVES = ("p_robot", "point_bound")
 
@@ -176,8 +176,8 @@ class RobotRiskObjective:
         self._first: dict[bytes, _Segment] = {}
 
     # -------------------------------------------------------------- segments
-    def _solved(self, states: np.ndarray) -> _Segment:
-        body = self.risk.linearised_body(states)
+    def _solved(self, states: np.ndarray, motion: DenseMotion | None = None) -> _Segment:
+        body = self.risk.linearised_body(states, motion)
         base, gain = [], []
         for member in self.risk.actuation.members:
             base.append(member.sample_offsets(states, self.uniforms, self.normals, None))
@@ -192,8 +192,8 @@ class RobotRiskObjective:
     def _segment(self, start: np.ndarray, end: np.ndarray) -> _Segment:
         key = (start.tobytes(), end.tobytes())
         if key not in self._cache:
-            states = densify_path(self.risk.robot, np.stack([start, end]), self.max_body_step)
-            self._cache[key] = self._solved(states[1:])
+            motion = dense_motion(self.risk.robot, np.stack([start, end]), self.max_body_step)
+            self._cache[key] = self._solved(motion.states[1:], motion[1:])
         return self._cache[key]
 
     def _start(self, point: np.ndarray) -> _Segment:

@@ -75,7 +75,7 @@ import numpy as np
 from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
 from tdcr_mdn.models.actuation_kernels import play_memory
 from tdcr_mdn.planning.environment import Environment
-from tdcr_mdn.planning.rollouts import densify_path
+from tdcr_mdn.planning.rollouts import DenseMotion, dense_motion
 from tdcr_mdn.planning.stats import RateEstimate
 from tdcr_mdn.planning.validation import body_edges
 from tdcr_mdn.robot import TendonRobot
@@ -187,19 +187,30 @@ class RiskModel:
         return cls(actuation, robot, source=str(reference))
 
     # ------------------------------------------------------------------ the body
-    def linearised_body(self, states: np.ndarray) -> LinearisedBody:
+    def linearised_body(
+        self, states: np.ndarray, nominal: DenseMotion | None = None
+    ) -> LinearisedBody:
         """Nominal body and its Jacobian at ``[W, T]`` commanded displacements (m): the
-        nominal shapes solved, then one batched solve per tendon, ``JACOBIAN_STEP`` away
-        and warm-started from them (a step of 1e-5 m takes a Newton step or two)."""
+        nominal shapes solved (or taken from ``nominal``, the :func:`dense_motion` that
+        gave ``states``), then one batched solve per tendon, ``JACOBIAN_STEP`` away and
+        warm-started from them (a step of 1e-5 m takes a Newton step or two)."""
         d = np.asarray(states, dtype=np.float64)
         w, t = d.shape
-        nominal = self.robot.solve_displacements(d, check_limits=False)
+        if nominal is None:
+            solved = self.robot.solve_displacements(d, check_limits=False)
+            base = np.asarray(self.robot.body_vertices(solved))  # [W, V, 3]
+        elif nominal.states.shape != d.shape or not np.array_equal(nominal.states, d):
+            raise ValueError(
+                f"nominal: a dense motion of other states ({nominal.states.shape}) than "
+                f"states {d.shape}"
+            )
+        else:
+            solved, base = nominal.nominal, nominal.vertices
         shifted = (d[None, :, :] + JACOBIAN_STEP * np.eye(t)[:, None, :]).reshape(-1, t)
-        init = nominal[np.tile(np.arange(w), t)]  # [T * W], tendon by tendon
+        init = solved[np.tile(np.arange(w), t)]  # [T * W], tendon by tendon
         sol = self.robot.solve_displacements(shifted, init=init, check_limits=False)
-        base = np.asarray(self.robot.body_vertices(nominal))  # [W, V, 3]
         moved = np.asarray(self.robot.body_vertices(sol)).reshape(t, w, *base.shape[1:])
-        ok = np.asarray(nominal.converged.detach().cpu().numpy(), dtype=bool)
+        ok = np.asarray(solved.converged.detach().cpu().numpy(), dtype=bool)
         ok &= np.asarray(sol.converged.detach().cpu().numpy(), dtype=bool).reshape(t, w).all(0)
         jacobian = (moved - base[None]) / JACOBIAN_STEP  # [T, W, V, 3]
         return LinearisedBody(d, base, np.moveaxis(jacobian, 0, -1), ok)
@@ -320,8 +331,9 @@ class RiskModel:
             )
         if not clearance >= 0 or int(n_samples) < 1:
             raise ValueError(f"clearance={clearance} (>= 0 m), n_samples={n_samples} (>= 1)")
-        states = densify_path(self.robot, waypoints, max_body_step=max_body_step)
-        body = self.linearised_body(states)
+        motion = dense_motion(self.robot, waypoints, max_body_step=max_body_step)
+        states = motion.states
+        body = self.linearised_body(states, motion)
         if not body.converged.all():
             return RateEstimate.from_counts(0, 0, n_unconverged=int(n_samples))
         offsets = self.sample_offsets(states, n_samples, seed)

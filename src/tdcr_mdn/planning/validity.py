@@ -11,7 +11,7 @@ displacements) is valid when
    configurations over it, so no model has seen them);
 3. the **nominal body** mesh (commanded = effective displacements) keeps ``clearance``
    from the environment (every vertex free, no edge crossing the surface:
-   :class:`~tdcr_mdn.planning.rollouts.BodyCollider`);
+   :class:`~tdcr_mdn.planning.collider.BodyCollider`);
 4. optionally, the paper's rule: every component mean of the predicted mixture is free
    with a clearance (:class:`~tdcr_mdn.planning.prm.MixtureValidity`).
 
@@ -36,10 +36,11 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from tdcr_mdn.planning.collider import BodyCollider
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.planning.prm import MixtureValidity, interpolate_motion
 from tdcr_mdn.planning.risk_validation import body_clearance
-from tdcr_mdn.planning.rollouts import BodyCollider, dense_motion
+from tdcr_mdn.planning.rollouts import dense_motion
 from tdcr_mdn.robot import TendonRobot
 
 log = logging.getLogger(__name__)
