@@ -18,8 +18,8 @@ $(STAMP): pyproject.toml
 	# torch first and pinned: anything else would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[dev]'
-	# compile the rod solver's and the sampling kernels once into numba's cache (about 30 s)
-	$(PY) -c 'from tdcr_mdn.robot import kernels; from tdcr_mdn.models import actuation_kernels as a; kernels.warm_up(); a.warm_up()'
+	# compile the rod solver's, the sampling and the risk kernels once into numba's cache (about 30 s)
+	$(PY) -c 'from tdcr_mdn.robot import kernels; from tdcr_mdn.models import actuation_kernels as a; from tdcr_mdn.planning import risk_kernels as r; kernels.warm_up(); a.warm_up(); r.warm_up()'
 	@touch $(STAMP)
 
 # open3d needs libusb-1.0 at import time.

@@ -258,6 +258,7 @@ stages:
       - src/tdcr_mdn/planning/prm.py
       - src/tdcr_mdn/planning/report.py
       - src/tdcr_mdn/planning/risk.py
+      - src/tdcr_mdn/planning/risk_kernels.py
       - src/tdcr_mdn/planning/risk_validation.py
       - src/tdcr_mdn/planning/rollouts.py
       - src/tdcr_mdn/planning/search.py
@@ -394,6 +395,7 @@ stages:
       - src/tdcr_mdn/planning/pipeline.py
       - src/tdcr_mdn/planning/prm.py
       - src/tdcr_mdn/planning/risk.py
+      - src/tdcr_mdn/planning/risk_kernels.py
       - src/tdcr_mdn/planning/risk_validation.py
       - src/tdcr_mdn/planning/rollouts.py
       - src/tdcr_mdn/planning/search.py

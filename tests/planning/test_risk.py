@@ -15,6 +15,7 @@ from tdcr_mdn.planning.collider import BodyCollider
 from tdcr_mdn.planning.risk import RiskModel, colliding_samples
 from tdcr_mdn.planning.risk_validation import body_clearance
 from tdcr_mdn.planning.rollouts import dense_motion, densify_path, simulated_collision_rate
+from tdcr_mdn.planning.validation import body_collisions, body_edges
 from tdcr_mdn.robot import TendonRobot
 from tests.helpers.risk import gaussian_actuation
 from tests.helpers.robot_configs import robot_cfg
@@ -171,3 +172,26 @@ def test_the_dense_motions_nominal_shapes_are_reused(robot, near_contact) -> Non
     )
     with pytest.raises(ValueError, match="nominal"):
         risk.linearised_body(motion.states[1:], motion)
+
+
+@pytest.mark.parametrize("clearance", [0.0, 1.5e-3])
+def test_exact_mode_is_the_linearised_bodies_collided_one_by_one(
+    robot, obstacle_env, near_contact, clearance: float
+) -> None:
+    """Under an open surface, ``colliding_samples`` (its pruning included) decides as
+    ``body_collisions`` does on every sample's linearised body ``vertex + J delta`` at every
+    checked state: a brute-force reference without any bound."""
+    soup = _as_soup(obstacle_env)
+    risk, n = RiskModel(gaussian_actuation(6e-4), robot), 40
+    for shift in (0.0, 0.01):
+        states = densify_path(robot, near_contact + np.array([shift, 0.0, 0.0, 0.0]))
+        body = risk.linearised_body(states)
+        offsets = risk.sample_offsets(states, n, seed=2)[0]  # [S, W, T]
+        moved = body.vertices[None] + np.einsum("wvkt,swt->swvk", body.jacobian, offsets)
+        edges = body_edges(robot.body_faces())
+        brute = body_collisions(soup, moved.reshape(-1, *moved.shape[2:]), edges, clearance)
+        brute = brute.reshape(n, len(states)).any(axis=1)
+        reach = np.abs(offsets).max(axis=0)
+        ours = colliding_samples(risk.near_body(body, soup, clearance, reach), offsets)
+        np.testing.assert_array_equal(ours, brute)
+        assert shift != 0.0 or 0 < brute.sum() < n, "the motion should be partly colliding"

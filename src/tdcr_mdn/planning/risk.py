@@ -75,6 +75,7 @@ import numpy as np
 from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
 from tdcr_mdn.models.actuation_kernels import play_memory
 from tdcr_mdn.planning.environment import Environment
+from tdcr_mdn.planning.risk_kernels import edge_queries, vertex_queries
 from tdcr_mdn.planning.rollouts import DenseMotion, dense_motion
 from tdcr_mdn.planning.stats import RateEstimate
 from tdcr_mdn.planning.validation import body_edges
@@ -376,9 +377,11 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
     free while that is positive); a vertex whose bound exceeds the clearance is free and
     clear, and an edge of length ``L`` touches the surface only where one of its ends is
     within ``L / 2`` of it (1 um spare for open3d's float32 either way). The states are
-    taken in turn; per sample, ``|J delta| <= column . |delta|`` (one matrix product for
-    all samples) rules out most vertices and edges before any vertex is moved; a sample
-    that collided is not asked again.
+    taken in turn; ``|J delta| <= sigma |delta|`` (``sigma``: the Jacobian's largest singular
+    value) gives each vertex and edge a size of offset below which no sample can bring it
+    into contact, so with the samples sorted by ``|delta|`` only the pairs beyond it are
+    formed, and of those only the ones whose exact move ``J delta`` still allows contact are
+    asked about; a sample that collided is not asked again.
 
     Args:
         near: the near body (:meth:`RiskModel.near_body`).
@@ -390,35 +393,47 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
     collided = np.zeros(n, dtype=bool)
     cuts = np.searchsorted(near.state, np.arange(offsets.shape[1] + 1))
     edge_cuts = np.searchsorted(near.state[near.edges[:, 0]], np.arange(offsets.shape[1] + 1))
+    # |J delta| <= gain |delta| (gain: J's largest singular value), so a vertex is clear for
+    # every sample with |delta| <= its threshold, and an edge for every sample with |delta| <=
+    # the smaller of its ends' thresholds (their moves and the edge's growth included)
+    gain = np.sqrt(
+        np.linalg.eigvalsh(np.einsum("pkt,pjt->pkj", near.jacobian, near.jacobian))[:, -1]
+    )
+    gain = np.maximum(gain, 1e-300)
+    vertex_limit = (near.signed - near.clearance - _SLACK) / gain
+    a_all, b_all = (np.ascontiguousarray(x, dtype=np.int64) for x in near.edges.T)
+    g_a, g_b = gain[a_all], gain[b_all]
+    edge_limit = np.minimum(
+        (near.signed[a_all] - _SLACK - 0.5 * near.length) / (1.5 * g_a + 0.5 * g_b),
+        (near.signed[b_all] - _SLACK - 0.5 * near.length) / (1.5 * g_b + 0.5 * g_a),
+    )
+    jacobian, signed, position = (
+        np.ascontiguousarray(x, dtype=np.float64)
+        for x in (near.jacobian, near.signed, near.position)
+    )
     for w in np.flatnonzero(np.diff(cuts)):
         alive = np.flatnonzero(~collided)
         if not len(alive):
             break
         lo, hi = cuts[w], cuts[w + 1]
-        delta = offsets[alive, w]  # [s, T]
-        bound = np.abs(delta) @ near.column[lo:hi].T  # [s, P_w]: no vertex moves farther
-        lower = near.signed[None, lo:hi] - bound - _SLACK
-        a, b = (near.edges[edge_cuts[w] : edge_cuts[w + 1]] - lo).T
-        length = near.length[edge_cuts[w] : edge_cuts[w + 1]]
+        delta = np.ascontiguousarray(offsets[alive, w], dtype=np.float64)  # [s, T]
+        size = np.linalg.norm(delta, axis=1)
+        order = np.argsort(size, kind="stable")
         hit = np.zeros(len(alive), dtype=bool)
-        s_v, p_v = np.nonzero(lower < near.clearance)
+        sorted_size = np.ascontiguousarray(size[order])
+        s_v, moved = vertex_queries(
+            sorted_size, order, vertex_limit[lo:hi], lo, jacobian, signed, position, delta,
+            near.clearance, _SLACK,
+        )  # fmt: skip
         if len(s_v):
-            moved = np.einsum("nkt,nt->nk", near.jacobian[lo + p_v], delta[s_v])
-            position = near.position[lo + p_v] + moved
-            hit[s_v[~near.env.is_free(position, near.clearance)]] = True
-        # an edge no longer than length + both ends' bounds, both ends that far: clear
-        reach = 0.5 * (length[None] + bound[:, a] + bound[:, b])
-        s_e, q_e = np.nonzero(np.minimum(lower[:, a], lower[:, b]) < reach)
-        keep = ~hit[s_e]
-        s_e, q_e = s_e[keep], q_e[keep]
+            hit[s_v[~near.env.is_free(moved, near.clearance)]] = True
+        e_lo, e_hi = edge_cuts[w], edge_cuts[w + 1]
+        s_e, end_a, end_b = edge_queries(
+            sorted_size, order, edge_limit[e_lo:e_hi], a_all[e_lo:e_hi], b_all[e_lo:e_hi],
+            jacobian, signed, position, delta, hit, _SLACK,
+        )  # fmt: skip
         if len(s_e):
-            d_e = delta[s_e]
-            ends = [
-                near.position[lo + x] + np.einsum("nkt,nt->nk", near.jacobian[lo + x], d_e)
-                for x in (a[q_e], b[q_e])
-            ]
-            cross = near.env.segments_cross(*ends)
-            hit[s_e[cross]] = True
+            hit[s_e[near.env.segments_cross(end_a, end_b)]] = True
         collided[alive[hit]] = True
     return collided
 
