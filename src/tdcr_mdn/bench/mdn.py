@@ -238,7 +238,9 @@ def _mdn_records(
 def _cosserat_records(
     robot: TendonRobot, batches: list[int], repeats: int, draw: Callable[[int], np.ndarray]
 ) -> list[dict[str, Any]]:
-    """``case=cosserat``: mean time of ``repeats`` cold displacement solves per batch."""
+    """``case=cosserat``: mean time of ``repeats`` cold displacement solves per batch (cold:
+    no warm start; after one untimed solve, which loads the compiled solver)."""
+    robot.solve_displacements(draw(1))
     records = []
     for batch in batches:
         d = draw(batch)
