@@ -81,3 +81,25 @@ def test_bench_plan_task_cases_without_trained_models_say_so(tmp_path):
     )
     (record,) = instantiate(cfg.bench.run)
     assert record["case"] == "task" and "run make run first" in record["skipped"]
+
+
+def test_bench_plan_unsolved_tasks_get_the_solvability_run(tiny_model, tiny_risk, tmp_path):
+    cfg = compose_config(
+        "bench",
+        "bench=plan",
+        "bench.run.cases=[task]",
+        "+bench.run.envs.cavity.sections=32",
+        "+bench.run.envs.cavity.arc_points=16",
+        "+bench.run.envs.cavity.obstacle_subdivisions=1",
+        f"bench.run.tasks.checkpoint.uri={tiny_model}",
+        f"bench.run.tasks.risk_model={tiny_risk}",
+        "bench.run.tasks.n_tasks=1",
+        "bench.run.tasks.planner.prm.n_milestones=1",  # too few to connect: unsolved
+        "bench.run.tasks.planner.prm.max_milestones=1",
+        "bench.run.tasks.planner.search.solvability_time_limit=2.0",
+        f"paths.root_dir={tmp_path}",
+    )
+    records = instantiate(cfg.bench.run)
+    (task,) = [r for r in records if r["case"] == "task" and "skipped" not in r]
+    assert task["solved"] == 0.0 and isinstance(task["solvable"], bool)
+    assert task["solvability_time_s"] > 0 and task["solvability_status"]

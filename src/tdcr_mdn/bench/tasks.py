@@ -9,7 +9,8 @@ On every solved task:
 * ``robot_risk``: :meth:`~tdcr_mdn.planning.risk.RiskModel.collision_probability` of the
   planned trajectory (``n_waypoints`` of the planner, 20 by default) with ``risk_samples``
   realisations; best of ``repeats`` wall and CPU seconds;
-* ``task``: the planner's wall time and Bayesian optimisation of each objective in
+* ``task``: the planner's wall time (an unsolved task gets ``tdcr-plan``'s long-budget
+  solvability run, ``solvable``) and Bayesian optimisation of each objective in
   ``objectives`` (``p_robot``: the robot's collision probability, ``point_bound``: the
   paper's bound) for ``bo_iterations`` iterations, no evaluation budget; the record's
   ``task_s`` is the PRM and the optimisation together.
@@ -33,7 +34,7 @@ from hydra.utils import instantiate
 from tdcr_mdn.bench.measure import best_of
 from tdcr_mdn.config import to_plain
 from tdcr_mdn.planning.environment import Environment
-from tdcr_mdn.planning.pipeline import PlanContext, build_context, check_network
+from tdcr_mdn.planning.pipeline import PlanContext, build_context, check_network, solvability
 from tdcr_mdn.planning.risk import RiskModel
 from tdcr_mdn.planning.tasks import make_tasks
 from tdcr_mdn.robot.robot import TendonRobot
@@ -148,8 +149,8 @@ def _task_records(
     t0 = time.perf_counter()
     path = ctx.plan(task.start, task.goal, lower=ctx.lower, upper=ctx.upper, validity=ctx.validity)
     prm_s = time.perf_counter() - t0
-    if not path.solved:
-        return [{"case": "task", **common, "solved": 0.0, "prm_s": prm_s}]
+    if not path.solved:  # solvable? tdcr-plan's long-budget run decides
+        return [{"case": "task", **common, "solved": 0.0, "prm_s": prm_s, **solvability(task, ctx)}]
     waypoints = np.asarray(path.waypoints, dtype=np.float64)
     out = []
     if "robot_risk" in cases:

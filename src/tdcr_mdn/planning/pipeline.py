@@ -237,8 +237,9 @@ def _planning_record(path: Any, wall_s: float) -> dict[str, Any]:
     }
 
 
-def _solvability(task: Task, ctx: PlanContext) -> dict[str, Any]:
-    """The long-budget run on a task the planner did not solve (another seed)."""
+def solvability(task: Task, ctx: PlanContext) -> dict[str, Any]:
+    """The long-budget run on a task the planner did not solve (another seed): ``solvable``
+    (None when ``search.solvability_time_limit`` is 0), its status and time."""
     limit = ctx.search.solvability_time_limit
     if limit <= 0:
         return {"solvable": None}
@@ -291,7 +292,7 @@ def run_task(task: Task, ctx: PlanContext, *, index: int = 0) -> dict[str, Any]:
         "endpoints": _endpoints(task, ctx),
     }
     if not path.solved:
-        record["planning"].update(_solvability(task, ctx))
+        record["planning"].update(solvability(task, ctx))
         log.info("task %s: no path (%s)", task.name, path.status)
         return record
     record["planning"]["solvable"] = True
