@@ -127,6 +127,12 @@ SIMULATE_WHEN_TOLD = textwrap.dedent(
     root, data_dir, ready, go = sys.argv[1:5]
     cfg = compose_config("simulate", "data=nano", f"paths.root_dir={root}",
                          f"paths.data_dir={data_dir}", "progress=false", "tracking.enabled=false")
+    from tdcr_mdn.sim import protocol
+    generate = protocol._generate
+    def slow_generate(*args, **kwargs):  # hold the lock long enough for the other to meet it
+        time.sleep(2.0)                  # (nano data is generated in well under a second)
+        return generate(*args, **kwargs)
+    protocol._generate = slow_generate
     Path(ready).touch()
     while not Path(go).exists():
         time.sleep(0.005)
