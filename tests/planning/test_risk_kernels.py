@@ -65,3 +65,19 @@ def test_edge_queries_skip_and_keep_the_edges_that_may_touch(monkeypatch, room) 
     }
     assert got == expected and len(s) == len(expected) > 2
     assert not skip[s].any()
+
+
+def test_largest_singular_values_bound_the_jacobians_from_above() -> None:
+    rng = np.random.default_rng(2)
+    jac = rng.normal(size=(500, 3, 4)) * rng.uniform(1e-6, 1.0, size=(500, 1, 1))
+    jac[0] = 0.0  # a vertex that does not move
+    jac[1] = np.diag([2.0, 2.0, 2.0, 0.0])[:3]  # repeated eigenvalues
+    jac[2, :, 1:] = 0.0  # rank one
+    jac[3] = np.diag([1.0, 1.0, 0.5, 0.0])[:3]  # the two largest equal (the ill-posed case)
+    jac[4] = jac[3] + 1e-9 * rng.normal(size=(3, 4))
+    exact = np.linalg.svd(jac, compute_uv=False)[:, 0]
+    got = risk_kernels.largest_singular_values(jac)
+    assert (got >= exact).all() and got[0] > 0
+    np.testing.assert_allclose(got, exact, rtol=3e-7, atol=1e-290)
+    with pytest.raises(ValueError, match="jacobian"):
+        risk_kernels.largest_singular_values(np.zeros((2, 2, 4)))

@@ -75,7 +75,7 @@ import numpy as np
 from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
 from tdcr_mdn.models.actuation_kernels import play_memory
 from tdcr_mdn.planning.environment import Environment
-from tdcr_mdn.planning.risk_kernels import edge_queries, vertex_queries
+from tdcr_mdn.planning.risk_kernels import edge_queries, largest_singular_values, vertex_queries
 from tdcr_mdn.planning.rollouts import DenseMotion, dense_motion
 from tdcr_mdn.planning.stats import RateEstimate
 from tdcr_mdn.planning.validation import body_edges
@@ -396,10 +396,7 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
     # |J delta| <= gain |delta| (gain: J's largest singular value), so a vertex is clear for
     # every sample with |delta| <= its threshold, and an edge for every sample with |delta| <=
     # the smaller of its ends' thresholds (their moves and the edge's growth included)
-    gain = np.sqrt(
-        np.linalg.eigvalsh(np.einsum("pkt,pjt->pkj", near.jacobian, near.jacobian))[:, -1]
-    )
-    gain = np.maximum(gain, 1e-300)
+    gain = largest_singular_values(near.jacobian)
     vertex_limit = (near.signed - near.clearance - _SLACK) / gain
     a_all, b_all = (np.ascontiguousarray(x, dtype=np.int64) for x in near.edges.T)
     g_a, g_b = gain[a_all], gain[b_all]

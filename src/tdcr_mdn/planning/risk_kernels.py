@@ -96,6 +96,49 @@ def _edge_pass(sorted_size, order, limit, a, b, jac, signed, position, delta, sk
     return k
 
 
+@_jit
+def _largest_singular(jac, out):
+    P, _, T = jac.shape
+    for p in range(P):
+        # A = J J^T (3 x 3, symmetric), its largest eigenvalue in closed form
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        for t in range(T):
+            x, y, z = jac[p, 0, t], jac[p, 1, t], jac[p, 2, t]
+            a00 += x * x
+            a01 += x * y
+            a02 += x * z
+            a11 += y * y
+            a12 += y * z
+            a22 += z * z
+        off = a01 * a01 + a02 * a02 + a12 * a12
+        q = (a00 + a11 + a22) / 3.0
+        d0, d1, d2 = a00 - q, a11 - q, a22 - q
+        p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * off
+        if p2 <= 0.0:
+            top = max(a00, a11, a22)
+        else:
+            r = math.sqrt(p2 / 6.0)
+            b00, b11, b22 = d0 / r, d1 / r, d2 / r
+            b01, b02, b12 = a01 / r, a02 / r, a12 / r
+            det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+                   + b02 * (b01 * b12 - b11 * b02))  # fmt: skip
+            half = min(max(0.5 * det, -1.0), 1.0)
+            top = q + 2.0 * r * math.cos(math.acos(half) / 3.0)
+        # rounding margin: a bound must not fall below the true value
+        out[p] = math.sqrt(max(top, 0.0)) * (1.0 + 1e-7) + 1e-300
+
+
+def largest_singular_values(jacobian: np.ndarray) -> np.ndarray:
+    """``[P]``: each ``jacobian [P, 3, T]``'s largest singular value, from above (a relative
+    margin of 1e-7 over the closed form's rounding; never 0), so ``|J delta| <= value |delta|``."""
+    jac = np.ascontiguousarray(jacobian, dtype=np.float64)
+    if jac.ndim != 3 or jac.shape[1] != 3:
+        raise ValueError(f"jacobian: expected [P, 3, T], got {jac.shape}")
+    out = np.empty(len(jac))
+    _largest_singular(jac, out)
+    return out
+
+
 def vertex_queries(
     sorted_size: np.ndarray,
     order: np.ndarray,
@@ -164,5 +207,6 @@ def warm_up() -> None:
     size, order, one = np.zeros(1), np.zeros(1, np.int64), np.zeros(1)
     jac, signed, pos, delta = np.zeros((1, 3, 2)), np.ones(1), np.zeros((1, 3)), np.zeros((1, 2))
     vertex_queries(size, order, one, 0, jac, signed, pos, delta, 0.0, 1e-6)
+    largest_singular_values(jac)
     idx = np.zeros(1, np.int64)
     edge_queries(size, order, one, idx, idx, jac, signed, pos, delta, np.zeros(1, bool), 1e-6)
