@@ -43,17 +43,24 @@ def test_bench_plan_reports_absent_real_meshes_as_skipped(tmp_path):
     assert records["cavity"]["ms_per_config_cpu"] > 0
 
 
-def test_bench_plan_task_cases_time_the_planner_and_p_robot(tiny_model, tiny_risk, tmp_path):
-    cfg = compose_config(
-        "bench",
-        "bench=plan",
-        "bench.run.cases=[robot_risk,task]",
+def _tiny_tasks(tiny_model, tiny_risk) -> list[str]:
+    """Overrides for the task cases: a coarse cavity, the tiny models, one task."""
+    return [
         "+bench.run.envs.cavity.sections=32",
         "+bench.run.envs.cavity.arc_points=16",
         "+bench.run.envs.cavity.obstacle_subdivisions=1",
         f"bench.run.tasks.checkpoint.uri={tiny_model}",
         f"bench.run.tasks.risk_model={tiny_risk}",
         "bench.run.tasks.n_tasks=1",
+    ]
+
+
+def test_bench_plan_task_cases_time_the_planner_and_p_robot(tiny_model, tiny_risk, tmp_path):
+    cfg = compose_config(
+        "bench",
+        "bench=plan",
+        "bench.run.cases=[robot_risk,task]",
+        *_tiny_tasks(tiny_model, tiny_risk),
         "bench.run.tasks.risk_samples=50",
         "bench.run.tasks.repeats=1",
         "bench.run.tasks.bo_iterations=2",
@@ -88,12 +95,7 @@ def test_bench_plan_unsolved_tasks_get_the_solvability_run(tiny_model, tiny_risk
         "bench",
         "bench=plan",
         "bench.run.cases=[task]",
-        "+bench.run.envs.cavity.sections=32",
-        "+bench.run.envs.cavity.arc_points=16",
-        "+bench.run.envs.cavity.obstacle_subdivisions=1",
-        f"bench.run.tasks.checkpoint.uri={tiny_model}",
-        f"bench.run.tasks.risk_model={tiny_risk}",
-        "bench.run.tasks.n_tasks=1",
+        *_tiny_tasks(tiny_model, tiny_risk),
         "bench.run.tasks.planner.prm.n_milestones=1",  # too few to connect: unsolved
         "bench.run.tasks.planner.prm.max_milestones=1",
         "bench.run.tasks.planner.search.solvability_time_limit=2.0",

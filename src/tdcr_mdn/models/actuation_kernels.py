@@ -4,8 +4,9 @@
 hundred). The same arithmetic as numpy's broadcasting (an inverse-CDF pick of the
 component, ``mu_k + L_k z``; the play operator of the motion memory, state by state) would
 gather ``[S, W, T, T]`` factor copies and run a Python loop over the states; here each
-``(s, w)`` is a few scalar operations in the cache. ``tests/models/test_actuation.py``
-checks both against the numpy formulas they replace.
+``(s, w)`` is a few scalar operations in the cache.
+``tests/models/test_actuation_kernels.py`` checks both against the numpy formulas they
+replace.
 """
 
 from __future__ import annotations

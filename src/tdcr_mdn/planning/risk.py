@@ -117,8 +117,6 @@ class NearBody:
         position: ``[P, 3]`` m, the nominal vertex; jacobian: ``[P, 3, T]`` m per m.
         signed: ``[P]`` m, its signed distance to the environment (negative: not free).
         edges: ``[Q, 2]`` body edges between pairs (of one state each).
-        column: ``[P, T]`` the norms of the Jacobian's columns (``|J[:, t]|``: how far a
-            unit offset of tendon ``t`` moves the vertex at most).
         length: ``[Q]`` m, the edges' nominal lengths.
         gradient: ``[P, T]`` under a closed rule (tangent-plane mode), the signed
             distance's gradient with respect to the offsets (``g . J``); None: exact mode.
@@ -131,7 +129,6 @@ class NearBody:
     jacobian: np.ndarray
     signed: np.ndarray
     edges: np.ndarray
-    column: np.ndarray
     length: np.ndarray
     gradient: np.ndarray | None = None
 
@@ -272,7 +269,6 @@ class RiskModel:
             body.jacobian[state, vertex],
             signed,
             pairs,
-            column[state, vertex],
             np.linalg.norm(position[pairs[:, 0]] - position[pairs[:, 1]], axis=1),
         )
 
@@ -417,7 +413,7 @@ def colliding_samples(near: NearBody, offsets: np.ndarray) -> np.ndarray:
         size = np.linalg.norm(delta, axis=1)
         order = np.argsort(size, kind="stable")
         hit = np.zeros(len(alive), dtype=bool)
-        sorted_size = np.ascontiguousarray(size[order])
+        sorted_size = size[order]
         s_v, moved = vertex_queries(
             sorted_size, order, vertex_limit[lo:hi], lo, jacobian, signed, position, delta,
             near.clearance, _SLACK,
@@ -464,11 +460,10 @@ def _plane_body(
         gradient = np.einsum("nk,nkt->nt", direction, jacobian)
     else:
         signed, gradient = np.zeros(0), np.zeros((0, t))
-    column = np.sqrt(np.einsum("pkt,pkt->pt", jacobian, jacobian))
     no_edges = np.zeros((0, 2), dtype=np.int64)
     return NearBody(
-        env, float(clearance), state, position, jacobian, signed, no_edges, column,
-        np.zeros(0), gradient,
+        env, float(clearance), state, position, jacobian, signed, no_edges, np.zeros(0),
+        gradient,
     )  # fmt: skip
 
 

@@ -13,6 +13,7 @@ one by one.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -139,6 +140,18 @@ def largest_singular_values(jacobian: np.ndarray) -> np.ndarray:
     return out
 
 
+def _collect(run: Any, n_points: int) -> tuple[np.ndarray, ...]:
+    """``run(samples [room], points [room, 3] x n_points)`` fills its buffers and returns
+    how many rows it found; rerun with room for all of them when they did not fit."""
+    room = _ROOM
+    while True:
+        out = (np.empty(room, np.int64), *(np.empty((room, 3)) for _ in range(n_points)))
+        n = run(*out)
+        if n <= room:
+            return tuple(x[:n] for x in out)
+        room = n
+
+
 def vertex_queries(
     sorted_size: np.ndarray,
     order: np.ndarray,
@@ -161,13 +174,7 @@ def vertex_queries(
     """
     args = (sorted_size, order, limit, int(first_item), jacobian, signed, position, delta,
             float(clearance), float(slack))  # fmt: skip
-    room = _ROOM
-    while True:
-        out = np.empty(room, np.int64), np.empty((room, 3))
-        n = _vertex_pass(*args, *out)
-        if n <= room:
-            return out[0][:n], out[1][:n]
-        room = n
+    return _collect(lambda *out: _vertex_pass(*args, *out), n_points=1)
 
 
 def edge_queries(
@@ -193,13 +200,7 @@ def edge_queries(
     """
     args = (sorted_size, order, limit, a, b, jacobian, signed, position, delta, skip,
             float(slack))  # fmt: skip
-    room = _ROOM
-    while True:
-        out = np.empty(room, np.int64), np.empty((room, 3)), np.empty((room, 3))
-        n = _edge_pass(*args, *out)
-        if n <= room:
-            return out[0][:n], out[1][:n], out[2][:n]
-        room = n
+    return _collect(lambda *out: _edge_pass(*args, *out), n_points=2)
 
 
 def warm_up() -> None:
