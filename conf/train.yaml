@@ -1,5 +1,6 @@
 # tdcr-train: fit the MDN on <paths.data_dir>/<data.name>/ (train split; test held out).
-# `tdcr-train -m sweep=n_components` runs K = 1..10: one MLflow parent run, one child per K.
+# `tdcr-train -m sweep=n_components` runs K = 1..10: one MLflow parent run, one child per K;
+# `tdcr-train -m hparams_search=mdn_optuna` searches the MDN's hyperparameters with Optuna.
 defaults:
   - _self_
   - paths: default
@@ -13,6 +14,7 @@ defaults:
   - logger: mlflow
   - sweep: null
   - experiment: null
+  - hparams_search: null
 
 # models go to ${paths.models_dir}/${sweep_name}/<job>/ (job = kXX, e.g. k03)
 sweep_name: single

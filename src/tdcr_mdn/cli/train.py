@@ -3,17 +3,20 @@
     tdcr-train data=nano                         # one model, K = model.n_components
     tdcr-train -m sweep=n_components             # K = 1..10, one MLflow parent + 10 children
     tdcr-train -m sweep=n_components hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+    tdcr-train -m hparams_search=mdn_optuna      # Optuna search at a fixed K (optuna.db)
 
 Each job is idempotent (``tdcr_mdn.training.job``): running the same command again skips
 finished jobs and resumes unfinished ones from ``last.ckpt`` in the same MLflow run.
 Models go to ``<paths.models_dir>/<sweep_name>/<job>/``; a multirun's summary goes to
 ``paths.sweep_summary``, ``reports/plots/nll_vs_k.csv`` and ``reports/figures/train/``.
+``main`` returns the job's ``optimized_metric`` (the validation NLL unless set), the value a
+sweeper such as Optuna's minimises.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import hydra
@@ -32,6 +35,8 @@ from tdcr_mdn.training.train import train_job
 
 # the schemas of the config groups this app composes
 register_configs(data=DataPreset)
+# what main returns to the sweeper without an ``optimized_metric`` in the config
+DEFAULT_METRIC = "best/val/nll"
 
 
 def is_rank_zero() -> bool:
@@ -65,12 +70,25 @@ def run(
         return train_job(cfg, parent=parent, overrides=overrides, tracker=tracker, owner=owner)
 
 
+def objective(result: Mapping[str, Any], metric: str) -> float | None:
+    """``metric`` of a job's result record, as a float (None in a DDP rank that only trains)."""
+    if result.get("rank_zero") is False:
+        return None
+    metrics = result["metrics"]
+    if metric not in metrics:
+        raise ValueError(
+            f"optimized_metric={metric!r}: not a metric of the job; allowed: {sorted(metrics)}"
+        )
+    return float(metrics[metric])
+
+
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    """Console script ``tdcr-train``."""
+def main(cfg: DictConfig) -> float | None:
+    """Console script ``tdcr-train``; returns the job's ``optimized_metric`` for a sweeper."""
     hc = HydraConfig.get()
-    parent = parent_of_job() if hc.mode == RunMode.MULTIRUN else None
-    run(cfg, parent=parent, overrides=list(hc.overrides.task))
+    parent = parent_of_job(hc.sweep.dir) if hc.mode == RunMode.MULTIRUN else None
+    result = run(cfg, parent=parent, overrides=list(hc.overrides.task))
+    return objective(result, str(cfg.get("optimized_metric") or DEFAULT_METRIC))
 
 
 if __name__ == "__main__":

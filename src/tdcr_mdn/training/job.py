@@ -49,6 +49,7 @@ NON_JOB_KEYS = (
     "threads",
     "force",
     "sweep_name",
+    "optimized_metric",  # what a hyperparameter search's sweeper minimises
 )
 # the job's files that go to its MLflow run: (file in the job folder, artifact folder)
 RUN_ARTIFACTS = (
