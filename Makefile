@@ -4,6 +4,8 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# the cluster launchers (submitit, Ray) the slow tests exercise: pip install -e '.[cluster]'
+CLUSTER_STAMP := $(VENV)/.installed-cluster
 export MLFLOW_DISABLE_TELEMETRY := true
 export DVC_NO_ANALYTICS := 1
 export PYTHONHASHSEED := 0
@@ -21,6 +23,10 @@ $(STAMP): pyproject.toml
 	# compile the rod solver's, the sampling and the risk kernels once into numba's cache (about 30 s)
 	$(PY) -c 'from tdcr_mdn.robot import kernels; from tdcr_mdn.models import actuation_kernels as a; from tdcr_mdn.planning import risk_kernels as r; kernels.warm_up(); a.warm_up(); r.warm_up()'
 	@touch $(STAMP)
+
+$(CLUSTER_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install --quiet -e '.[dev,cluster]'
+	@touch $(CLUSTER_STAMP)
 
 # open3d needs libusb-1.0 at import time.
 sysdeps:
@@ -44,7 +50,7 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
-test-slow: $(STAMP)
+test-slow: $(CLUSTER_STAMP)
 	$(PY) -m pytest -m slow
 
 lint: $(STAMP)

@@ -2,22 +2,28 @@
 one MLflow sweep.
 
 ``conf/train.yaml`` installs it (``hydra.callbacks.sweep``). It opens the parent run
-before the jobs start and writes the sweep summary after they have finished. The parent
-travels to the jobs (also to joblib worker processes, which inherit the environment) in
-the ``TDCR_SWEEP_PARENT`` environment variable; ``parent_of_job`` reads it back.
+before the jobs start and writes the sweep summary after they have finished, whichever
+sweeper (the basic one, Optuna's) and launcher (basic, joblib, submitit, Ray) runs them.
+The parent travels to the jobs in the ``TDCR_SWEEP_PARENT`` environment variable, which
+joblib and submitit's local workers inherit and SLURM exports, and in the file
+``<hydra.sweep.dir>/.tdcr_sweep_parent.json``, for workers that start with an environment of
+their own (a Ray cluster's); ``parent_of_job`` reads the one it finds.
 """
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from tdcr_mdn.io import atomic_write_text
 from tdcr_mdn.training.sweep import ParentRun, start_parent, summarize
 
 PARENT_ENV = "TDCR_SWEEP_PARENT"
+PARENT_FILE = ".tdcr_sweep_parent.json"  # in hydra.sweep.dir
 
 
 class SweepCallback(Callback):
@@ -28,7 +34,9 @@ class SweepCallback(Callback):
         params = OmegaConf.select(config, "hydra.sweeper.params", default=None)
         params = OmegaConf.to_container(params) if params is not None else None
         parent = start_parent(config, overrides, params)
-        os.environ[PARENT_ENV] = parent.to_json()
+        text = parent.to_json()
+        os.environ[PARENT_ENV] = text
+        atomic_write_text(Path(str(config.hydra.sweep.dir)) / PARENT_FILE, text)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         text = os.environ.pop(PARENT_ENV, None)
@@ -37,7 +45,11 @@ class SweepCallback(Callback):
         summarize(config, ParentRun.from_json(text))
 
 
-def parent_of_job() -> ParentRun | None:
-    """The parent a multirun's callback handed to this job process (None outside one)."""
+def parent_of_job(sweep_dir: str | os.PathLike[str] | None = None) -> ParentRun | None:
+    """The parent a multirun's callback handed to this job process: from the environment,
+    else from ``sweep_dir`` (the job's ``hydra.sweep.dir``); None outside a multirun."""
     text = os.environ.get(PARENT_ENV)
+    if not text and sweep_dir is not None:
+        file = Path(sweep_dir) / PARENT_FILE
+        text = file.read_text() if file.is_file() else None
     return ParentRun.from_json(text) if text else None
