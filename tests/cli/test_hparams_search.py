@@ -118,13 +118,13 @@ def test_trials_get_job_names_of_their_own_and_keys_without_the_metric() -> None
     assert job_name(compose_config("train", "model.n_components=3"), k_parent) == "k03"
 
 
-def test_rdb_storage_keeps_a_study_across_processes(tmp_path: Path) -> None:
+def test_rdb_storage_keeps_a_study_for_the_next_run(tmp_path: Path) -> None:
     import optuna
 
     from tdcr_mdn.cli.optuna_storage import rdb_storage
 
     url = f"sqlite:///{tmp_path / 'optuna.db'}"
-    for _ in range(2):  # a second storage object finds the study of the first
+    for _ in range(2):  # a second storage (the next run) finds the study of the first
         study = optuna.create_study(
             storage=rdb_storage(url), study_name="search", load_if_exists=True
         )
