@@ -138,14 +138,14 @@ stages:
       - models/n_components:
           persist: true
       # persist: the samples figures belong to finished jobs, which a re-run skips
-      - reports/figures/train:
+      - reports/figures/train/n_components:
           cache: false
           persist: true
     metrics:
-      - reports/sweep.json:
+      - reports/sweeps/n_components.json:
           cache: false
     plots:
-      - reports/plots/nll_vs_k.csv:
+      - reports/plots/nll_vs_k/n_components.csv:
           cache: false
           x: n_components
           y: val_nll
@@ -155,7 +155,7 @@ stages:
     deps:
       - data/default
       - models/n_components
-      - reports/sweep.json
+      - reports/sweeps/n_components.json
       - src/tdcr_mdn/__init__.py
       - src/tdcr_mdn/bench/__init__.py
       - src/tdcr_mdn/bench/mdn.py
@@ -227,7 +227,7 @@ stages:
     deps:
       - models/risk/actuation.pt
       - models/n_components
-      - reports/sweep.json
+      - reports/sweeps/n_components.json
       - src/tdcr_mdn/__init__.py
       - src/tdcr_mdn/cli/__init__.py
       - src/tdcr_mdn/cli/plan.py
@@ -365,7 +365,7 @@ stages:
     deps:
       - models/risk/actuation.pt
       - models/n_components
-      - reports/sweep.json
+      - reports/sweeps/n_components.json
       - src/tdcr_mdn/__init__.py
       - src/tdcr_mdn/cli/__init__.py
       - src/tdcr_mdn/cli/risk.py

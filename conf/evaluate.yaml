@@ -18,9 +18,10 @@ seed: 0
 # on a busy machine spin-wait (the oracle's EM runs single-threaded whatever this says)
 threads: 1
 
-checkpoint:         # tdcr_mdn.config.CheckpointConfig; the sweep is paths.sweep_summary
+checkpoint:         # tdcr_mdn.config.CheckpointConfig
   uri: null         # checkpoint (.pt/.ckpt) or MLflow URI; null: a model of the sweep
   k: null           # with uri null: the sweep's job with this many components (null: the selected)
+  sweep: n_components  # the sweep read: ${paths.sweeps_dir}/<sweep>.json (per_k: all its models)
 
 split: test         # evaluated split of <paths.data_dir>/<data.name>/
 split_path: null    # or any split folder (e.g. an imported capture set); replaces the above

@@ -31,9 +31,10 @@ threads: 1
 
 checkpoint:           # which trained MDN (tdcr_mdn.config.CheckpointConfig)
   uri: null           # checkpoint (.pt/.ckpt) or MLflow URI (models:/tdcr-mdn/3, runs:/...);
-                      # null: a model of the sweep summary (paths.sweep_summary)
+                      # null: a model of the sweep `sweep`
   k: null             # with uri null: the sweep's model with k components (null: the selected)
   registry: tdcr-mdn  # registered model whose latest version is used without a sweep summary
+  sweep: n_components # the sweep read: ${paths.sweeps_dir}/<sweep>.json
 fast_predictor: true  # fused numpy forward pass (tdcr_mdn.models.fast) for the many small queries
 risk_model: ${paths.models_dir}/risk/actuation.pt  # the whole-shape risk model (tdcr-train-risk):
                       # a file or an MLflow URI (models:/tdcr-risk/1)

@@ -25,6 +25,7 @@ risk_model: ${paths.models_dir}/risk/actuation.pt  # file or MLflow URI (models:
 checkpoint:           # the MDN whose point bound is the paper's baseline
   uri: null
   k: null
+  sweep: n_components # the sweep read: ${paths.sweeps_dir}/<sweep>.json
 
 motions:              # tdcr_mdn.planning.risk_validation.PathSetSettings
   n_paths: 24         # per environment

@@ -14,8 +14,12 @@ defaults:
   - sweep: null
   - experiment: null
 
-# models go to ${paths.models_dir}/${sweep_name}/<job>/ (job = kXX, e.g. k03)
-sweep_name: single
+# models go to ${paths.models_dir}/<sweep_name>/<job>/ (job = kXX, e.g. k03); a multirun's
+# summary to ${paths.sweeps_dir}/<sweep_name>.json, its NLL-vs-K plot data to
+# ${outputs.nll_plots_dir}/<sweep_name>.csv, its figures to ${outputs.figures_dir}/<sweep_name>/.
+# null: `single` for a run without -m; `adhoc-<8 hex digits of the overrides>` for a multirun
+# (sweep=n_components and experiment=smoke name theirs), so no multirun replaces another's
+sweep_name: null
 seed: 0
 # torch intra-op threads per job (null: all cores). 1 is fastest for this small network and
 # never oversubscribes the CPU when the joblib launcher runs jobs side by side
@@ -31,10 +35,9 @@ selection:
 registry:
   enabled: true
   name: tdcr-mdn
-# a multirun's summary goes to ${paths.sweep_summary}
 outputs:
-  nll_plot: ${paths.reports_dir}/plots/nll_vs_k.csv
-  figures_dir: ${paths.reports_dir}/figures/train
+  nll_plots_dir: ${paths.reports_dir}/plots/nll_vs_k   # <sweep_name>.csv (DVC plots)
+  figures_dir: ${paths.reports_dir}/figures/train      # <sweep_name>/: NLL vs K, samples
 
 hydra:
   callbacks:

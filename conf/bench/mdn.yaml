@@ -20,7 +20,8 @@ run:
   checkpoint:
     uri: null
     k: null
-  sweep_summary: ${paths.sweep_summary}
+    sweep: n_components   # reports/sweeps/n_components.json: the pipeline's K sweep
+  sweeps_dir: ${paths.sweeps_dir}   # the summary read: <sweeps_dir>/<checkpoint.sweep>.json
   client: null        # the MLflow client of tdcr-bench's tracker (the command line sets it)
   batches: [1, 64, 1024, 16384]
   gemm_size: 1024

@@ -31,12 +31,13 @@ run:
   client: null         # the MLflow client (set by tdcr-bench)
   tasks:               # tdcr_mdn.bench.tasks.run_task_benchmark
     robot: ${robot}
-    sweep_summary: ${paths.sweep_summary}
+    sweeps_dir: ${paths.sweeps_dir}
     risk_model: ${paths.models_dir}/risk/actuation.pt
     checkpoint:        # which trained MDN (as tdcr-plan's checkpoint block)
       uri: null
       k: null
       registry: tdcr-mdn
+      sweep: n_components
     n_tasks: 5         # generated tasks per environment (as tdcr-plan generates them)
     seed: 0
     risk_samples: 1000 # realisations of the timed P_robot

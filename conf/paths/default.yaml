@@ -9,6 +9,7 @@ data_dir: ${paths.root_dir}/data
 models_dir: ${paths.root_dir}/models
 reports_dir: ${paths.root_dir}/reports
 cache_dir: ${paths.root_dir}/.cache/tdcr
-# the K sweep's summary (written by `tdcr-train -m sweep=n_components`; evaluate, plan and
-# `tdcr-bench mdn` take their model from it)
-sweep_summary: ${paths.reports_dir}/sweep.json
+# every multirun's summary, <sweeps_dir>/<sweep_name>.json (`tdcr-train -m sweep=n_components`
+# writes n_components.json); evaluate, plan, risk and `tdcr-bench mdn` read the one their
+# checkpoint.sweep names
+sweeps_dir: ${paths.reports_dir}/sweeps

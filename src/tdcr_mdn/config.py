@@ -135,7 +135,7 @@ class PathsConfig:
     models_dir: str = MISSING
     reports_dir: str = MISSING
     cache_dir: str = MISSING
-    sweep_summary: str = MISSING  # the K sweep's summary that evaluate and plan read
+    sweeps_dir: str = MISSING  # every multirun's summary: <sweeps_dir>/<sweep_name>.json
 
 
 @dataclass
@@ -154,18 +154,22 @@ class CheckpointConfig:
 
     Attributes:
         uri: a checkpoint file (``.pt``/``.ckpt``) or an MLflow URI (``models:/...``,
-            ``runs:/...``); null: a model of the sweep summary (``paths.sweep_summary``).
+            ``runs:/...``); null: a model of the sweep ``sweep``.
         k: with ``uri`` null, the sweep's job with this many components (null: the
             selected one).
         registry: registered model whose latest version is used when there is no sweep
             summary (null: no such fallback).
+        sweep: the multirun whose summary ``<paths.sweeps_dir>/<sweep>.json`` names the
+            models (the pipeline's K sweep ``n_components`` by default).
     """
 
     uri: str | None = None
     k: int | None = None
     registry: str | None = None
+    sweep: str = "n_components"
 
     def __post_init__(self) -> None:
+        path_name("checkpoint.sweep", self.sweep)
         if self.k is not None and self.k < 1:
             raise ValueError(f"checkpoint.k={self.k}: must be an integer >= 1 (or null)")
         if self.k is not None and self.uri is not None:

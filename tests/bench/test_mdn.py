@@ -47,28 +47,28 @@ def _summary(tmp_path: Path, model_dir: Path) -> Path:
         selection={"job": "k03", "n_components": 3, "dead_weight": 0.01},
         jobs={"k03": job},
     )
-    path = tmp_path / "sweep.json"
-    summary.write(path)
-    return path
+    sweeps_dir = tmp_path / "sweeps"
+    summary.write(sweeps_dir / "n_components.json")  # the default checkpoint.sweep
+    return sweeps_dir
 
 
 def test_network_comes_from_the_checkpoint_or_the_sweep(tmp_path: Path) -> None:
     file = _network().save(tmp_path / "k03" / "mdn.pt")
-    summary = _summary(tmp_path, tmp_path / "k03")
-    net, source = benchmark_network({"uri": str(file)}, summary, ARCHITECTURE, _robot())
+    sweeps = _summary(tmp_path, tmp_path / "k03")
+    net, source = benchmark_network({"uri": str(file)}, sweeps, ARCHITECTURE, _robot())
     assert source == f"given: {file}" and net.n_components == 3
-    net, source = benchmark_network({}, summary, ARCHITECTURE, _robot())
+    net, source = benchmark_network({}, sweeps, ARCHITECTURE, _robot())
     assert source == "sweep-selected: k03" and net.n_components == 3
 
 
 def test_without_a_sweep_the_network_is_randomly_initialised(tmp_path: Path) -> None:
     robot = _robot()
-    net, source = benchmark_network({}, tmp_path / "absent.json", ARCHITECTURE, robot, seed=1)
+    net, source = benchmark_network({}, tmp_path / "absent", ARCHITECTURE, robot, seed=1)
     assert source.startswith("random-init")
     assert (net.n_components, net.width, net.depth) == (2, 8, 1)
     lo, hi = (limit.numpy() for limit in robot.displacement_limits)
     np.testing.assert_allclose(net.input_mean.numpy(), (lo + hi) / 2, rtol=1e-6)
-    again, _ = benchmark_network({}, tmp_path / "absent.json", ARCHITECTURE, robot, seed=1)
+    again, _ = benchmark_network({}, tmp_path / "absent", ARCHITECTURE, robot, seed=1)
     torch.testing.assert_close(again.state_dict(), net.state_dict())
 
 

@@ -259,7 +259,7 @@ def test_bad_input_is_a_clear_error(
 
 def test_missing_sweep_summary_is_a_clear_error(tmp_path: Path) -> None:
     cfg = compose_config("evaluate", f"paths.root_dir={tmp_path}", "tracking.enabled=false")
-    with pytest.raises(FileNotFoundError, match="no sweep summary"):
+    with pytest.raises(FileNotFoundError, match=r"checkpoint\.sweep='n_components': there is no"):
         evaluate.run(cfg)
 
 

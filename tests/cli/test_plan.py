@@ -165,7 +165,7 @@ def test_task_file_with_an_invalid_goal_is_refused(tiny_model, tiny_risk, tmp_pa
 
 def test_missing_model_is_a_clear_error(tmp_path):
     cfg = _compose(tmp_path, ["tracking.enabled=false"])
-    with pytest.raises(FileNotFoundError, match="no sweep summary"):
+    with pytest.raises(FileNotFoundError, match=r"checkpoint\.sweep='n_components': there is no"):
         run(cfg)
 
 
@@ -186,9 +186,9 @@ def test_model_source_sweep_summary_then_registry(tiny_model, tmp_path, monkeypa
     def resolve_model_uri(cfg, tracking: bool = False) -> str:
         tracker = Tracker.from_config(cfg.tracking) if tracking else None
         client = tracker.client if tracker is not None else None
-        return resolve_model(cfg.checkpoint, cfg.paths.sweep_summary, client=client).uri
+        return resolve_model(cfg.checkpoint, cfg.paths.sweeps_dir, client=client).uri
 
-    summary = tmp_path / "reports" / "sweep.json"
+    summary = tmp_path / "reports" / "sweeps" / "n_components.json"
     _sweep_summary(summary, tiny_model.parent)
     assert resolve_model_uri(_compose(tmp_path, [])) == str(tiny_model)
     explicit = _compose(tmp_path, ["checkpoint.uri=models:/other/2"])

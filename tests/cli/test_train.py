@@ -16,9 +16,10 @@ from tdcr_mdn.cli import train
 from tdcr_mdn.data.toy import write_toy_dataset
 from tdcr_mdn.models import MixtureDensityNetwork
 from tdcr_mdn.models.module import MDNModule
+from tdcr_mdn.tracking.artifacts import resolve_model
 from tdcr_mdn.tracking.registry import load_network
-from tdcr_mdn.training.sweep import start_parent, summarize
-from tests.helpers.configs import TINY_TRAINING
+from tdcr_mdn.training.sweep import start_parent, summarize, sweep_name_of
+from tests.helpers.configs import TINY_TRAINING, compose_config
 from tests.helpers.paths import CONF_DIR as CONF
 
 FAST = [*TINY_TRAINING, "trainer.max_epochs=3"]
@@ -90,18 +91,17 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
     selected_k = int(prun.data.metrics["sweep/selected_k"])
     assert selected_k == summary["selection"]["n_components"]
 
-    report = json.loads((root / "reports" / "sweep.json").read_text())
+    report = json.loads((root / "reports" / "sweeps" / "sweep_test.json").read_text())
     assert [j["selected"] for j in report["jobs"].values()].count(True) == 1
     for job in report["jobs"].values():
         assert {"test_nll", "val_nll", "mode", "epochs", "selected", "collapsed"} <= set(job)
     best_val = min(j["val_nll"] for j in report["jobs"].values() if not j["collapsed"])
     assert report["selection"]["val_nll"] <= best_val + cfg.selection.tie_tolerance
-    lines = (root / "reports" / "plots" / "nll_vs_k.csv").read_text().splitlines()
+    lines = (root / "reports" / "plots" / "nll_vs_k" / "sweep_test.csv").read_text().splitlines()
     assert lines[0].startswith("n_components,job,val_nll,test_nll") and len(lines) == 4
-    assert (root / "reports" / "figures" / "train" / "sweep_test_nll_vs_k.png").stat().st_size > 0
-    assert (
-        root / "reports" / "figures" / "train" / "sweep_test_k01_samples.png"
-    ).stat().st_size > 0
+    figures = root / "reports" / "figures" / "train" / "sweep_test"
+    assert (figures / "nll_vs_k.png").stat().st_size > 0
+    assert (figures / "k01_samples.png").stat().st_size > 0
 
     version = summary["registered"]["version"]
     net = load_network(f"models:/tdcr-mdn-test/{version}")
@@ -210,7 +210,7 @@ def _cli(root: Path, *args: str, timeout: int = 240) -> subprocess.CompletedProc
 def _check_cli_sweep(root: Path, mlflow_uri: str, sweep_name: str) -> None:
     from mlflow.tracking import MlflowClient
 
-    report = json.loads((root / "reports" / "sweep.json").read_text())
+    report = json.loads((root / "reports" / "sweeps" / f"{sweep_name}.json").read_text())
     assert report["sweep"] == sweep_name and sorted(report["jobs"]) == ["k01", "k02"]
     client = MlflowClient(mlflow_uri)
     assert sorted(children(client, report["parent_run_id"])) == ["k01", "k02"]
@@ -237,3 +237,55 @@ def test_cli_multirun_joblib_launcher(root: Path, mlflow_uri: str) -> None:
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     _check_cli_sweep(root, mlflow_uri, name)
+
+
+# ---------------------------------------------------------------- sweeps keyed by name
+def test_unnamed_runs_and_multiruns_get_their_own_sweep_names(root: Path) -> None:
+    cfg = cfg_for(root, "tracking.enabled=false")
+    assert cfg.sweep_name is None
+    assert sweep_name_of(None, multirun=False) == "single"
+    first = start_parent(cfg, ["model.n_components=1,2"])
+    assert first.sweep_name.startswith("adhoc-") and first.sweep_name != "n_components"
+    # the launcher does not change the name; other overrides do
+    assert start_parent(cfg, ["model.n_components=1,2", "hydra/launcher=joblib"]).sweep_name == (
+        first.sweep_name
+    )
+    assert start_parent(cfg, ["model.n_components=1,3"]).sweep_name != first.sweep_name
+    assert cfg_for(root, "sweep=n_components").sweep_name == "n_components"
+    assert cfg_for(root, "sweep=n_components", "experiment=smoke").sweep_name == "smoke"
+
+
+def test_a_smoke_multirun_leaves_the_named_sweep_and_its_consumers_alone(root: Path) -> None:
+    """A named sweep, then `tdcr-train -m experiment=smoke model.n_components=1,2`: the named
+    sweep's summary, plot data and figures are untouched, and evaluate/plan still resolve the
+    named sweep's model."""
+    sweep = ["sweep=n_components", "tracking.enabled=false", "logger=csv"]
+    cfg = cfg_for(root, *sweep, "registry.enabled=false")
+    parent = start_parent(cfg, [*FAST, *sweep], {"model.n_components": "1"})
+    train.run(cfg_for(root, *sweep, "model.n_components=1"), parent=parent)
+    summarize(cfg, parent)
+    named = [
+        root / "reports" / "sweeps" / "n_components.json",
+        root / "reports" / "plots" / "nll_vs_k" / "n_components.csv",
+        root / "reports" / "figures" / "train" / "n_components" / "nll_vs_k.png",
+    ]
+    before = [f.read_bytes() for f in named]
+
+    proc = _cli(root, "experiment=smoke", "model.n_components=1,2", "tracking.enabled=false",
+                "logger=csv")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    smoke = json.loads((root / "reports" / "sweeps" / "smoke.json").read_text())
+    assert smoke["sweep"] == "smoke" and sorted(smoke["jobs"]) == ["k01", "k02"]
+    assert (root / "reports" / "plots" / "nll_vs_k" / "smoke.csv").is_file()
+    assert (root / "reports" / "figures" / "train" / "smoke" / "nll_vs_k.png").is_file()
+    assert [f.read_bytes() for f in named] == before
+    assert not (root / "reports" / "sweep.json").exists()
+
+    for stage in ("evaluate", "plan"):
+        consumer = compose_config(stage, f"paths.root_dir={root}", "tracking.enabled=false")
+        ref = resolve_model(consumer.checkpoint, consumer.paths.sweeps_dir)
+        assert Path(ref.uri) == root / "models" / "n_components" / "k01" / "mdn.pt"
+        smoke_ref = resolve_model(
+            {**consumer.checkpoint, "sweep": "smoke"}, consumer.paths.sweeps_dir
+        )
+        assert Path(smoke_ref.uri).parent.parent == root / "models" / "smoke"

@@ -47,7 +47,8 @@ def test_plan_config_blocks_build_their_schemas():
         None,
         "tdcr-mdn",
     )
-    assert cfg.paths.sweep_summary.endswith("sweep.json") and cfg.fast_predictor is True
+    assert cfg.paths.sweeps_dir.endswith("reports/sweeps") and cfg.fast_predictor is True
+    assert cfg.checkpoint.sweep == "n_components"
     validation = build(ValidationSettings, cfg.validation, field="validation")
     assert validation.rollout_trajectories == ("bo",) and validation.mc_samples == 10_000
     assert (validation.mc_alpha, validation.importance_below) == (0.05, 1e-3)

@@ -414,15 +414,16 @@ def test_a_summary_model_of_another_training_is_refused_naming_both(tmp_path: Pa
         mode={}, val_mode={}, mean_weights=[0.5, 0.5], model_dir=str(job_dir), run_id="run-2",
         selected=True, key="key-2",
     )  # fmt: skip
-    summary = tmp_path / "sweep.json"
+    sweeps = tmp_path / "sweeps"
     selection = {"job": "k02", "n_components": 2, "dead_weight": 0.01}
-    SweepSummary("s", "pk", None, selection, {"k02": job}).write(summary)
+    SweepSummary("s", "pk", None, selection, {"k02": job}).write(sweeps / "s.json")
     (job_dir / "result.json").write_text(json.dumps(_result(job_dir)))
-    assert resolve_model({}, summary).uri == str(job_dir / "mdn.pt")
+    summary = {"sweep": "s"}
+    assert resolve_model(summary, sweeps).uri == str(job_dir / "mdn.pt")
     # the folder was retrained since the sweep: another run and key
     (job_dir / "result.json").write_text(json.dumps(_result(job_dir, run_id="run-9", key="k9")))
     with pytest.raises(ValueError, match=r"run_id 'run-2' in the summary, 'run-9' in .*result"):
-        resolve_model({}, summary)
+        resolve_model(summary, sweeps)
 
 
 # ---------------------------------------------------------------- 6. one job, one process

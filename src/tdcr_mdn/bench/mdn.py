@@ -63,7 +63,7 @@ def matmul_peak(size: int, *, min_seconds: float, repeats: int) -> dict[str, flo
 
 def benchmark_network(
     checkpoint: Mapping[str, Any],
-    sweep_summary: str | os.PathLike[str],
+    sweeps_dir: str | os.PathLike[str],
     architecture: Mapping[str, Any],
     robot: TendonRobot,
     *,
@@ -78,7 +78,7 @@ def benchmark_network(
     displacement box and a 0.2 m body.
     """
     try:
-        ref = resolve_model(checkpoint, sweep_summary, client=client)
+        ref = resolve_model(checkpoint, sweeps_dir, client=client)
     except FileNotFoundError:
         ref = None
     if ref is not None:
@@ -105,7 +105,7 @@ def run_benchmark(
     robot: Mapping[str, Any],
     architecture: Mapping[str, Any],
     checkpoint: Mapping[str, Any],
-    sweep_summary: str,
+    sweeps_dir: str,
     *,
     client: Any = None,
     batches: Sequence[int] = (1, 64, 1024, 16384),
@@ -122,8 +122,8 @@ def run_benchmark(
     Args:
         robot: the robot config (``conf/robot/``): displacement box and the Cosserat solve.
         architecture: the MDN config (``conf/model/``) of the fallback network.
-        checkpoint: ``{uri, k, registry}`` (``CheckpointConfig``): which trained model.
-        sweep_summary: the sweep summary (``paths.sweep_summary``).
+        checkpoint: ``{uri, k, registry, sweep}`` (``CheckpointConfig``): which trained model.
+        sweeps_dir: the folder of the sweep summaries (``paths.sweeps_dir``).
         client: the MLflow client when tracking is on (finds MLflow-held models).
         batches: configurations per call of the MDN paths.
         gemm_size: side of the square matrices of the matmul peak.
@@ -136,7 +136,7 @@ def run_benchmark(
     """
     solver = TendonRobot.from_config(to_plain(robot))
     net, source = benchmark_network(
-        checkpoint, sweep_summary, architecture, solver, seed=seed, client=client
+        checkpoint, sweeps_dir, architecture, solver, seed=seed, client=client
     )
     fused = FusedMDN(net)
     fused_torch = FusedTorchMDN(net, chunk=int(chunk))

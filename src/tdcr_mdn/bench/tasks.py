@@ -59,13 +59,13 @@ def _models(
     robot: TendonRobot,
     robot_cfg: Mapping[str, Any],
     checkpoint: Mapping[str, Any],
-    sweep_summary: str,
+    sweeps_dir: str,
     risk_model: str,
     client: Any,
 ) -> tuple[Any, RiskModel, str] | str:
     """The trained MDN, the risk model and the MDN's URI, or why they are missing."""
     try:
-        ref = resolve_model(checkpoint, sweep_summary, client=client)
+        ref = resolve_model(checkpoint, sweeps_dir, client=client)
     except FileNotFoundError as err:
         return f"no trained MDN ({err}); run make run first"
     if not Path(risk_model).is_file():
@@ -81,7 +81,7 @@ def run_task_benchmark(
     robot: Mapping[str, Any],
     planner: Mapping[str, Any],
     checkpoint: Mapping[str, Any],
-    sweep_summary: str,
+    sweeps_dir: str,
     risk_model: str,
     cases: Sequence[str] = ("robot_risk", "task"),
     n_tasks: int = 5,
@@ -97,7 +97,7 @@ def run_task_benchmark(
     Args:
         envs: environment configs by name (``conf/env/``); an absent mesh is ``skipped``.
         robot, planner: the ``robot:`` and ``planner:`` groups (``conf/planner/``).
-        checkpoint, sweep_summary: which trained MDN (as ``tdcr-plan``'s).
+        checkpoint, sweeps_dir: which trained MDN (as ``tdcr-plan``'s).
         risk_model: the risk model file (``tdcr-train-risk``).
         cases: a subset of ``robot_risk``, ``task``.
         n_tasks, seed: tasks generated per environment, and their seed.
@@ -114,7 +114,7 @@ def run_task_benchmark(
             f"['robot_risk', 'task'], objectives: {list(OBJECTIVES)}"
         )
     solver = TendonRobot.from_config(to_plain(robot))
-    models = _models(solver, robot, checkpoint, sweep_summary, risk_model, client)
+    models = _models(solver, robot, checkpoint, sweeps_dir, risk_model, client)
     if isinstance(models, str):
         return [{"case": "task", "skipped": models}]
     network, risk, uri = models

@@ -20,7 +20,7 @@ from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.threads import compute_threads
-from tdcr_mdn.tracking.artifacts import SweepSummary, load_model, resolve_model
+from tdcr_mdn.tracking.artifacts import SweepSummary, load_model, resolve_model, sweep_summary_path
 from tdcr_mdn.tracking.runs import Tracker, config_dict, params_of
 
 # the schemas of the config groups this app composes
@@ -49,7 +49,7 @@ def _run(cfg: DictConfig, name: str, started: float) -> dict[str, Any]:
     settings = build(E.EvaluationSettings, cfg.metrics, field="metrics")
     tracker = Tracker.from_config(cfg.tracking)
     ref = resolve_model(
-        cfg.checkpoint, cfg.paths.sweep_summary, client=getattr(tracker, "client", None)
+        cfg.checkpoint, cfg.paths.sweeps_dir, client=getattr(tracker, "client", None)
     )
     load = partial(load_model, tracking_uri=cfg.tracking.uri)
     data_dir = Path(cfg.paths.data_dir) / path_name("data.name", str(cfg.data.name))
@@ -57,9 +57,10 @@ def _run(cfg: DictConfig, name: str, started: float) -> dict[str, Any]:
     split, skipped = load_split(cfg.split_path or data_dir / path_name("split", str(cfg.split))), {}
     train_path = cfg.train_split_path or data_dir / "train"
     train, robot = E.baseline_inputs(settings, train_path, cfg.robot, network, skipped)
-    summary = SweepSummary.read(cfg.paths.sweep_summary) if cfg.per_k else None
+    summary_path = sweep_summary_path(cfg.paths.sweeps_dir, cfg.checkpoint.sweep)
+    summary = SweepSummary.read(summary_path) if cfg.per_k else None
     if summary is None:
-        skipped["sweep"] = f"no sweep summary at {cfg.paths.sweep_summary} or per_k=false"
+        skipped["sweep"] = f"no sweep summary at {summary_path} or per_k=false"
     models, dead_weight = E.sweep_models(summary, load, split, skipped, tracking=bool(tracker))
     timing = E.timing_records(cfg.bench_report, measure_latency, network, split, settings, skipped)
     report = E.evaluate_model(

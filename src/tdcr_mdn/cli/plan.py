@@ -46,7 +46,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         t0, robot = time.perf_counter(), TendonRobot.from_config(cfg.robot)
         tracker = Tracker.from_config(cfg.tracking)
         ref = resolve_model(
-            cfg.checkpoint, cfg.paths.sweep_summary, client=getattr(tracker, "client", None)
+            cfg.checkpoint, cfg.paths.sweeps_dir, client=getattr(tracker, "client", None)
         )
         network = load_model(ref.uri, tracking_uri=cfg.tracking.uri)
         pipeline.check_network(network, ref.uri, to_plain(cfg.robot), robot.n_tendons)

@@ -37,7 +37,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         robot = TendonRobot.from_config(cfg.robot)
         tracker = Tracker.from_config(cfg.tracking)
         client = tracker.client if tracker is not None else None
-        ref = resolve_model(cfg.checkpoint, cfg.paths.sweep_summary, client=client)
+        ref = resolve_model(cfg.checkpoint, cfg.paths.sweeps_dir, client=client)
         settings = V.ValidationRun(
             risk=RiskModel.load(cfg.risk_model, robot=robot, tracking_uri=cfg.tracking.uri),
             predict_mixture=predictor(load_model(ref.uri, tracking_uri=cfg.tracking.uri)),

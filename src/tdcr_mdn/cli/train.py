@@ -7,7 +7,9 @@
 Each job is idempotent (``tdcr_mdn.training.job``): running the same command again skips
 finished jobs and resumes unfinished ones from ``last.ckpt`` in the same MLflow run.
 Models go to ``<paths.models_dir>/<sweep_name>/<job>/``; a multirun's summary goes to
-``paths.sweep_summary``, ``reports/plots/nll_vs_k.csv`` and ``reports/figures/train/``.
+``reports/sweeps/<sweep_name>.json``, ``reports/plots/nll_vs_k/<sweep_name>.csv`` and
+``reports/figures/train/<sweep_name>/`` (``tdcr_mdn.training.sweep.sweep_name_of``: an unnamed
+multirun is ``adhoc-<hash of its overrides>``).
 """
 
 from __future__ import annotations

@@ -2,10 +2,12 @@
 
 * :class:`JobState` (``<job dir>/state.json``) and :class:`JobResult` (``result.json``):
   a training job's identity while it runs and its outcome once finished.
-* :class:`SweepSummary` (``paths.sweep_summary``, DVC metrics): the jobs of a multirun,
-  the selection rule and the selected job.
-* :func:`resolve_model`: ``checkpoint.uri`` if given, else the sweep's job with
-  ``checkpoint.k`` components (or the selected one), else the registry's latest version;
+* :class:`SweepSummary` (``<paths.sweeps_dir>/<sweep_name>.json``, DVC metrics): the jobs
+  of a multirun, the selection rule and the selected job; one file per sweep name
+  (:func:`sweep_summary_path`), so a multirun never replaces another sweep's summary.
+* :func:`resolve_model`: ``checkpoint.uri`` if given, else the job with ``checkpoint.k``
+  components (or the selected one) of the sweep ``checkpoint.sweep``, else the registry's
+  latest version;
   returns a :class:`ModelRef` with the runs it came from, and :func:`load_model` loads it.
   Evaluate, plan and the MDN benchmark all find their model through them.
 
@@ -26,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from tdcr_mdn.config import CheckpointConfig, build
+from tdcr_mdn.config import CheckpointConfig, build, path_name
 from tdcr_mdn.io import atomic_write_json, read_json
 from tdcr_mdn.models.network import MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
@@ -236,9 +238,14 @@ class SweepJob:
         )
 
 
+def sweep_summary_path(sweeps_dir: str | os.PathLike[str], sweep: str) -> Path:
+    """Where the multirun named ``sweep`` keeps its summary: ``<sweeps_dir>/<sweep>.json``."""
+    return Path(sweeps_dir) / f"{path_name('sweep_name', sweep)}.json"
+
+
 @dataclass
 class SweepSummary:
-    """A multirun's summary (``paths.sweep_summary``).
+    """A multirun's summary (``<paths.sweeps_dir>/<sweep>.json``, :func:`sweep_summary_path`).
 
     Attributes:
         sweep: the sweep name (``sweep_name``).
@@ -318,20 +325,21 @@ class ModelRef:
 
 def resolve_model(
     checkpoint: CheckpointConfig | Mapping[str, Any],
-    summary_path: str | os.PathLike[str],
+    sweeps_dir: str | os.PathLike[str],
     *,
     client: Any = None,
 ) -> ModelRef:
     """Find the model a stage should use (see the module docstring).
 
     Args:
-        checkpoint: ``{uri, k, registry}`` (``CheckpointConfig``).
-        summary_path: the sweep summary (``paths.sweep_summary``).
+        checkpoint: ``{uri, k, registry, sweep}`` (``CheckpointConfig``).
+        sweeps_dir: the folder of the sweep summaries (``paths.sweeps_dir``); the one read is
+            ``<sweeps_dir>/<checkpoint.sweep>.json``.
         client: an ``MlflowClient`` (``Tracker.client``) when tracking is on: it finds the
             runs of a given URI and the MLflow copy of a missing network file.
     """
     checkpoint = build(CheckpointConfig, checkpoint, field="checkpoint")
-    summary_path = Path(summary_path)
+    summary_path = sweep_summary_path(sweeps_dir, checkpoint.sweep)
     summary = SweepSummary.read(summary_path)
     if checkpoint.uri is not None:
         return _given_model(str(checkpoint.uri), summary, client)
@@ -348,10 +356,19 @@ def resolve_model(
         return ModelRef(uri, job, summary.jobs[job].run_id, summary.parent_run_id, "sweep")
     if checkpoint.registry and client is not None and checkpoint.k is None:
         return ModelRef(f"models:/{checkpoint.registry}/latest", source="registry")
-    raise FileNotFoundError(
-        f"checkpoint.uri is null and there is no sweep summary at {summary_path}"
-        + ("" if client is not None else " (and tracking is off, so no registry)")
-        + ": run `tdcr-train -m sweep=n_components` first or pass "
+    raise FileNotFoundError(missing_sweep_message(checkpoint.sweep, sweeps_dir, client is not None))
+
+
+def missing_sweep_message(sweep: str, sweeps_dir: str | os.PathLike[str], tracking: bool) -> str:
+    """Why no model of the sweep ``sweep`` can be found, and the commands that make one."""
+    others = sorted(p.stem for p in Path(sweeps_dir).glob("*.json"))
+    return (
+        f"checkpoint.sweep={sweep!r}: there is no summary of that sweep at "
+        f"{sweep_summary_path(sweeps_dir, sweep)} and checkpoint.uri is null"
+        + ("" if tracking else " (and tracking is off, so no registry)")
+        + f": run the multirun that writes it, `tdcr-train -m sweep={sweep}` (a sweep of "
+        f"conf/sweep/) or `tdcr-train -m sweep_name={sweep} <overrides>`; or choose another "
+        f"sweep (checkpoint.sweep=<name>; summaries there: {others or 'none'}) or pass "
         "checkpoint.uri=<checkpoint file or MLflow URI>"
     )
 

@@ -3,9 +3,12 @@
 A multirun (any ``-m``) is one MLflow parent run keyed by its command line (the overrides
 and the sweeper's parameters) with one child per job (:mod:`tdcr_mdn.training.job`).
 :func:`start_parent` opens the parent before the jobs start; :func:`summarize` writes the
-summary when they have finished: ``paths.sweep_summary`` (a :class:`SweepSummary`, DVC
-metrics), the NLL-vs-K plot data (DVC plots format) and figure, and logs them to the parent
-with the selected model (lowest validation NLL among models without collapse, ties to fewer
+summary when they have finished, keyed by the sweep's name (:func:`sweep_name_of`), so a
+multirun never replaces another sweep's results (:func:`sweep_files`):
+``<paths.sweeps_dir>/<name>.json`` (a :class:`SweepSummary`, DVC metrics), the NLL-vs-K plot
+data ``<outputs.nll_plots_dir>/<name>.csv`` (DVC plots format) and the figure
+``<outputs.figures_dir>/<name>/nll_vs_k.png``. It logs them to the parent with the selected
+model (lowest validation NLL among models without collapse, ties to fewer
 components; the test NLL is reported beside it, never used to choose), which it registers in
 the MLflow model registry. ``tdcr_mdn.training.callback.SweepCallback`` calls both.
 """
@@ -28,13 +31,39 @@ from tdcr_mdn.config import path_name
 from tdcr_mdn.io import atomic_savefig, atomic_write_text, sha256_json
 from tdcr_mdn.models.figures import nll_vs_k_figure
 from tdcr_mdn.tracking import tags as T
-from tdcr_mdn.tracking.artifacts import JobResult, SweepJob, SweepSummary
+from tdcr_mdn.tracking.artifacts import JobResult, SweepJob, SweepSummary, sweep_summary_path
 from tdcr_mdn.tracking.registry import load_network, register_network
 from tdcr_mdn.tracking.runs import Tracker
 
 log = logging.getLogger(__name__)
 
 MODE_STATISTICS = ("effective_k", "min_weight", "dead_fraction")
+SINGLE_RUN = "single"  # the sweep name of a run without -m and without sweep_name
+ADHOC_PREFIX = "adhoc-"  # + a hash of the overrides: a multirun without sweep_name
+
+
+def sweep_name_of(
+    name: str | None,
+    overrides: Sequence[str] = (),
+    sweeper_params: Mapping[str, Any] | None = None,
+    *,
+    multirun: bool,
+) -> str:
+    """The name that keys a run's models and a multirun's summary, plot and figures.
+
+    ``sweep_name`` when it is set (``sweep=n_components`` and ``experiment=smoke`` set it);
+    otherwise ``single`` for a run without ``-m`` and, for a multirun, ``adhoc-`` followed by
+    8 hex digits of its overrides and sweeper parameters (Hydra's own ``hydra.*`` overrides,
+    such as the launcher, left out), so two different unnamed multiruns never share a
+    summary and none replaces a named sweep's.
+    """
+    if name is not None:
+        return path_name("sweep_name", str(name))
+    if not multirun:
+        return SINGLE_RUN
+    kept = sorted(str(o) for o in overrides if not str(o).lstrip("+~").startswith("hydra"))
+    sweeper = {str(k): str(v) for k, v in (sweeper_params or {}).items()}
+    return ADHOC_PREFIX + sha256_json({"overrides": kept, "sweeper": sweeper})[:8]
 
 
 @dataclass
@@ -78,7 +107,7 @@ def start_parent(
     """
     overrides = [str(o) for o in overrides]
     swept = swept_keys_of(overrides, sweeper_params)
-    sweep_name = path_name("sweep_name", str(cfg.sweep_name))
+    sweep_name = sweep_name_of(cfg.sweep_name, overrides, sweeper_params, multirun=True)
     key = sha256_json(
         {
             "sweep_name": sweep_name,
@@ -198,6 +227,15 @@ def nll_plot_csv(summary: SweepSummary) -> str:
     return buf.getvalue()
 
 
+def sweep_files(cfg: DictConfig, sweep_name: str) -> dict[str, Path]:
+    """The summary, plot data and figure of the sweep ``sweep_name`` (one set per name)."""
+    return {
+        "sweep_json": sweep_summary_path(cfg.paths.sweeps_dir, sweep_name),
+        "nll_plot": Path(cfg.outputs.nll_plots_dir) / f"{sweep_name}.csv",
+        "figure": Path(cfg.outputs.figures_dir) / sweep_name / "nll_vs_k.png",
+    }
+
+
 def summarize(cfg: DictConfig, parent: ParentRun, tracker: Tracker | None = None) -> dict[str, Any]:
     """Write the sweep summary files and log them (and the selected model) to the parent.
 
@@ -217,17 +255,14 @@ def summarize(cfg: DictConfig, parent: ParentRun, tracker: Tracker | None = None
         tie_tolerance=float(cfg.selection.tie_tolerance),
         dead_weight=float(cfg.model.dead_weight),
     )
-    summary.write(cfg.paths.sweep_summary)
-    atomic_write_text(cfg.outputs.nll_plot, nll_plot_csv(summary))
+    files = sweep_files(cfg, parent.sweep_name)
+    summary.write(files["sweep_json"])
+    atomic_write_text(files["nll_plot"], nll_plot_csv(summary))
     rows = [{"job": name, **asdict(job)} for name, job in summary.jobs.items()]
-    figure = Path(cfg.outputs.figures_dir) / f"{parent.sweep_name}_nll_vs_k.png"
+    figure = files["figure"]
     atomic_savefig(nll_vs_k_figure(rows), figure, dpi=120)
     out: dict[str, Any] = summary.to_dict()
-    out["files"] = {
-        "sweep_json": str(cfg.paths.sweep_summary),
-        "nll_plot": str(cfg.outputs.nll_plot),
-        "figure": str(figure),
-    }
+    out["files"] = {key: str(path) for key, path in files.items()}
     tracker = tracker if tracker is not None else Tracker.from_config(cfg.tracking)
     if tracker is not None and parent.run_id is not None:
         registry = cfg.registry.name if cfg.registry.enabled else None

@@ -15,7 +15,6 @@ from typing import Any
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from tdcr_mdn.config import path_name
 from tdcr_mdn.io import sha256_json
 from tdcr_mdn.models.collapse import is_collapsed
 from tdcr_mdn.tracking.artifacts import JobResult
@@ -31,9 +30,17 @@ from tdcr_mdn.training.job import (
     open_job,
     open_job_run,
 )
-from tdcr_mdn.training.sweep import ParentRun
+from tdcr_mdn.training.sweep import ParentRun, sweep_name_of
 
 log = logging.getLogger(__name__)
+
+
+def sweep_of(cfg: DictConfig, parent: ParentRun | None) -> str:
+    """The sweep a job belongs to: its multirun's name, or ``sweep_name`` (``single`` when
+    unset) for a run without ``-m``; its models go to ``<models_dir>/<sweep>/<job>/``."""
+    if parent is not None:
+        return parent.sweep_name
+    return sweep_name_of(cfg.get("sweep_name"), multirun=False)
 
 
 def train_job(
@@ -63,7 +70,7 @@ def train_job(
     dm = instantiate(cfg.datamodule)
     dm.setup(None)
     name = job_name(cfg, parent)
-    folder = Path(cfg.paths.models_dir) / path_name("sweep_name", str(cfg.sweep_name)) / name
+    folder = Path(cfg.paths.models_dir) / sweep_of(cfg, parent) / name
     if not owner:  # a DDP rank that only trains, inside the owner's lock
         return _train_job(cfg, dm, folder, parent, overrides, tracker, owner=False)
     with job_lock(folder):
@@ -149,7 +156,8 @@ def _measure(
         job,
         n_configs=int(cfg.n_figure_configs),
         seed=int(cfg.seed),
-        copy_to=Path(cfg.outputs.figures_dir) / f"{cfg.sweep_name}_{job.name}_samples.png",
+        # the job's folder is <models_dir>/<sweep>/<job>: its figures go to <figures_dir>/<sweep>/
+        copy_to=Path(cfg.outputs.figures_dir) / job.folder.parent.name / f"{job.name}_samples.png",
     )
     result = JobResult(
         job=job.name,
