@@ -9,6 +9,7 @@ defaults:
   - uncertainty: hysteresis
   - sensor: d405_pair
   - bench: robot
+  - override hydra/help: bench   # tdcr-bench --help
 
 # compute threads (torch intra-op and BLAS) of every benchmark: each benchmark runs once
 # per entry and every record says its count, so 1 and 2 threads sit side by side (the

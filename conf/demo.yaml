@@ -4,6 +4,7 @@ defaults:
   - paths: default
   - hydra: default
   - robot: tdcr_4tendon
+  - override hydra/help: demo   # tdcr-demo --help
 
 # Tendon displacements in millimetres (positive = pulled), one row per configuration,
 # columns in the order of robot.tendons (three straight at 0/120/240 deg, then the helix).

@@ -12,6 +12,7 @@ defaults:
   - hydra: default
   - robot: tdcr_4tendon
   - data: default
+  - override hydra/help: evaluate   # tdcr-evaluate --help
 
 seed: 0
 # torch and BLAS threads; 1 because the metrics work on small batches, where extra threads

@@ -24,6 +24,7 @@ defaults:
   - uncertainty: hysteresis
   - env: cavity
   - planner: prm_bo
+  - override hydra/help: plan   # tdcr-plan --help
 
 # torch intra-op threads (rod solver, MDN, GP): 1, because every tensor here is small and
 # extra threads on a busy machine spin-wait (measured: rollouts 3x, BO 4x slower with 2)

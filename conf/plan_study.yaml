@@ -7,6 +7,7 @@ defaults:
   - paths: default
   - tracking: default
   - hydra: default
+  - override hydra/help: plan_study   # tdcr-plan-study --help
 
 objective: p_robot           # the study's objective (p_robot or point_bound)
 envs: [cavity, collapse, effusion]

@@ -17,6 +17,7 @@ defaults:
   - /env@envs.obstacle: obstacle
   - /env@envs.collapse: collapse
   - /env@envs.effusion: effusion
+  - override hydra/help: risk   # tdcr-risk --help
 
 seed: 0
 threads: 1

@@ -9,6 +9,7 @@ defaults:
   - uncertainty: hysteresis
   - sensor: d405_pair
   - data: default
+  - override hydra/help: simulate   # tdcr-simulate --help
 
 progress: true          # tqdm progress bars
 # compute threads (torch and BLAS) for the rod solver (null: the defaults, all cores). One

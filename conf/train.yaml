@@ -13,6 +13,7 @@ defaults:
   - logger: mlflow
   - sweep: null
   - experiment: null
+  - override hydra/help: train   # tdcr-train --help
 
 # models go to ${paths.models_dir}/<sweep_name>/<job>/ (job = kXX, e.g. k03); a multirun's
 # summary to ${paths.sweeps_dir}/<sweep_name>.json, its NLL-vs-K plot data to

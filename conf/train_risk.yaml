@@ -13,6 +13,7 @@ defaults:
   - hydra: default
   - robot: tdcr_4tendon
   - data: default
+  - override hydra/help: train_risk   # tdcr-train-risk --help
 
 seed: 0
 # torch and BLAS threads: the rod solves are batched but small; 1 is fastest on a busy machine
