@@ -245,6 +245,11 @@ def bad_data(tmp_path: Path) -> Path:
         (["metrics.levels=[0.5,1.5]"], ValueError, "levels"),
         (["checkpoint.k=7"], ValueError, r"checkpoint.k=7.*K=\[1, 2\]"),
         (["checkpoint.k=1", "checkpoint.uri=x.pt"], ValueError, "give one of them"),
+        (
+            ["data=paper"],
+            ValueError,
+            r"data/paper/test: split .*`tdcr-simulate data=paper .*`tdcr-import",
+        ),
     ],
 )
 def test_bad_input_is_a_clear_error(

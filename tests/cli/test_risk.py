@@ -309,3 +309,13 @@ def test_train_risk_refuses_a_split_of_another_robot(root: Path) -> None:
     )
     with pytest.raises(ValueError, match=r"robot='tdcr_4tendon' is not the robot of .*nano/train"):
         train_risk.run(cfg)
+
+
+def test_train_risk_names_the_command_that_makes_a_missing_data_set(tmp_path: Path) -> None:
+    cfg = compose_config("train_risk", f"paths.root_dir={tmp_path}", "tracking.enabled=false",
+                         *TRAIN_RISK_FAST, "data=paper")  # fmt: skip
+    with pytest.raises(ValueError) as err:
+        train_risk.run(cfg)
+    assert f"{tmp_path}/data/paper/train: split folder does not exist" in str(err.value)
+    assert f"`tdcr-simulate data=paper paths.data_dir={tmp_path}/data`" in str(err.value)
+    assert f"`tdcr-import <capture_dir> <csv> {tmp_path}/data/paper/train`" in str(err.value)

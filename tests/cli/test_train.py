@@ -289,3 +289,13 @@ def test_a_smoke_multirun_leaves_the_named_sweep_and_its_consumers_alone(root: P
             {**consumer.checkpoint, "sweep": "smoke"}, consumer.paths.sweeps_dir
         )
         assert Path(smoke_ref.uri).parent.parent == root / "models" / "smoke"
+
+
+def test_a_missing_data_set_names_its_folder_and_the_commands_that_make_it(root: Path) -> None:
+    """`tdcr-train data=paper` without data/paper."""
+    with pytest.raises(ValueError) as err:
+        train.run(cfg_for(root, "data=paper", "tracking.enabled=false", "logger=csv"))
+    message = str(err.value)
+    assert f"{root}/data/paper/train: split folder does not exist" in message
+    assert f"`tdcr-simulate data=paper paths.data_dir={root}/data`" in message
+    assert "`tdcr-import <capture_dir> <csv>" in message

@@ -188,6 +188,21 @@ def test_missing_file(split_dir: Path) -> None:
         load_split(split_dir.parent / "nowhere")
 
 
+def test_a_missing_data_set_names_the_commands_that_make_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # the default paths.data_dir, ./data
+    with pytest.raises(DataFormatError) as err:
+        load_split(Path(".") / "data" / "paper" / "train")
+    assert str(err.value) == (
+        "data/paper/train: split folder does not exist; create the data set data/paper with "
+        "`tdcr-simulate data=paper` (the simulated lab; the preset conf/data/paper.yaml) or "
+        "import real captures into it with `tdcr-import <capture_dir> <csv> data/paper/train`"
+    )
+    with pytest.raises(DataFormatError, match=r"`tdcr-simulate data=lab paths.data_dir=/x/y`"):
+        load_split("/x/y/lab/test")
+
+
 def test_missing_or_broken_meta(split_dir: Path) -> None:
     (split_dir / "meta.json").write_text("{not json")
     with pytest.raises(DataFormatError, match=r"meta\.json: not valid JSON"):

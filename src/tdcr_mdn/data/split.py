@@ -523,6 +523,17 @@ def _load_array(path: Path, name: str, meta: dict[str, Any], verify_hash: bool) 
     return array
 
 
+def how_to_create(path: str | os.PathLike[str]) -> str:
+    """What makes a split folder ``<data_dir>/<name>/<split>``: tdcr-simulate or tdcr-import."""
+    dataset = Path(path).parent
+    where = "" if dataset.parent == Path("data") else f" paths.data_dir={dataset.parent}"
+    return (
+        f"create the data set {dataset} with `tdcr-simulate data={dataset.name}{where}` (the "
+        f"simulated lab; the preset conf/data/{dataset.name}.yaml) or import real captures "
+        f"into it with `tdcr-import <capture_dir> <csv> {path}`"
+    )
+
+
 def load_split(path: str | os.PathLike[str], verify_hashes: bool = True) -> DataSplit:
     """Open a split folder: memory-mapped arrays, validated against ``meta.json``.
 
@@ -539,7 +550,7 @@ def load_split(path: str | os.PathLike[str], verify_hashes: bool = True) -> Data
     if path.exists() and not path.is_dir():
         raise DataFormatError(f"{path}: is a file, not a split folder (a folder with {META_FILE})")
     if not path.is_dir():
-        raise DataFormatError(f"{path}: split folder does not exist")
+        raise DataFormatError(f"{path}: split folder does not exist; {how_to_create(path)}")
     if not meta_file.is_file():
         raise DataFormatError(f"{meta_file}: file missing")
     try:
