@@ -17,6 +17,7 @@ defaults:
   - /env@envs.obstacle: obstacle
   - /env@envs.collapse: collapse
   - /env@envs.effusion: effusion
+  - override hydra/help: risk   # tdcr-risk --help
 
 seed: 0
 threads: 1
@@ -25,6 +26,7 @@ risk_model: ${paths.models_dir}/risk/actuation.pt  # file or MLflow URI (models:
 checkpoint:           # the MDN whose point bound is the paper's baseline
   uri: null
   k: null
+  sweep: n_components # the sweep read: ${paths.sweeps_dir}/<sweep>.json
 
 motions:              # tdcr_mdn.planning.risk_validation.PathSetSettings
   n_paths: 24         # per environment

@@ -245,6 +245,11 @@ def bad_data(tmp_path: Path) -> Path:
         (["metrics.levels=[0.5,1.5]"], ValueError, "levels"),
         (["checkpoint.k=7"], ValueError, r"checkpoint.k=7.*K=\[1, 2\]"),
         (["checkpoint.k=1", "checkpoint.uri=x.pt"], ValueError, "give one of them"),
+        (
+            ["data=paper"],
+            ValueError,
+            r"data/paper/test: split .*`tdcr-simulate data=paper .*`tdcr-import",
+        ),
     ],
 )
 def test_bad_input_is_a_clear_error(
@@ -259,7 +264,7 @@ def test_bad_input_is_a_clear_error(
 
 def test_missing_sweep_summary_is_a_clear_error(tmp_path: Path) -> None:
     cfg = compose_config("evaluate", f"paths.root_dir={tmp_path}", "tracking.enabled=false")
-    with pytest.raises(FileNotFoundError, match="no sweep summary"):
+    with pytest.raises(FileNotFoundError, match=r"checkpoint\.sweep='n_components': there is no"):
         evaluate.run(cfg)
 
 

@@ -178,7 +178,7 @@ def test_nano_search_end_to_end_then_resumed(tmp_path: Path, mlflow_uri: str) ->
     for run in (1, 2):
         proc = _search(tmp_path)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        report = json.loads((tmp_path / "reports" / "sweep.json").read_text())
+        report = json.loads((tmp_path / "reports" / "sweeps" / "search_test.json").read_text())
         assert report["sweep"] == "search_test"
         parents.append(report["parent_run_id"])
         study = optuna.load_study(

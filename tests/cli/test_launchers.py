@@ -80,7 +80,7 @@ def _sweep(root: Path, name: str, *launcher: str) -> subprocess.CompletedProcess
 def _check_sweep(root: Path, mlflow_uri: str, name: str) -> None:
     from mlflow.tracking import MlflowClient
 
-    report = json.loads((root / "reports" / "sweep.json").read_text())
+    report = json.loads((root / "reports" / "sweeps" / f"{name}.json").read_text())
     assert report["sweep"] == name and sorted(report["jobs"]) == ["k01", "k02"]
     client = MlflowClient(mlflow_uri)
     parent = report["parent_run_id"]

@@ -8,9 +8,11 @@
 Each job is idempotent (``tdcr_mdn.training.job``): running the same command again skips
 finished jobs and resumes unfinished ones from ``last.ckpt`` in the same MLflow run.
 Models go to ``<paths.models_dir>/<sweep_name>/<job>/``; a multirun's summary goes to
-``paths.sweep_summary``, ``reports/plots/nll_vs_k.csv`` and ``reports/figures/train/``.
-``main`` returns the job's ``optimized_metric`` (the validation NLL unless set), the value a
-sweeper such as Optuna's minimises.
+``reports/sweeps/<sweep_name>.json``, ``reports/plots/nll_vs_k/<sweep_name>.csv`` and
+``reports/figures/train/<sweep_name>/`` (``tdcr_mdn.training.sweep.sweep_name_of``: an unnamed
+multirun is ``adhoc-<hash of its overrides>``). ``main`` returns the job's
+``optimized_metric`` (the validation NLL unless set), the value a sweeper such as Optuna's
+minimises.
 """
 
 from __future__ import annotations
