@@ -1,8 +1,11 @@
 """Atomic file writes: a reader never sees a half-written file.
 
 Every writer goes to a temporary file in the destination folder, flushes and
-fsyncs it, then renames it over the destination (atomic on POSIX). A full disk raises
-:class:`DiskFullError` naming the file, and leaves no temporary file behind.
+fsyncs it, then renames it over the destination (atomic on POSIX). The file gets the mode a
+plain ``open`` would give it (0o666 less the umask, e.g. 0o644: readable by the group),
+not ``mkstemp``'s 0o600; :func:`created_mode` gives that mode for files and folders made
+another way. A full disk raises :class:`DiskFullError` naming the file, and leaves no
+temporary file behind.
 
 Locks: :func:`file_lock` serialises short critical sections of processes sharing a store;
 :func:`exclusive` keeps a job's folder to one process at a time (it waits, or refuses
@@ -79,6 +82,24 @@ def _disk_full_cause(err: BaseException) -> OSError | None:
     return None
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it where Linux tells (``/proc``)."""
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    old = os.umask(0o022)  # elsewhere: set and restore (the value is the same after)
+    os.umask(old)
+    return old
+
+
+def created_mode(*, directory: bool = False) -> int:
+    """The mode ``open`` (0o666) or ``mkdir`` (0o777) gives a new file or folder under the
+    current umask, for files and folders made by ``mkstemp``/``mkdtemp`` (0o600/0o700)."""
+    return (0o777 if directory else 0o666) & ~_umask()
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[Any]]:
     """Open a temporary file next to ``path``; rename it onto ``path`` on success.
@@ -97,6 +118,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[A
             raise DiskFullError(path, err) from err
         raise
     try:
+        os.fchmod(fd, created_mode())
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as f:
             yield f
             f.flush()

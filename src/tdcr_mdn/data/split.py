@@ -28,7 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from tdcr_mdn.io import atomic_save_npy, atomic_write_json, decode_text, sha256_file
+from tdcr_mdn.io import (
+    atomic_save_npy,
+    atomic_write_json,
+    created_mode,
+    decode_text,
+    sha256_file,
+)
 
 FORMAT_VERSION = 1
 """Version of the split layout; bumped whenever a file, dtype or meta field changes meaning."""
@@ -450,7 +456,7 @@ def write_split(
             for name, array in arrays.items()
         }
         atomic_write_json(tmp / META_FILE, full_meta)
-        os.chmod(tmp, 0o755)  # mkdtemp makes 0o700
+        os.chmod(tmp, created_mode(directory=True))  # mkdtemp makes 0o700
         _replace_dir(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
