@@ -15,6 +15,7 @@ stages:
       - src/tdcr_mdn/cli/__init__.py
       - src/tdcr_mdn/cli/demo.py
       - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/headline.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot/__init__.py
@@ -36,10 +37,12 @@ stages:
           - summary
       - conf/robot/tdcr_4tendon.yaml:
     outs:
+      - reports/robot_demo.json:
+          cache: false
       - reports/robot_demo.png:
           cache: false
     metrics:
-      - reports/robot_demo.json:
+      - reports/metrics/robot_demo.json:
           cache: false
 
   simulate:
@@ -53,6 +56,7 @@ stages:
       - src/tdcr_mdn/data/cleaning.py
       - src/tdcr_mdn/data/presets.py
       - src/tdcr_mdn/data/split.py
+      - src/tdcr_mdn/headline.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot/__init__.py
@@ -81,14 +85,25 @@ stages:
       - conf/sensor/d405_pair.yaml:
     outs:
       - data/default
+      - reports/simulate_default.json:
+          cache: false
       - reports/simulate_default.png:
           cache: false
     metrics:
-      - reports/simulate_default.json:
+      - reports/metrics/simulate_default.json:
           cache: false
 
   train:
-    cmd: tdcr-train -m sweep=n_components data=default hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+    cmd: >-
+      tdcr-train -m sweep=n_components data=default hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+      seed=${train.seed}
+      'model.n_components=${train.model.n_components}'
+      model.width=${train.model.width}
+      model.depth=${train.model.depth}
+      model.optimizer.lr=${train.model.optimizer.lr}
+      model.optimizer.weight_decay=${train.model.optimizer.weight_decay}
+      datamodule.batch_size=${train.datamodule.batch_size}
+      trainer.max_epochs=${train.trainer.max_epochs}
     deps:
       - data/default
       - src/tdcr_mdn/__init__.py
@@ -100,6 +115,7 @@ stages:
       - src/tdcr_mdn/data/datamodule.py
       - src/tdcr_mdn/data/presets.py
       - src/tdcr_mdn/data/split.py
+      - src/tdcr_mdn/headline.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models
       - src/tdcr_mdn/robot/__init__.py
@@ -120,6 +136,8 @@ stages:
       - src/tdcr_mdn/training/sweep.py
       - src/tdcr_mdn/training/train.py
     params:
+      - params.yaml:
+          - train
       - conf/train.yaml:
           - n_figure_configs
           - outputs
@@ -141,17 +159,19 @@ stages:
       - reports/figures/train:
           cache: false
           persist: true
-    metrics:
-      - reports/sweep.json:
-          cache: false
-    plots:
       - reports/plots/nll_vs_k.csv:
           cache: false
-          x: n_components
-          y: val_nll
+      - reports/sweep.json:
+          cache: false
+    metrics:
+      - reports/metrics/sweep.json:
+          cache: false
 
   evaluate:
-    cmd: tdcr-evaluate data=default
+    cmd: >-
+      tdcr-evaluate data=default
+      seed=${evaluate.seed}
+      metrics.hdr_samples=${evaluate.metrics.hdr_samples}
     deps:
       - data/default
       - models/n_components
@@ -167,6 +187,7 @@ stages:
       - src/tdcr_mdn/data/presets.py
       - src/tdcr_mdn/data/split.py
       - src/tdcr_mdn/evaluation
+      - src/tdcr_mdn/headline.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
@@ -191,6 +212,8 @@ stages:
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking
     params:
+      - params.yaml:
+          - evaluate
       - conf/evaluate.yaml:
           - bench_report
           - checkpoint
@@ -207,23 +230,29 @@ stages:
     outs:
       - reports/eval:
           cache: false
-    metrics:
       - reports/eval.json:
-          cache: false
-    plots:
-      - reports/plots/eval_reliability.csv:
-          cache: false
-          x: level
-          y: coverage
-      - reports/plots/eval_reliability_all.csv:
           cache: false
       - reports/plots/eval_per_k.csv:
           cache: false
-          x: n_components
-          y: calibration_error
+      - reports/plots/eval_reliability.csv:
+          cache: false
+      - reports/plots/eval_reliability_all.csv:
+          cache: false
+    metrics:
+      - reports/metrics/eval.json:
+          cache: false
 
   plan:
-    cmd: tdcr-plan env=cavity
+    cmd: >-
+      tdcr-plan env=cavity
+      tasks.n_tasks=${plan.tasks.n_tasks}
+      tasks.seed=${plan.tasks.seed}
+      planner.prm.seed=${plan.planner.prm.seed}
+      planner.prm.n_milestones=${plan.planner.prm.n_milestones}
+      planner.search.objective=${plan.planner.search.objective}
+      planner.search.seeds=${plan.planner.search.seeds}
+      planner.optimizer.n_iterations=${plan.planner.optimizer.n_iterations}
+      validation.n_rollouts=${plan.validation.n_rollouts}
     deps:
       - models/risk/actuation.pt
       - models/n_components
@@ -232,6 +261,7 @@ stages:
       - src/tdcr_mdn/cli/__init__.py
       - src/tdcr_mdn/cli/plan.py
       - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/headline.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
@@ -283,6 +313,8 @@ stages:
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking
     params:
+      - params.yaml:
+          - plan
       - conf/plan.yaml:
           - checkpoint
           - fast_predictor
@@ -298,12 +330,18 @@ stages:
     outs:
       - reports/plan:
           cache: false
-    metrics:
       - reports/plan.json:
+          cache: false
+    metrics:
+      - reports/metrics/plan.json:
           cache: false
 
   train_risk:
-    cmd: tdcr-train-risk data=default
+    cmd: >-
+      tdcr-train-risk data=default
+      seed=${train_risk.seed}
+      actuation.n_components=${train_risk.actuation.n_components}
+      fit.iterations=${train_risk.fit.iterations}
     deps:
       - data/default
       - src/tdcr_mdn/__init__.py
@@ -313,6 +351,7 @@ stages:
       - src/tdcr_mdn/data/__init__.py
       - src/tdcr_mdn/data/presets.py
       - src/tdcr_mdn/data/split.py
+      - src/tdcr_mdn/headline.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
@@ -343,6 +382,8 @@ stages:
       - src/tdcr_mdn/training/__init__.py
       - src/tdcr_mdn/training/risk.py
     params:
+      - params.yaml:
+          - train_risk
       - conf/train_risk.yaml:
           - actuation
           - fit
@@ -356,12 +397,18 @@ stages:
       - models/risk/fitted_captures.npz
       - reports/figures/risk:
           cache: false
-    metrics:
       - reports/risk_model.json:
+          cache: false
+    metrics:
+      - reports/metrics/risk_model.json:
           cache: false
 
   risk:
-    cmd: tdcr-risk
+    cmd: >-
+      tdcr-risk
+      seed=${risk.seed}
+      n_rollouts=${risk.n_rollouts}
+      motions.n_paths=${risk.motions.n_paths}
     deps:
       - models/risk/actuation.pt
       - models/n_components
@@ -370,6 +417,7 @@ stages:
       - src/tdcr_mdn/cli/__init__.py
       - src/tdcr_mdn/cli/risk.py
       - src/tdcr_mdn/config.py
+      - src/tdcr_mdn/headline.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models/__init__.py
       - src/tdcr_mdn/models/actuation.py
@@ -420,6 +468,8 @@ stages:
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking
     params:
+      - params.yaml:
+          - risk
       - conf/risk.yaml:
           - checkpoint
           - clearance
@@ -442,6 +492,50 @@ stages:
     outs:
       - reports/risk:
           cache: false
-    metrics:
       - reports/risk.json:
           cache: false
+    metrics:
+      - reports/metrics/risk.json:
+          cache: false
+
+# `dvc plots show` (offline: `make plots`). Each plot names its x, y, axis titles and title;
+# the two custom templates are in .dvc/plots/ (nll_vs_k: validation and test NLL with the
+# selected K marked; coverage_by_model: one reliability curve per model, the diagonal).
+plots:
+  - nll_vs_k:
+      template: nll_vs_k
+      title: "K sweep: validation and test NLL per K (dashed: the selected K)"
+      x: n_components
+      y:
+        reports/plots/nll_vs_k.csv: [val_nll, test_nll]
+      x_label: "K (mixture components)"
+      y_label: "NLL (nats per point, metres)"
+  - eval_reliability:
+      title: "Selected model: HDR coverage against its level (test split)"
+      x: level
+      y:
+        reports/plots/eval_reliability.csv: coverage
+      x_label: "HDR level"
+      y_label: "observed coverage"
+  - eval_reliability_all:
+      template: coverage_by_model
+      title: "HDR coverage against its level, every model and K (test split)"
+      x: level
+      y:
+        reports/plots/eval_reliability_all.csv: coverage
+      x_label: "HDR level"
+      y_label: "observed coverage"
+  - eval_per_k_calibration:
+      title: "Calibration error per K (test split)"
+      x: n_components
+      y:
+        reports/plots/eval_per_k.csv: calibration_error
+      x_label: "K (mixture components)"
+      y_label: "calibration error (mean |coverage - level|)"
+  - eval_per_k_nll:
+      title: "Test NLL per K"
+      x: n_components
+      y:
+        reports/plots/eval_per_k.csv: nll
+      x_label: "K (mixture components)"
+      y_label: "NLL (nats per point, metres)"

@@ -9,6 +9,7 @@ composes, and a primary config listed by key must list every key that changes ou
 
 from __future__ import annotations
 
+import re
 import shlex
 import tomllib
 from collections.abc import Iterator
@@ -18,9 +19,12 @@ from typing import Any
 
 import pytest
 import yaml
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
+from tdcr_mdn.headline import headline_path
 from tests.helpers.configs import compose_config
+from tests.helpers.dvc_plots import TEMPLATE_COLUMNS, needed_columns, plots
 from tests.helpers.imports import SRC, closure, internal, modules
 from tests.helpers.paths import CONF_DIR, REPO_ROOT
 
@@ -36,6 +40,24 @@ def stages() -> dict[str, dict[str, Any]]:
 
 
 @cache
+def params_yaml() -> dict[str, Any]:
+    """``params.yaml``: the keys ``dvc exp run -S`` sets, one block per stage."""
+    return yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
+
+
+def rendered(stage: str) -> str:
+    """The stage's command with DVC's ``${...}`` filled in from ``params.yaml``."""
+
+    def value(match: re.Match[str]) -> str:
+        node: Any = params_yaml()
+        for part in match.group(1).split("."):
+            node = node[part]
+        return str(node)
+
+    return re.sub(r"\$\{([\w.]+)\}", value, stages()[stage]["cmd"])
+
+
+@cache
 def console_scripts() -> dict[str, str]:
     project = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["project"]
     return {name: target.split(":")[0] for name, target in project["scripts"].items()}
@@ -43,15 +65,18 @@ def console_scripts() -> dict[str, str]:
 
 def command(stage: str) -> tuple[str, list[str]]:
     """The stage's app module and its config overrides (Hydra's own flags left out)."""
-    script, *args = shlex.split(stages()[stage]["cmd"])
+    script, *args = shlex.split(rendered(stage))
     overrides = [a for a in args if not a.startswith("-") and not a.startswith("hydra")]
     return console_scripts()[script], overrides
 
 
 def composed(stage: str) -> Any:
+    """The stage's config (a sweep override such as ``model.n_components=range(1,11)``
+    left out: it names the multirun's jobs, not one config)."""
     module, overrides = command(stage)
-    name = module.rsplit(".", 1)[-1]
-    return compose_config(name, *overrides, hydra=True)
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    plain = [o.input_line for o in parsed if not o.is_sweep_override()]
+    return compose_config(module.rsplit(".", 1)[-1], *plain, hydra=True)
 
 
 def targets(node: Any) -> Iterator[str]:
@@ -124,8 +149,91 @@ def test_primary_configs_listed_by_key_list_every_output_key(stage: str) -> None
         if not isinstance(entry, dict):
             continue
         ((path, keys),) = entry.items()
-        if not keys:  # the whole file
+        if not keys or path == "params.yaml":  # the whole file; the -S keys (below)
             continue
         in_file = set(yaml.safe_load((REPO_ROOT / path).read_text())) - NOT_OUTPUT_KEYS
         assert in_file <= set(keys), f"{stage}: {path} keys {sorted(in_file - set(keys))}"
         assert set(keys) <= in_file, f"{stage}: {path} has no keys {sorted(set(keys) - in_file)}"
+
+
+def leaves(node: dict[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
+    for key, value in node.items():
+        if isinstance(value, dict):
+            yield from leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+@pytest.mark.parametrize("stage", sorted(stages()))
+def test_every_params_yaml_key_is_passed_to_its_stage_as_a_hydra_override(stage: str) -> None:
+    cmd = stages()[stage]["cmd"]
+    used = set(re.findall(r"\$\{([\w.]+)\}", cmd))
+    block = params_yaml().get(stage, {})
+    want = {f"{stage}.{key}" for key, _ in leaves(block)}
+    assert used == want, f"{stage}: cmd interpolates {sorted(used)}, params.yaml has {sorted(want)}"
+    for key, _ in leaves(block):
+        assert re.search(rf"(^|\s)'?{re.escape(key)}=\$\{{{stage}\.{re.escape(key)}\}}", cmd), (
+            f"{stage}: cmd should pass {key}=${{{stage}.{key}}}"
+        )
+    listed = [p for p in stages()[stage]["params"] if isinstance(p, dict) and "params.yaml" in p]
+    assert listed == ([{"params.yaml": [stage]}] if block else []), f"{stage}: params.yaml entry"
+
+
+@pytest.mark.parametrize("stage", sorted(params_yaml()))
+def test_params_yaml_holds_the_configs_defaults(stage: str) -> None:
+    """``make run`` is the same with or without params.yaml: conf/ stays the one place a
+    default is written."""
+    module, overrides = command(stage)
+    mine = {f"{key}=" for key, _ in leaves(params_yaml()[stage])}
+    rest = [o for o in overrides if not any(o.startswith(k) for k in mine)]
+    parsed = OverridesParser.create().parse_overrides(rest)
+    cfg = compose_config(
+        module.rsplit(".", 1)[-1],
+        *(o.input_line for o in parsed if not o.is_sweep_override()),
+        hydra=True,
+    )
+    sweep = cfg.hydra.sweeper.params or {}
+    for key, value in leaves(params_yaml()[stage]):
+        default = sweep[key] if key in sweep else OmegaConf.select(cfg, key, throw_on_missing=True)
+        assert value == default, f"params.yaml {stage}.{key}={value!r}, conf/ says {default!r}"
+
+
+def _paths(entries: list[Any] | None) -> list[str]:
+    return [next(iter(e)) if isinstance(e, dict) else e for e in entries or []]
+
+
+@pytest.mark.parametrize("stage", sorted(stages()))
+def test_metrics_are_one_headline_file_beside_the_stage_record(stage: str) -> None:
+    """``dvc metrics show`` reads a dozen numbers per stage; the detailed records (IDs,
+    hashes, tables) are plain outputs."""
+    metrics = _paths(stages()[stage].get("metrics"))
+    assert len(metrics) == 1, f"{stage}: one metrics file, the headline; got {metrics}"
+    outs = _paths(stages()[stage]["outs"])
+    assert [o for o in outs if headline_path(o) == Path(metrics[0])], (
+        f"{stage}: {metrics[0]} is the headline of no record the stage writes ({outs})"
+    )
+    assert "plots" not in stages()[stage], f"{stage}: plots are defined at the top level"
+
+
+@pytest.mark.parametrize("plot", sorted(plots()))
+def test_every_plot_names_x_y_axis_titles_and_a_title(plot: str) -> None:
+    props = plots()[plot]
+    assert {"title", "x", "y", "x_label", "y_label"} <= set(props), plot
+    written = {o for s in stages().values() for o in _paths(s["outs"])}
+    assert set(props["y"]) <= written, f"{plot}: plots a file no stage writes"
+    template = props.get("template")
+    if template is not None:
+        text = (REPO_ROOT / ".dvc" / "plots" / f"{template}.json").read_text()
+        for column in TEMPLATE_COLUMNS[template]:
+            assert f'"{column}"' in text or f"datum.{column}" in text, (template, column)
+
+
+def test_the_plots_of_dvc_yaml_read_only_columns_the_writers_write() -> None:
+    """The writers' columns are checked where the files are written (the sweep's NLL table,
+    the evaluation's plots); here: every plotted file is one of those."""
+    assert set(needed_columns()) == {
+        "reports/plots/nll_vs_k.csv",
+        "reports/plots/eval_reliability.csv",
+        "reports/plots/eval_reliability_all.csv",
+        "reports/plots/eval_per_k.csv",
+    }

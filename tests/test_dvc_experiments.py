@@ -1,0 +1,108 @@
+"""DVC's experiment workflow on a copy of the repository (nothing heavy runs).
+
+A fresh clone has the code and configs but no data: ``dvc exp run --dry`` must show what
+would run, ``-S <stage>.<key>=<value>`` (params.yaml) must change that stage's command,
+``--queue`` must queue, and the default remote must carry outputs between clones.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.helpers.paths import REPO_ROOT
+
+ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t", "GIT_COMMITTER_NAME": "t"}
+ENV |= {"GIT_AUTHOR_EMAIL": "t@example.org", "GIT_COMMITTER_EMAIL": "t@example.org"}
+
+
+def run(cwd: Path, *args: str) -> str:
+    out = subprocess.run(args, cwd=cwd, env=ENV, capture_output=True, text=True, check=False)
+    assert out.returncode == 0, f"{' '.join(args)} failed:\n{out.stdout}\n{out.stderr}"
+    return out.stdout + out.stderr
+
+
+def dvc(cwd: Path, *args: str) -> str:
+    return run(cwd, sys.executable, "-m", "dvc", *args)
+
+
+def fresh_clone(tmp_path: Path) -> Path:
+    """The repository's files as git sees them (committed or not, ignored ones left out),
+    committed into a new git repository: a clone without data, models or reports."""
+    files = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        check=True,
+    ).stdout.split(b"\0")
+    repo = tmp_path / "clone"
+    for name in filter(None, (f.decode() for f in files)):
+        if (REPO_ROOT / name).is_file():
+            (repo / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(REPO_ROOT / name, repo / name)
+    run(repo, "git", "init", "-q")
+    run(repo, "git", "add", "-A")
+    run(repo, "git", "commit", "-qm", "clone")
+    return repo
+
+
+@pytest.fixture(scope="module")
+def clone(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return fresh_clone(tmp_path_factory.mktemp("dvc"))
+
+
+def test_a_dry_run_in_a_fresh_clone_shows_every_stage(clone: Path) -> None:
+    out = dvc(clone, "exp", "run", "--dry", "--force-downstream")
+    stages = yaml.safe_load((REPO_ROOT / "dvc.yaml").read_text())["stages"]
+    for name in stages:
+        assert f"Running stage '{name}'" in out
+    assert "tdcr-plan env=cavity tasks.n_tasks=6 " in out  # params.yaml rendered
+    assert not (clone / "data").exists() and not (clone / "reports").exists()
+
+
+def test_set_param_changes_the_stage_command(clone: Path) -> None:
+    out = dvc(
+        clone, "exp", "run", "--dry", "--force-downstream", "-S", "plan.tasks.n_tasks=2",
+        "-S", "train.model.width=64", "-S", "train.model.n_components=3",
+    )  # fmt: skip
+    assert " tasks.n_tasks=2 " in out and " tasks.n_tasks=6 " not in out
+    assert " model.width=64 " in out and "'model.n_components=3'" in out
+    assert "n_tasks: 6" in (clone / "params.yaml").read_text()  # a dry run changes nothing
+
+
+def test_queue_holds_the_experiment_with_its_params(clone: Path) -> None:
+    dvc(clone, "exp", "run", "--queue", "-S", "train_risk.actuation.n_components=2")
+    try:
+        status = dvc(clone, "queue", "status")
+        assert "Queued" in status
+    finally:
+        dvc(clone, "queue", "remove", "--all")
+
+
+def test_the_default_remote_carries_outputs_between_clones(tmp_path: Path) -> None:
+    """The project's .dvc/config: push from one clone to the default remote (a folder beside
+    the clone), pull into another."""
+    first = tmp_path / "first"
+    first.mkdir()
+    run(first, "git", "init", "-q")
+    dvc(first, "init", "-q")
+    shutil.copy2(REPO_ROOT / ".dvc" / "config", first / ".dvc" / "config")
+    dvc(first, "stage", "add", "-n", "tiny", "-o", "models/tiny.txt", "echo 42 > models/tiny.txt")
+    (first / "models").mkdir()
+    dvc(first, "repro")
+    run(first, "git", "add", "-A")
+    run(first, "git", "commit", "-qm", "tiny")
+    assert "1 file pushed" in dvc(first, "push")
+    assert (tmp_path / "tdcr-dvc-remote" / "files").is_dir()  # ../tdcr-dvc-remote of the clone
+
+    second = tmp_path / "second"
+    run(tmp_path, "git", "clone", "-q", str(first), str(second))
+    assert not (second / "models" / "tiny.txt").exists()
+    dvc(second, "pull")
+    assert (second / "models" / "tiny.txt").read_text() == "42\n"
