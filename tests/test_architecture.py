@@ -21,6 +21,7 @@ LAYERS = {
     "tdcr_mdn.io": 0,
     "tdcr_mdn.threads": 0,
     "tdcr_mdn.plotting": 0,
+    "tdcr_mdn.headline": 0,
     "tdcr_mdn.robot": 1,
     "tdcr_mdn.data": 2,
     "tdcr_mdn.models": 3,

@@ -3,6 +3,7 @@ import json
 from hydra import compose, initialize_config_dir
 
 from tdcr_mdn.cli import CONF_DIR, demo
+from tests.helpers.headline import check_headline
 
 
 def test_demo_writes_figure_and_summary(tmp_path):
@@ -18,6 +19,8 @@ def test_demo_writes_figure_and_summary(tmp_path):
     png = tmp_path / "reports" / "robot_demo.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     on_disk = json.loads((tmp_path / "reports" / "robot_demo.json").read_text())
+    headline = check_headline(tmp_path / "reports" / "robot_demo.json")
+    assert headline["configurations"] == headline["converged"] == len(on_disk["converged"])
     assert on_disk == summary
     assert all(summary["converged"])
     tips = summary["tip_positions_m"]

@@ -20,6 +20,7 @@ from tdcr_mdn.data import load_split
 from tdcr_mdn.data.importer import import_captures
 from tdcr_mdn.data.toy import write_toy_dataset
 from tdcr_mdn.models import MixtureDensityNetwork
+from tests.helpers.headline import check_headline
 from tests.helpers.nano_project import EVAL_FAST, NanoProject, build_nano_project, compose_config
 
 
@@ -108,6 +109,9 @@ def test_selected_model_run_and_reports(nano: NanoProject, store: str) -> None:
     assert {"constant_curvature", "cosserat"} <= set(headline["baselines"])
     assert headline["tip_error_mm"] > 0  # simulated data carry the true backbones
     assert "bench" in headline["skipped"] and headline["timing"]
+    numbers = check_headline(reports / "eval.json", at_least=10)
+    assert numbers["nll"] == headline["nll"] and numbers["n_components"] == 2
+    assert numbers["cosserat_nll"] == headline["baselines"]["cosserat"]["nll"]
     with open(reports / "plots" / "eval_reliability.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == ["level", "coverage"] and len(rows) == 19

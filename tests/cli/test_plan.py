@@ -14,6 +14,7 @@ from mlflow.tracking import MlflowClient
 from tdcr_mdn.cli.plan import run
 from tdcr_mdn.tracking.artifacts import SweepJob, SweepSummary, resolve_model
 from tdcr_mdn.tracking.runs import Tracker
+from tests.helpers.headline import check_headline
 from tests.helpers.paths import CONF_DIR
 
 SMALL = [
@@ -59,6 +60,9 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
     summary = run(cfg)
     report = json.loads((tmp_path / "reports" / "plan.json").read_text())
     solved = report["tasks_solved"]
+    numbers = check_headline(tmp_path / "reports" / "plan.json", at_least=10)
+    assert numbers["tasks"] == 2 and numbers["tasks_solved"] == solved
+    assert numbers["bo_p_robot"] == report["table"]["bo"]["p_robot"]["mean"]
     assert report["n_tasks"] == 2 and solved >= 1 and report["objective"] == "p_robot"
     assert report["tasks_solvable"] + report["tasks_undecided"] <= 2
     assert report["success_rate"] == solved / report["tasks_solvable"]

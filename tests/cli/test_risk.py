@@ -20,6 +20,7 @@ from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.registry import load_actuation
 from tests.helpers.configs import compose_config
+from tests.helpers.headline import check_headline
 
 # seconds, not minutes: few points per fit, a small network, two members, a short training
 TRAIN_RISK_FAST = [
@@ -149,6 +150,8 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     )
     report = json.loads((root / "reports" / "risk_model.json").read_text())
     assert report == json_ready(summary)
+    numbers = check_headline(root / "reports" / "risk_model.json")
+    assert numbers["members"] == 2 and numbers["best_val_nll"] == report["training"]["best_val_nll"]
     with np.load(root / "models" / "risk" / "fitted_captures.npz") as fits:
         config, trial = fits["config"], fits["trial"]
         assert {(int(c), int(t)) for c, t in zip(config, trial, strict=True)} == captures
@@ -208,6 +211,11 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     assert written == json_ready(result)  # NaN (e.g. a constant Spearman) as null
     keys = {"pooled", "environments", "model_uri", "risk_model", "n_paths", "definition"}
     assert set(written) == keys
+    numbers = check_headline(metrics_file, at_least=5)
+    assert (
+        numbers["motions"] == 3
+        and numbers["robot_risk_ece"] == written["pooled"]["robot_risk"]["ece"]
+    )
     assert written["model_uri"] == str(mdn)
     assert written["risk_model"] == f"models:/{REGISTERED}/{version.version}"
     assert written["n_paths"] == 3 and set(written["pooled"]) == PREDICTORS

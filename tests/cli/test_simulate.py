@@ -10,6 +10,7 @@ from hydra import compose, initialize_config_dir
 
 from tdcr_mdn.cli import simulate
 from tdcr_mdn.data import load_split
+from tests.helpers.headline import check_headline
 from tests.helpers.paths import CONF_DIR
 
 
@@ -50,6 +51,8 @@ def test_run_nano_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     assert not summary["reused"] and summary["counts"]["points_per_capture"] > 300
     assert (tmp_path / "reports" / "simulate_nano.png").stat().st_size > 10_000
     assert (tmp_path / "reports" / "simulate_nano.json").is_file()
+    headline = check_headline(tmp_path / "reports" / "simulate_nano.json")
+    assert headline["configs"] == 8 and headline["points"] == summary["counts"]["points"]
 
     runs = mlflow.search_runs(experiment_names=[cfg.tracking.experiment])
     assert len(runs) == 1

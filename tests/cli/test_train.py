@@ -19,6 +19,7 @@ from tdcr_mdn.models.module import MDNModule
 from tdcr_mdn.tracking.registry import load_network
 from tdcr_mdn.training.sweep import start_parent, summarize
 from tests.helpers.configs import TINY_TRAINING
+from tests.helpers.headline import check_headline
 from tests.helpers.paths import CONF_DIR as CONF
 
 FAST = [*TINY_TRAINING, "trainer.max_epochs=3"]
@@ -92,12 +93,15 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
 
     report = json.loads((root / "reports" / "sweep.json").read_text())
     assert [j["selected"] for j in report["jobs"].values()].count(True) == 1
+    numbers = check_headline(root / "reports" / "sweep.json", at_least=10)
+    assert numbers["selected_k"] == selected_k and numbers["jobs"] == numbers["max_k"] == 3
     for job in report["jobs"].values():
         assert {"test_nll", "val_nll", "mode", "epochs", "selected", "collapsed"} <= set(job)
     best_val = min(j["val_nll"] for j in report["jobs"].values() if not j["collapsed"])
     assert report["selection"]["val_nll"] <= best_val + cfg.selection.tie_tolerance
     lines = (root / "reports" / "plots" / "nll_vs_k.csv").read_text().splitlines()
     assert lines[0].startswith("n_components,job,val_nll,test_nll") and len(lines) == 4
+    assert lines[0].endswith(",selected") and [r[-1] for r in lines[1:]].count("1") == 1
     assert (root / "reports" / "figures" / "train" / "sweep_test_nll_vs_k.png").stat().st_size > 0
     assert (
         root / "reports" / "figures" / "train" / "sweep_test_k01_samples.png"

@@ -22,6 +22,7 @@ from tdcr_mdn.evaluation import (
 )
 from tdcr_mdn.tracking.flatten import record_metrics
 from tests.evaluation.arcs import SETTINGS
+from tests.helpers.dvc_plots import needed_columns
 
 
 def test_metrics_tables_and_headline(report: EvaluationReport, arc_data: dict) -> None:
@@ -133,3 +134,11 @@ def test_output_name_and_provenance(report: EvaluationReport, arc_data: dict) ->
     tags = source.tags()
     assert tags["tdcr.stage"] == "evaluate" and tags["tdcr.sweep_parent_run_id"] == ""
     assert tags["tdcr.data"] == str(arc_data["test"].path)
+
+
+def test_the_plots_have_the_columns_of_dvc_yaml(report: EvaluationReport, tmp_path: Path) -> None:
+    files = write_report(report, report.headline(), tmp_path, "eval")
+    for label in ("reliability", "reliability_all", "per_k"):
+        with open(files[f"plot/{label}"], newline="") as f:
+            columns = set(next(csv.reader(f)))
+        assert needed_columns()[f"reports/plots/eval_{label}.csv"] <= columns, label

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import csv
+import io
+
 from omegaconf import OmegaConf
 
+from tdcr_mdn.tracking.artifacts import SweepJob, SweepSummary
 from tdcr_mdn.tracking.runs import params_of
 from tdcr_mdn.training.job import job_name
-from tdcr_mdn.training.sweep import ParentRun, selected_job, swept_keys_of
+from tdcr_mdn.training.sweep import ParentRun, nll_plot_csv, selected_job, swept_keys_of
+from tests.helpers.dvc_plots import needed_columns
 
 
 def row(job: str, k: int, val: float, test: float, collapsed: bool = False) -> dict:
@@ -42,3 +47,20 @@ def test_job_names_and_swept_keys() -> None:
 def test_flatten_for_params() -> None:
     flat = params_of({"a": {"b": 1, "c": [1, 2]}, "d": [{"e": 1}], "f": None})
     assert flat == {"a.b": "1", "a.c": "[1, 2]", "d.0.e": "1", "f": "None"}
+
+
+def test_the_nll_table_has_the_columns_of_dvc_yaml_plot_and_marks_the_selected_k() -> None:
+    def job(k: int, selected: bool) -> SweepJob:
+        mode = {"effective_k": float(k), "min_weight": 0.2, "dead_fraction": 0.0}
+        return SweepJob(
+            k, -8.0 - k, -7.9 - k, False, 10, 9, mode, mode, [1 / k] * k, f"m/k{k:02d}", None,
+            selected=selected,
+        )  # fmt: skip
+
+    summary = SweepSummary(
+        "n", "key", None, {"job": "k02"}, {"k01": job(1, False), "k02": job(2, True)}
+    )
+    rows = list(csv.DictReader(io.StringIO(nll_plot_csv(summary))))
+    assert needed_columns()["reports/plots/nll_vs_k.csv"] <= set(rows[0])
+    assert [r["selected"] for r in rows] == ["0", "1"]
+    assert [float(r["test_nll"]) for r in rows] == [-8.9, -9.9]

@@ -15,10 +15,11 @@ import torch
 from omegaconf import DictConfig
 
 from tdcr_mdn.cli import CONF_DIR, register_configs
-from tdcr_mdn.io import atomic_savefig, atomic_write_json
+from tdcr_mdn.headline import write_record
+from tdcr_mdn.io import atomic_savefig
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.config import RobotSpec
-from tdcr_mdn.robot.figures import shapes_figure
+from tdcr_mdn.robot.figures import DEMO_HEADLINE, shapes_figure
 from tdcr_mdn.threads import compute_threads
 
 # the schemas of the config groups this app composes
@@ -51,7 +52,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "residual": sol.residual.cpu().numpy().tolist(),
         "converged": converged.tolist(),
     }
-    atomic_write_json(cfg.summary, summary)
+    write_record(cfg.summary, summary, DEMO_HEADLINE)
     print(f"written {figure} and {cfg.summary}")
     return summary
 

@@ -17,7 +17,7 @@ from tdcr_mdn.cli import CONF_DIR, one_run_at_a_time, register_configs
 from tdcr_mdn.config import build, path_name
 from tdcr_mdn.data import load_split
 from tdcr_mdn.data.presets import DataPreset
-from tdcr_mdn.io import atomic_write_json
+from tdcr_mdn.headline import write_record
 from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking.artifacts import SweepSummary, load_model, resolve_model
@@ -82,7 +82,7 @@ def _run(cfg: DictConfig, name: str, started: float) -> dict[str, Any]:
     if tracker is not None:  # the local metrics file also names the run, the logged one cannot
         headline["evaluation_run_id"] = _log(tracker, cfg, report, files, source)
     headline["seconds_total"] = time.perf_counter() - started
-    atomic_write_json(files["metrics"], headline)
+    write_record(files["metrics"], headline, E.EVAL_HEADLINE)
     paths = {k: str(v) for k, v in files.items()}
     return {**headline, "files": paths, "run_id": headline.get("evaluation_run_id")}
 

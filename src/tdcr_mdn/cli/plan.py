@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 
 from tdcr_mdn.cli import CONF_DIR, one_run_at_a_time, register_configs
 from tdcr_mdn.config import to_plain
-from tdcr_mdn.io import atomic_write_json
+from tdcr_mdn.headline import write_record
 from tdcr_mdn.planning import pipeline, report
 from tdcr_mdn.planning.cache import PlanKeys, plan_keys
 from tdcr_mdn.planning.figures import FigureSettings
@@ -66,7 +66,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             )
             wall_s = time.perf_counter() - t0
             summary = report.plan_summary(records, env, network, ref.uri, reused, keys.plan, wall_s)
-            atomic_write_json(out.metrics, summary)
+            write_record(out.metrics, summary, report.PLAN_HEADLINE)
             if parent is not None:  # the summary's metrics (plan/...), itself, tasks and figure
                 files = pipeline.task_set_files(out.dir)
                 tracker.log_metrics(parent, metrics_of(summary, "plan"))

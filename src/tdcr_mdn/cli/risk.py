@@ -16,7 +16,7 @@ from omegaconf import DictConfig
 
 from tdcr_mdn.cli import CONF_DIR, one_run_at_a_time, register_configs
 from tdcr_mdn.config import build, to_plain
-from tdcr_mdn.io import atomic_write_json
+from tdcr_mdn.headline import write_record
 from tdcr_mdn.planning import risk_validation as V
 from tdcr_mdn.planning.pipeline import predictor
 from tdcr_mdn.planning.risk import RiskModel
@@ -55,7 +55,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         }
     summary = V.summarize(results, model_uri=ref.uri, risk_model=str(cfg.risk_model))
     files = V.write_results(results, summary, Path(cfg.outputs.dir))
-    atomic_write_json(cfg.outputs.metrics, summary)
+    write_record(cfg.outputs.metrics, summary, V.RISK_HEADLINE)
     if tracker is not None:
         tags = {T.STAGE: "risk", T.MODEL_URI: ref.uri}
         with tracker.finishing(tracker.create_run("risk", tags)) as run_id:

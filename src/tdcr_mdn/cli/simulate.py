@@ -20,12 +20,13 @@ from omegaconf import DictConfig, OmegaConf
 from tdcr_mdn.cli import CONF_DIR, register_configs
 from tdcr_mdn.config import build
 from tdcr_mdn.data.presets import DataPreset
-from tdcr_mdn.io import DiskFullError, atomic_savefig, atomic_write_json
+from tdcr_mdn.headline import write_record
+from tdcr_mdn.io import DiskFullError, atomic_savefig
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.sim.figures import capture_figure
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
-from tdcr_mdn.sim.protocol import generate_dataset, generation_summary
+from tdcr_mdn.sim.protocol import SIMULATE_HEADLINE, generate_dataset, generation_summary
 from tdcr_mdn.sim.sensor import SensorConfig
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
@@ -74,7 +75,7 @@ def _simulate(cfg: DictConfig) -> dict[str, Any]:
         fig = capture_figure(split, int(cfg.figure.config))
     figure = atomic_savefig(fig, Path(cfg.figure.path), dpi=130)
     summary["figure"] = str(figure)
-    atomic_write_json(Path(cfg.summary), summary)
+    write_record(Path(cfg.summary), summary, SIMULATE_HEADLINE)
     _track(cfg, plain, summary)
     return summary
 

@@ -19,7 +19,6 @@ from tdcr_mdn.config import build, to_plain
 from tdcr_mdn.data import load_split
 from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.data.split import dataset_sha256
-from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.models.network import canonical_json, physical_robot
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.config import RobotSpec
@@ -33,6 +32,7 @@ from tdcr_mdn.training.risk import (
     summary_record,
     train_risk_model,
     write_outputs,
+    write_summary,
 )
 
 register_configs(
@@ -72,7 +72,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     )
     data = {"split": str(split_dir), "sha256": dataset_sha256(split)}
     summary = {**summary_record(record), "data": data}
-    atomic_write_json(cfg.outputs.summary, summary)
+    write_summary(cfg.outputs.summary, summary)
     histories = [m["history"] for m in record["training"]["members"]]
     tracker = Tracker.from_config(cfg.tracking)
     if tracker is not None:

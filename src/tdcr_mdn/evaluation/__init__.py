@@ -74,6 +74,7 @@ from tdcr_mdn.evaluation.oracle import (
     oracle_nll,
 )
 from tdcr_mdn.evaluation.report import (
+    EVAL_HEADLINE,
     BaselineResult,
     DensityMetrics,
     EvaluationReport,
@@ -99,6 +100,7 @@ from tdcr_mdn.evaluation.shape import (
 
 __all__ = [
     "DEFAULT_LEVELS",
+    "EVAL_HEADLINE",
     "PHYSICS_BASELINES",
     "BaselineResult",
     "Centreline",

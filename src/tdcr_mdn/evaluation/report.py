@@ -529,3 +529,25 @@ def write_report(
     atomic_write_json(out_dir / f"{name}.json", dict(headline))
     files["metrics"] = out_dir / f"{name}.json"
     return files
+
+
+# the evaluate stage's headline metrics (tdcr_mdn.headline) of its metrics record
+EVAL_HEADLINE = {
+    name: name
+    for name in (
+        "n_components",
+        "n_configurations",
+        "nll",
+        "nll_config_p90",
+        "calibration_error",
+        "oracle_gap_cross_fitted",
+        "tip_error_mm",
+        "backbone_error_mm",
+        "chamfer_mm",
+        "energy_mm",
+        "seconds",
+    )
+} | {
+    f"{baseline}_nll": f"baselines.{baseline}.nll"
+    for baseline in ("cosserat", "constant_curvature")
+}

@@ -300,3 +300,23 @@ def plan_summary(
         " -> ".join(f"{k} {v['point_bound']['mean']}" for k, v in table.items()),
     )
     return summary
+
+
+# the plan stage's headline metrics (tdcr_mdn.headline) of plan_summary's record
+PLAN_HEADLINE = {
+    "tasks": "n_tasks",
+    "tasks_solvable": "tasks_solvable",
+    "tasks_solved": "tasks_solved",
+    "tasks_undecided": "tasks_undecided",
+    "success_rate": "success_rate",
+    **{
+        f"{method}_{quantity}": f"table.{method}.{quantity}.mean"
+        for method in ("initial", "bo", "random", "exhaustive")
+        for quantity in ("point_bound", "p_robot")
+    },
+    "initial_rollouts": "table.initial.simulated.n_rollouts",
+    "initial_rollout_collision_rate": "table.initial.simulated.pooled.p",
+    "bo_rollouts": "table.bo.simulated.n_rollouts",
+    "bo_rollout_collision_rate": "table.bo.simulated.pooled.p",
+    "wall_s": "wall_s",
+}

@@ -471,3 +471,18 @@ def write_results(
     names = [n for n in PREDICTORS if rows and n in rows[0]]
     atomic_savefig(scatter_figure(rows, names), files[1], dpi=120)
     return files
+
+
+# the risk stage's headline metrics (tdcr_mdn.headline) of summarize's record: each
+# predictor's calibration pooled over the environments
+RISK_HEADLINE = {
+    f"{predictor}_{score}": f"pooled.{predictor}.{score}"
+    for predictor in PREDICTORS
+    for score in ("ece", "brier", "spearman")
+} | {
+    "robot_risk_above_upper_fraction": "pooled.robot_risk.above_upper_fraction",
+    "motions": "n_paths",
+    "unconverged_rollouts": lambda r: sum(
+        e.get("unconverged_rollouts", 0) for e in r["environments"].values()
+    ),
+}

@@ -43,3 +43,16 @@ def shapes_figure(robot: Any, solution: Any, labels: Sequence[str], title: str) 
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
     return fig
+
+
+# the demo's headline metrics (tdcr_mdn.headline): of its record (tdcr-demo's summary)
+DEMO_HEADLINE = {
+    "configurations": lambda r: len(r["configurations_mm"]),
+    "converged": lambda r: sum(bool(c) for c in r["converged"]),
+    "max_residual": lambda r: max(r["residual"]),
+    "max_tension_N": lambda r: max(max(t) for t in r["tensions_N"]),
+    "max_tip_distance_m": lambda r: max(
+        sum((a - b) ** 2 for a, b in zip(tip, r["tip_positions_m"][0], strict=True)) ** 0.5
+        for tip in r["tip_positions_m"]
+    ),
+}

@@ -525,3 +525,21 @@ def _existing(out_dir: Path, key: str) -> tuple[DataSplit, DataSplit] | None:
         if split.meta.get("generation", {}).get("cache_key") != key:
             return None
     return train, test
+
+
+# the simulate stage's headline metrics (tdcr_mdn.headline) of generation_summary's record
+SIMULATE_HEADLINE = {
+    name: f"counts.{name}"
+    for name in (
+        "configs",
+        "train_configs",
+        "test_configs",
+        "trials",
+        "points",
+        "points_per_capture",
+        "feasible",
+        "dropped_tension_limit",
+        "dropped_unconverged",
+        "dropped_trials",
+    )
+} | {"seconds": "timings.total_s"}

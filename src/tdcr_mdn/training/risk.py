@@ -21,12 +21,14 @@ import logging
 import os
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from tdcr_mdn.data import DataSplit
+from tdcr_mdn.headline import write_record
 from tdcr_mdn.io import atomic_open, atomic_savefig
 from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN, motion_memory, offset_nll
 from tdcr_mdn.models.figures import offsets_figure
@@ -419,3 +421,21 @@ def write_outputs(
     history = record["training"]["members"][0]["history"]
     figure = offsets_figure(fitted.offsets[usable], sampled[usable], history)
     atomic_savefig(figure, figure_file, dpi=110)
+
+
+# the train_risk stage's headline metrics (tdcr_mdn.headline) of summary_record's record
+RISK_MODEL_HEADLINE = {
+    "captures": "fit.captures",
+    "converged_fraction": "fit.converged_fraction",
+    "usable_fraction": "fit.usable_fraction",
+    "slack_fraction": "fit.slack_fraction",
+    "residual_rms_mm_median": "fit.residual_rms_mm.median",
+    "residual_rms_mm_p90": "fit.residual_rms_mm.p90",
+    "best_val_nll": "training.best_val_nll",
+    "members": lambda r: len(r["training"]["members"]),
+}
+
+
+def write_summary(path: str | os.PathLike[str], summary: dict[str, Any]) -> Path:
+    """The summary record at ``path`` and its headline (``metrics/`` beside it)."""
+    return write_record(path, summary, RISK_MODEL_HEADLINE)

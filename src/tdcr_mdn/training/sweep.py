@@ -25,6 +25,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig
 
 from tdcr_mdn.config import path_name
+from tdcr_mdn.headline import write_record
 from tdcr_mdn.io import atomic_savefig, atomic_write_text, sha256_json
 from tdcr_mdn.models.figures import nll_vs_k_figure
 from tdcr_mdn.tracking import tags as T
@@ -179,10 +180,12 @@ def build_summary(
 
 
 def nll_plot_csv(summary: SweepSummary) -> str:
-    """The NLL-vs-K table in DVC's plots format (one row per job, by K)."""
+    """The NLL-vs-K table in DVC's plots format (one row per job, by K; ``selected`` is 1
+    for the selected job, which dvc.yaml's plot marks)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["n_components", "job", "val_nll", "test_nll", "effective_k", "collapsed"])
+    header = ["n_components", "job", "val_nll", "test_nll", "effective_k", "collapsed"]
+    writer.writerow([*header, "selected"])
     for name, job in summary.jobs.items():
         effective_k = job.mode.get("effective_k", float("nan"))
         writer.writerow(
@@ -193,6 +196,7 @@ def nll_plot_csv(summary: SweepSummary) -> str:
                 f"{job.test_nll:.6f}",
                 f"{effective_k:.4f}",
                 int(job.collapsed),
+                int(job.selected),
             ]
         )
     return buf.getvalue()
@@ -217,7 +221,7 @@ def summarize(cfg: DictConfig, parent: ParentRun, tracker: Tracker | None = None
         tie_tolerance=float(cfg.selection.tie_tolerance),
         dead_weight=float(cfg.model.dead_weight),
     )
-    summary.write(cfg.paths.sweep_summary)
+    write_record(cfg.paths.sweep_summary, summary.to_dict(), SWEEP_HEADLINE)
     atomic_write_text(cfg.outputs.nll_plot, nll_plot_csv(summary))
     rows = [{"job": name, **asdict(job)} for name, job in summary.jobs.items()]
     figure = Path(cfg.outputs.figures_dir) / f"{parent.sweep_name}_nll_vs_k.png"
@@ -322,3 +326,23 @@ def register_selected(
     )
     tracker.set_tags(run_id, {T.REGISTERED: f"{marker}@{version}"})
     return {"name": registry, "version": version}
+
+
+def _selected(record: dict[str, Any]) -> dict[str, Any]:
+    return record["jobs"][record["selection"]["job"]]
+
+
+# the sweep's headline metrics (tdcr_mdn.headline) of its summary (SweepSummary.to_dict)
+SWEEP_HEADLINE = {
+    "selected_k": "selection.n_components",
+    "selected_val_nll": "selection.val_nll",
+    "selected_test_nll": "selection.test_nll",
+    "selected_effective_k": lambda r: _selected(r)["mode"].get("effective_k"),
+    "selected_dead_fraction": lambda r: _selected(r)["mode"].get("dead_fraction"),
+    "selected_best_epoch": lambda r: _selected(r)["best_epoch"],
+    "jobs": lambda r: len(r["jobs"]),
+    "collapsed_jobs": lambda r: sum(bool(j["collapsed"]) for j in r["jobs"].values()),
+    "min_val_nll": lambda r: min(j["val_nll"] for j in r["jobs"].values()),
+    "min_test_nll": lambda r: min(j["test_nll"] for j in r["jobs"].values()),
+    "max_k": lambda r: max(j["n_components"] for j in r["jobs"].values()),
+}
