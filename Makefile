@@ -9,7 +9,7 @@ export DVC_NO_ANALYTICS := 1
 export PYTHONHASHSEED := 0
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study
+.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study plots
 
 $(STAMP): pyproject.toml
 	@$(MAKE) --no-print-directory sysdeps
@@ -35,6 +35,12 @@ sysdeps:
 
 run: $(STAMP)
 	$(VENV)/bin/dvc repro
+
+# `dvc plots show` offline: DVC's page with the Vega libraries inlined (no CDN) ->
+# reports/dvc_plots/index.html (tdcr_mdn.dvc_plots)
+plots: $(STAMP)
+	$(PY) -m tdcr_mdn.dvc_plots .cache/dvc/offline_page.html
+	$(VENV)/bin/dvc plots show --html-template .cache/dvc/offline_page.html -o reports/dvc_plots
 
 demo: $(STAMP)
 	$(VENV)/bin/tdcr-demo

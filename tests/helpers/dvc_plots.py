@@ -10,7 +10,7 @@ from tests.helpers.paths import REPO_ROOT
 
 # columns the custom templates (.dvc/plots/<name>.json) read beyond the plot's x and y
 TEMPLATE_COLUMNS = {
-    "nll_vs_k": {"val_nll", "test_nll", "selected"},
+    "nll_vs_k": {"selected"},  # the validation and test NLL are its y (DVC melts them)
     "coverage_by_model": {"model"},
 }
 
