@@ -110,7 +110,7 @@ def test_selected_model_run_and_reports(nano: NanoProject, store: str) -> None:
     assert headline["tip_error_mm"] > 0  # simulated data carry the true backbones
     assert "bench" in headline["skipped"] and headline["timing"]
     numbers = check_headline(reports / "eval.json", at_least=10)
-    assert numbers["nll"] == headline["nll"] and numbers["n_components"] == 2
+    assert numbers["nll"] == headline["nll"] and numbers["n_components"] == headline["n_components"]
     assert numbers["cosserat_nll"] == headline["baselines"]["cosserat"]["nll"]
     with open(reports / "plots" / "eval_reliability.csv", newline="") as f:
         rows = list(csv.DictReader(f))

@@ -62,6 +62,7 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
     solved = report["tasks_solved"]
     numbers = check_headline(tmp_path / "reports" / "plan.json", at_least=10)
     assert numbers["tasks"] == 2 and numbers["tasks_solved"] == solved
+    assert numbers["planning_timeouts"] == report["planning_timeouts"] == 0  # the lazy PRM
     assert numbers["bo_p_robot"] == report["table"]["bo"]["p_robot"]["mean"]
     assert report["n_tasks"] == 2 and solved >= 1 and report["objective"] == "p_robot"
     assert report["tasks_solvable"] + report["tasks_undecided"] <= 2

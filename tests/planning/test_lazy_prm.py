@@ -2,6 +2,7 @@
 few motion checks; against the same roadmap with every edge checked."""
 
 import itertools
+import time
 
 import numpy as np
 import pytest
@@ -120,3 +121,29 @@ def test_bad_settings_name_the_field() -> None:
         lazy_shortest_path(roadmap, START, GOAL, n_milestones=0, neighbors=3)
     with pytest.raises(ValueError, match=r"max_milestones=10: must be >= n_milestones"):
         lazy_shortest_path(roadmap, START, GOAL, n_milestones=64, max_milestones=10)
+
+
+class _Slow(_Counted):
+    """The same rule, a millisecond slower per motion: only the clock differs."""
+
+    def motion_valid(self, start, end) -> bool:
+        time.sleep(1e-3)
+        return super().motion_valid(start, end)
+
+
+def test_the_same_seed_builds_the_same_roadmap_and_path_whatever_the_clock() -> None:
+    """Issue 13: a roadmap grown for a time limit (OMPL's PRM in a thread) had 210 vertices
+    in one run and 278 in the next. The lazy PRM's roadmap is a function of the seed: two
+    constructions, one slower and with another time limit (a cap only), are identical."""
+    fast, slow = (
+        LazyRoadmap(_Counted(), LOWER, UPPER, seed=5),
+        LazyRoadmap(_Slow(), LOWER, UPPER, seed=5),
+    )
+    a = lazy_shortest_path(fast, START, GOAL, n_milestones=64, max_milestones=256, time_limit=60.0)
+    b = lazy_shortest_path(slow, START, GOAL, n_milestones=64, max_milestones=256, time_limit=600.0)
+    assert a[1] == b[1] == "Exact solution" and a[2] == b[2]  # vertices, edges, checks
+    np.testing.assert_array_equal(fast.milestones, slow.milestones)
+    np.testing.assert_array_equal(a[0], b[0])
+    first, second = _lazy(_Counted(), seed=5), _lazy(_Slow(), seed=5, time_limit=600.0)
+    assert first.roadmap_vertices == second.roadmap_vertices
+    np.testing.assert_array_equal(first.waypoints, second.waypoints)  # the initial trajectory

@@ -242,6 +242,11 @@ def test_plan_summary_adds_what_the_plan_ran_on():
     assert (summary["skipped_finished"], summary["plan_key"], summary["wall_s"]) == (1, "abc", 12.0)
     assert set(summary) - {"env", "env_triangles", "model_uri", "n_components"} - {
         "skipped_finished",
+        "planning_timeouts",
         "plan_key",
         "wall_s",
     } == set(summarize([SOLVED]))
+    assert summary["planning_timeouts"] == 1  # the time limit, not the roadmap size, ended it
+    full = {**UNSOLVED, "planning": {**UNSOLVED["planning"], "status": "No solution"}}
+    later = plan_summary([SOLVED, full], _Env(), _Network(), "m.pt", 0, "abc", 1.0)
+    assert later["planning_timeouts"] == 0

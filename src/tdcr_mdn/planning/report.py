@@ -285,6 +285,8 @@ def plan_summary(
             "model_uri": model_uri,
             "n_components": network.n_components,
             "skipped_finished": reused,
+            # tasks whose roadmap the PRM's time limit (a cap), not its milestone count, ended
+            "planning_timeouts": sum(r["planning"]["status"] == "Timeout" for r in records),
             "plan_key": plan_key,
             "wall_s": wall_s,
         }
@@ -308,6 +310,7 @@ PLAN_HEADLINE = {
     "tasks_solvable": "tasks_solvable",
     "tasks_solved": "tasks_solved",
     "tasks_undecided": "tasks_undecided",
+    "planning_timeouts": "planning_timeouts",
     "success_rate": "success_rate",
     **{
         f"{method}_{quantity}": f"table.{method}.{quantity}.mean"
