@@ -9,7 +9,7 @@ export DVC_NO_ANALYTICS := 1
 export PYTHONHASHSEED := 0
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study plots
+.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study plots readme-numbers
 
 $(STAMP): pyproject.toml
 	@$(MAKE) --no-print-directory sysdeps
@@ -41,6 +41,10 @@ run: $(STAMP)
 plots: $(STAMP)
 	$(PY) -m tdcr_mdn.dvc_plots .cache/dvc/offline_page.html
 	$(VENV)/bin/dvc plots show --html-template .cache/dvc/offline_page.html -o reports/dvc_plots
+
+# the README's "What `make run` gives" block from reports/metrics/*.json (after make run)
+readme-numbers: $(STAMP)
+	$(PY) -m tdcr_mdn.readme_numbers README.md reports
 
 demo: $(STAMP)
 	$(VENV)/bin/tdcr-demo

@@ -1,0 +1,125 @@
+"""The README's "What `make run` gives" numbers, written from the stages' headline metrics.
+
+``make readme-numbers`` (after ``make run``) rewrites the block between
+``<!-- numbers:start -->`` and ``<!-- numbers:end -->`` of README.md from
+``reports/metrics/*.json`` (:mod:`tdcr_mdn.headline`), so the README quotes what the
+pipeline produced, not a number from another run:
+
+    python -m tdcr_mdn.readme_numbers README.md reports
+
+Placeholders of :data:`TEMPLATE` name a headline file (:data:`SOURCES`) and a key,
+``{plan.tasks_solved}``, with a format (``{eval.nll:.2f}``) or a conversion: ``!M``
+millions (``4.4 M``), ``!n`` a count (``1,280``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import string
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from tdcr_mdn.io import atomic_write_text
+
+START, END = "<!-- numbers:start -->", "<!-- numbers:end -->"
+
+# headline files (under the reports folder) by the name the template gives them
+SOURCES = {
+    "data": "metrics/simulate_default.json",
+    "sweep": "metrics/sweep.json",
+    "eval": "metrics/eval.json",
+    "risk": "metrics/risk.json",
+    "plan": "metrics/plan.json",
+}
+
+TEMPLATE = """\
+- **Data** (`reports/metrics/simulate_default.json`): {data.configs!n} configurations
+  ({data.train_configs!n} train, {data.test_configs!n} test), {data.trials!n} captures,
+  {data.points!M} points.
+- **Sweep** (`reports/metrics/sweep.json`): {sweep.jobs!n} jobs (K = 1..{sweep.max_k!n}),
+  {sweep.collapsed_jobs!n} with mode collapse; the selected K is {sweep.selected_k!n}
+  (validation NLL {sweep.selected_val_nll:.2f}, test NLL {sweep.selected_test_nll:.2f}
+  nats per point, metres).
+- **Evaluation** of the selected model (`reports/metrics/eval.json`, test split): NLL
+  {eval.nll:.2f} nats per point, calibration error {eval.calibration_error:.3f}, oracle gap
+  {eval.oracle_gap_cross_fitted:.2f} nats per point (cross-fitted), tip error
+  {eval.tip_error_mm:.1f} mm; the noise-free Cosserat model with a fitted Gaussian tube
+  {eval.cosserat_nll:.2f}, the constant-curvature model {eval.constant_curvature_nll:.2f}.
+- **Risk model** (`reports/metrics/risk.json`, reduced set of {risk.motions!n} motions):
+  `P_robot` ECE {risk.robot_risk_ece:.3f}, Brier {risk.robot_risk_brier:.3f}, Spearman
+  {risk.robot_risk_spearman:.2f}; the point bound ECE {risk.point_bound_ece:.3f}, the
+  noise-free body with a margin {risk.cosserat_margin_ece:.3f}.
+- **Planning** (`reports/metrics/plan.json`, cavity, {plan.tasks!n} tasks):
+  {plan.tasks_solved!n} solved of {plan.tasks_solvable!n} solvable
+  ({plan.planning_timeouts!n} stopped by the PRM's time cap); mean point bound
+  {plan.initial_point_bound:.2g} -> {plan.bo_point_bound:.2g} and `P_robot`
+  {plan.initial_p_robot:.2g} -> {plan.bo_p_robot:.2g} from the initial to the BO
+  trajectory; the simulated robot collided in {plan.initial_rollout_collision_rate:.1%} of
+  {plan.initial_rollouts!n} rollouts along the initial and
+  {plan.bo_rollout_collision_rate:.1%} of {plan.bo_rollouts!n} along the BO trajectories."""
+
+
+class _Formatter(string.Formatter):
+    def convert_field(self, value: Any, conversion: str | None) -> Any:
+        if conversion == "M":
+            return f"{value / 1e6:.1f} M"
+        if conversion == "n":
+            return f"{int(value):,}"
+        return super().convert_field(value, conversion)
+
+
+def read_headlines(reports: str | os.PathLike[str]) -> dict[str, dict[str, float]]:
+    """The headline files of :data:`SOURCES` under ``reports``; a missing one says which
+    command writes it."""
+    out = {}
+    for name, relative in SOURCES.items():
+        path = Path(reports) / relative
+        if not path.is_file():
+            raise FileNotFoundError(f"no headline metrics file {path}: run `make run` first")
+        out[name] = json.loads(path.read_text(encoding="utf-8"))
+    return out
+
+
+def render(headlines: Mapping[str, Mapping[str, float]], template: str = TEMPLATE) -> str:
+    """``template`` with its placeholders filled from ``headlines``."""
+    spaces = {name: SimpleNamespace(**values) for name, values in headlines.items()}
+    try:
+        return _Formatter().format(template, **spaces)
+    except (AttributeError, KeyError) as err:
+        raise KeyError(
+            f"the README template names {err}, which the headline metrics "
+            f"({', '.join(sorted(headlines))}) lack: a stage's headline keys changed"
+        ) from err
+
+
+def fill_block(text: str, block: str) -> str:
+    """``text`` with the part between :data:`START` and :data:`END` replaced by ``block``."""
+    pattern = re.compile(re.escape(START) + r".*?" + re.escape(END), re.DOTALL)
+    if len(pattern.findall(text)) != 1:
+        raise ValueError(f"the README needs exactly one {START} ... {END} block")
+    return pattern.sub(lambda _: f"{START}\n{block}\n{END}", text)
+
+
+def template_pattern(template: str = TEMPLATE) -> re.Pattern[str]:
+    """A regular expression that the rendered template matches for any numbers (each
+    placeholder some characters of one line)."""
+    parts = re.split(r"\{[^{}]+\}", template)
+    return re.compile(r"[^\n{}]+?".join(re.escape(p) for p in parts))
+
+
+def update_readme(readme: str | os.PathLike[str], reports: str | os.PathLike[str]) -> str:
+    """Rewrite the numbers block of ``readme`` from the headlines under ``reports``."""
+    block = render(read_headlines(reports))
+    atomic_write_text(readme, fill_block(Path(readme).read_text(encoding="utf-8"), block))
+    return block
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        raise SystemExit("usage: python -m tdcr_mdn.readme_numbers README.md REPORTS_DIR")
+    print(update_readme(sys.argv[1], sys.argv[2]))
