@@ -77,10 +77,10 @@ def test_set_param_changes_the_stage_command(clone: Path) -> None:
 
 
 def test_queue_holds_the_experiment_with_its_params(clone: Path) -> None:
-    dvc(clone, "exp", "run", "--queue", "-S", "train_risk.actuation.n_components=2")
+    dvc(clone, "exp", "run", "--queue", "-S", "train_risk.actuation.n_components=2,3")
     try:
         status = dvc(clone, "queue", "status")
-        assert "Queued" in status
+        assert status.count("Queued") == 2  # a sweep of -S values: one experiment each
     finally:
         dvc(clone, "queue", "remove", "--all")
 
