@@ -68,7 +68,7 @@ figures:             # tdcr_mdn.planning.figures.FigureSettings (schema/figures)
   plotlyjs: cdn            # plotly.js in the HTML files: cdn (small files) or true (offline)
 
 outputs:
-  metrics: ${paths.reports_dir}/plan.json        # DVC metrics
+  metrics: ${paths.reports_dir}/plan.json        # the record (headline: metrics/plan.json)
   dir: ${paths.reports_dir}/plan                 # figures, tasks.json, per-task records
   cache: ${paths.cache_dir}/plan                 # finished tasks (a re-run skips them)
 force: false               # recompute finished tasks

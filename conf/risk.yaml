@@ -38,5 +38,5 @@ max_body_step: 1.0e-3 # m: the body moves at most this between checked states
 resolution_paths: 6   # motions per environment re-checked with twice the waypoints
 
 outputs:
-  metrics: ${paths.reports_dir}/risk.json   # DVC metrics
+  metrics: ${paths.reports_dir}/risk.json   # the record (headline: reports/metrics/risk.json)
   dir: ${paths.reports_dir}/risk            # per-motion table and figures

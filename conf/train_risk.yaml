@@ -37,5 +37,5 @@ registry:
 outputs:
   model: ${paths.models_dir}/risk/actuation.pt      # what RiskModel.load() reads by default
   fits: ${paths.models_dir}/risk/fitted_captures.npz
-  summary: ${paths.reports_dir}/risk_model.json     # DVC metrics
+  summary: ${paths.reports_dir}/risk_model.json     # the record (headline: metrics/ beside it)
   figure: ${paths.reports_dir}/figures/risk/offsets.png

@@ -496,8 +496,9 @@ def write_report(
     Writes ``<out_dir>/<name>/tables/<table>.{json,csv}`` (labels ``table/<table>`` and
     ``table/<table>.csv``), ``<out_dir>/<name>/figures/<figure>.png`` (``figure/<figure>``),
     the DVC plots ``<out_dir>/plots/<name>_{reliability,reliability_all,per_k}.csv``
-    (``plot/...``; ``per_k`` only with a sweep) and the DVC metrics file
-    ``<out_dir>/<name>.json`` holding ``headline`` (``metrics``). The folder
+    (``plot/...``; ``per_k`` only with a sweep) and the record ``<out_dir>/<name>.json``
+    holding ``headline`` (``metrics``; the command line rewrites it with the run's ID and its
+    DVC headline, :data:`EVAL_HEADLINE`, beside it). The folder
     ``<out_dir>/<name>/`` is rewritten from scratch.
     """
     out_dir = Path(out_dir)
