@@ -45,8 +45,10 @@ def test_headline_picks_numbers_by_path_or_function_and_writes_beside_the_record
         "best_val_nll": -9.0,
     }
     out = write_record(tmp_path / "reports" / "plan.json", RECORD, keys)
-    assert out == tmp_path / "reports" / "metrics" / "plan.json" == headline_path(
-        tmp_path / "reports" / "plan.json"
+    assert (
+        out
+        == tmp_path / "reports" / "metrics" / "plan.json"
+        == headline_path(tmp_path / "reports" / "plan.json")
     )
     assert json.loads((tmp_path / "reports" / "plan.json").read_text())["run_id"] == "0123abcd"
     assert check_headline(tmp_path / "reports" / "plan.json")["configs"] == 640
