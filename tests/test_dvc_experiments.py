@@ -7,49 +7,14 @@ would run, ``-S <stage>.<key>=<value>`` (params.yaml) must change that stage's c
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
+from tests.helpers.dvc_repo import dvc, fresh_clone, run
 from tests.helpers.paths import REPO_ROOT
-
-ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t", "GIT_COMMITTER_NAME": "t"}
-ENV |= {"GIT_AUTHOR_EMAIL": "t@example.org", "GIT_COMMITTER_EMAIL": "t@example.org"}
-
-
-def run(cwd: Path, *args: str) -> str:
-    out = subprocess.run(args, cwd=cwd, env=ENV, capture_output=True, text=True, check=False)
-    assert out.returncode == 0, f"{' '.join(args)} failed:\n{out.stdout}\n{out.stderr}"
-    return out.stdout + out.stderr
-
-
-def dvc(cwd: Path, *args: str) -> str:
-    return run(cwd, sys.executable, "-m", "dvc", *args)
-
-
-def fresh_clone(tmp_path: Path) -> Path:
-    """The repository's files as git sees them (committed or not, ignored ones left out),
-    committed into a new git repository: a clone without data, models or reports."""
-    files = subprocess.run(
-        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        check=True,
-    ).stdout.split(b"\0")
-    repo = tmp_path / "clone"
-    for name in filter(None, (f.decode() for f in files)):
-        if (REPO_ROOT / name).is_file():
-            (repo / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(REPO_ROOT / name, repo / name)
-    run(repo, "git", "init", "-q")
-    run(repo, "git", "add", "-A")
-    run(repo, "git", "commit", "-qm", "clone")
-    return repo
 
 
 @pytest.fixture(scope="module")

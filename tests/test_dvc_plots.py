@@ -10,7 +10,7 @@ import pytest
 
 from tdcr_mdn.dvc_plots import offline_page, render_svg, write_offline_page
 from tests.helpers.dvc_plots import needed_columns, plots
-from tests.test_dvc_experiments import dvc, fresh_clone
+from tests.helpers.dvc_repo import dvc, fresh_clone
 
 
 def fake_plot_files(repo: Path) -> None:
