@@ -31,6 +31,25 @@ def test_a_dry_run_in_a_fresh_clone_shows_every_stage(clone: Path) -> None:
     assert not (clone / "data").exists() and not (clone / "reports").exists()
 
 
+def test_a_plain_dry_run_works_once_the_inputs_are_there(tmp_path: Path) -> None:
+    """As after ``dvc pull``: every stage's inputs in the workspace (here placeholders), a
+    plain ``dvc repro --dry`` shows the stages (without them a dry run stops at the first
+    missing input, DVC issue 9818, hence ``--force-downstream`` in a fresh clone)."""
+    repo = fresh_clone(tmp_path)
+    stages = yaml.safe_load((repo / "dvc.yaml").read_text())["stages"]
+    for dep in {str(d) for s in stages.values() for d in s["deps"]}:
+        if not (repo / dep).exists():
+            path = repo / dep
+            if path.suffix:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text("placeholder")
+            else:
+                path.mkdir(parents=True)
+                (path / "placeholder").write_text("placeholder")
+    out = dvc(repo, "repro", "--dry")
+    assert all(f"Running stage '{name}'" in out for name in stages)
+
+
 def test_set_param_changes_the_stage_command(clone: Path) -> None:
     out = dvc(
         clone, "exp", "run", "--dry", "--force-downstream", "-S", "plan.tasks.n_tasks=2",
