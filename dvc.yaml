@@ -6,7 +6,10 @@
 # instantiates), a folder only where the stage imports all of it; tests/test_dvc.py checks
 # this and prints the list to use when the code moves. params: the config group files the
 # command composes, whole; its primary config by the keys that change the outputs (not
-# threads, progress bars, force or the MLflow registry).
+# threads, progress bars, force or the MLflow registry), and its block of params.yaml: the
+# keys `dvc exp run -S <stage>.<key>=<value>` sets, passed on as Hydra overrides
+# (`key=${stage.key}`). metrics: the stage's headline file (reports/metrics/<name>.json,
+# written beside its record reports/<name>.json, which is an out).
 stages:
   demo:
     cmd: tdcr-demo
