@@ -20,6 +20,7 @@ from tdcr_mdn.tracking.artifacts import resolve_model
 from tdcr_mdn.tracking.registry import load_network
 from tdcr_mdn.training.sweep import start_parent, summarize, sweep_name_of
 from tests.helpers.configs import TINY_TRAINING, compose_config
+from tests.helpers.headline import check_headline
 from tests.helpers.paths import CONF_DIR as CONF
 
 FAST = [*TINY_TRAINING, "trainer.max_epochs=3"]
@@ -93,12 +94,15 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
 
     report = json.loads((root / "reports" / "sweeps" / "sweep_test.json").read_text())
     assert [j["selected"] for j in report["jobs"].values()].count(True) == 1
+    numbers = check_headline(root / "reports" / "sweeps" / "sweep_test.json", at_least=10)
+    assert numbers["selected_k"] == selected_k and numbers["jobs"] == numbers["max_k"] == 3
     for job in report["jobs"].values():
         assert {"test_nll", "val_nll", "mode", "epochs", "selected", "collapsed"} <= set(job)
     best_val = min(j["val_nll"] for j in report["jobs"].values() if not j["collapsed"])
     assert report["selection"]["val_nll"] <= best_val + cfg.selection.tie_tolerance
     lines = (root / "reports" / "plots" / "nll_vs_k" / "sweep_test.csv").read_text().splitlines()
     assert lines[0].startswith("n_components,job,val_nll,test_nll") and len(lines) == 4
+    assert lines[0].endswith(",selected") and [r[-1] for r in lines[1:]].count("1") == 1
     figures = root / "reports" / "figures" / "train" / "sweep_test"
     assert (figures / "nll_vs_k.png").stat().st_size > 0
     assert (figures / "k01_samples.png").stat().st_size > 0
