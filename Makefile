@@ -55,18 +55,23 @@ format: $(STAMP)
 	$(VENV)/bin/ruff check --fix .
 	$(VENV)/bin/ruff format .
 
+# the project's own runs go to the pipeline's MLflow experiments (tdcr-mdn/<kind>); a
+# command run by hand goes to tdcr-mdn-adhoc/<kind> (README, "MLflow experiments")
+PIPELINE_TRACKING = tracking.project=tdcr-mdn
+
 bench: $(STAMP)
-	$(VENV)/bin/tdcr-bench robot
-	$(VENV)/bin/tdcr-bench simulate
-	$(VENV)/bin/tdcr-bench mdn
-	$(VENV)/bin/tdcr-bench plan
+	$(VENV)/bin/tdcr-bench robot $(PIPELINE_TRACKING)
+	$(VENV)/bin/tdcr-bench simulate $(PIPELINE_TRACKING)
+	$(VENV)/bin/tdcr-bench mdn $(PIPELINE_TRACKING)
+	$(VENV)/bin/tdcr-bench plan $(PIPELINE_TRACKING)
 
 # The full validation of P_robot (README): 4 environments x 125 near-contact motions (nominal
 # body -2..4 mm from the surface), 200 simulated rollouts each. About 55 min on 2 cores;
 # needs `make run`'s models and ../shared/data.
 risk-full: $(STAMP)
 	$(VENV)/bin/tdcr-risk environments=[cavity,obstacle,collapse,effusion] motions.n_paths=125 \
-	  n_rollouts=200 outputs.metrics=reports/risk_full.json outputs.dir=reports/risk_full
+	  n_rollouts=200 outputs.metrics=reports/risk_full.json outputs.dir=reports/risk_full \
+	  $(PIPELINE_TRACKING)
 
 # The planning study (README): every environment, STUDY_TASKS tasks, STUDY_SEEDS optimiser
 # seeds per method (finished tasks are cached: a re-run resumes), pooled by tdcr-plan-study
@@ -84,7 +89,7 @@ plan-study: $(STAMP)
 	    outputs.metrics=reports/plan_study/$(STUDY_OBJECTIVE)/$$env.json \
 	    outputs.cache=.cache/plan_study || exit 1; \
 	done
-	$(VENV)/bin/tdcr-plan-study objective=$(STUDY_OBJECTIVE) envs="[$(shell echo $(STUDY_ENVS) | tr ' ' ',')]"
+	$(VENV)/bin/tdcr-plan-study $(PIPELINE_TRACKING) objective=$(STUDY_OBJECTIVE) envs="[$(shell echo $(STUDY_ENVS) | tr ' ' ',')]"
 
 clean-outputs:
 	rm -rf outputs multirun

@@ -43,7 +43,7 @@ stages:
           cache: false
 
   simulate:
-    cmd: tdcr-simulate data=default
+    cmd: tdcr-simulate data=default tracking.project=tdcr-mdn
     deps:
       - src/tdcr_mdn/__init__.py
       - src/tdcr_mdn/cli/__init__.py
@@ -68,6 +68,7 @@ stages:
       - src/tdcr_mdn/sim
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking/__init__.py
+      - src/tdcr_mdn/tracking/experiments.py
       - src/tdcr_mdn/tracking/flatten.py
       - src/tdcr_mdn/tracking/runs.py
       - src/tdcr_mdn/tracking/tags.py
@@ -88,7 +89,7 @@ stages:
           cache: false
 
   train:
-    cmd: tdcr-train -m sweep=n_components data=default hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+    cmd: tdcr-train -m sweep=n_components data=default hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 tracking.project=tdcr-mdn
     deps:
       - data/default
       - src/tdcr_mdn/__init__.py
@@ -151,7 +152,7 @@ stages:
           y: val_nll
 
   evaluate:
-    cmd: tdcr-evaluate data=default
+    cmd: tdcr-evaluate data=default tracking.project=tdcr-mdn
     deps:
       - data/default
       - models/n_components
@@ -223,7 +224,7 @@ stages:
           y: calibration_error
 
   plan:
-    cmd: tdcr-plan env=cavity
+    cmd: tdcr-plan env=cavity tracking.project=tdcr-mdn
     deps:
       - models/risk/actuation.pt
       - models/n_components
@@ -303,7 +304,7 @@ stages:
           cache: false
 
   train_risk:
-    cmd: tdcr-train-risk data=default
+    cmd: tdcr-train-risk data=default tracking.project=tdcr-mdn
     deps:
       - data/default
       - src/tdcr_mdn/__init__.py
@@ -336,6 +337,7 @@ stages:
       - src/tdcr_mdn/robot/statics.py
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking/__init__.py
+      - src/tdcr_mdn/tracking/experiments.py
       - src/tdcr_mdn/tracking/flatten.py
       - src/tdcr_mdn/tracking/registry.py
       - src/tdcr_mdn/tracking/runs.py
@@ -361,7 +363,7 @@ stages:
           cache: false
 
   risk:
-    cmd: tdcr-risk
+    cmd: tdcr-risk tracking.project=tdcr-mdn
     deps:
       - models/risk/actuation.pt
       - models/n_components

@@ -21,3 +21,7 @@ threads: [1, 2]
 # benchmark run (records `case: gemm_peak`): the hardware figure to judge the others by;
 # 0 skips it
 gemm_size: 1024
+
+# MLflow experiment <tracking.project>/bench (conf/tracking/default.yaml)
+tracking:
+  kind: bench

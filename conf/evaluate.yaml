@@ -46,3 +46,7 @@ outputs:
   # null: "eval" for the selected model or a given checkpoint.uri, "eval_kXX" with checkpoint.k
   name: null
   dir: ${paths.reports_dir}
+
+# MLflow experiment <tracking.project>/evaluate (conf/tracking/default.yaml)
+tracking:
+  kind: evaluate

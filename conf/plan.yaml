@@ -72,3 +72,7 @@ outputs:
   dir: ${paths.reports_dir}/plan                 # figures, tasks.json, per-task records
   cache: ${paths.cache_dir}/plan                 # finished tasks (a re-run skips them)
 force: false               # recompute finished tasks
+
+# MLflow experiment <tracking.project>/plan (conf/tracking/default.yaml)
+tracking:
+  kind: plan

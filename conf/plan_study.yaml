@@ -14,3 +14,7 @@ study_dir: ${paths.reports_dir}/plan_study
 outputs:
   metrics: ${study_dir}/${objective}.json
   figure: ${study_dir}/${objective}.png
+
+# MLflow experiment <tracking.project>/plan (conf/tracking/default.yaml)
+tracking:
+  kind: plan

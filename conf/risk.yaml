@@ -40,3 +40,7 @@ resolution_paths: 6   # motions per environment re-checked with twice the waypoi
 outputs:
   metrics: ${paths.reports_dir}/risk.json   # DVC metrics
   dir: ${paths.reports_dir}/risk            # per-motion table and figures
+
+# MLflow experiment <tracking.project>/risk (conf/tracking/default.yaml)
+tracking:
+  kind: risk

@@ -20,3 +20,7 @@ figure:
   config: 0             # its index in that split
   path: ${paths.reports_dir}/simulate_${data.name}.png
 summary: ${paths.reports_dir}/simulate_${data.name}.json
+
+# MLflow experiment <tracking.project>/simulate (conf/tracking/default.yaml)
+tracking:
+  kind: simulate

@@ -40,3 +40,7 @@ hydra:
   callbacks:
     sweep:
       _target_: tdcr_mdn.cli.callbacks.SweepCallback
+
+# MLflow experiment <tracking.project>/sweeps (conf/tracking/default.yaml)
+tracking:
+  kind: sweeps

@@ -39,3 +39,7 @@ outputs:
   fits: ${paths.models_dir}/risk/fitted_captures.npz
   summary: ${paths.reports_dir}/risk_model.json     # DVC metrics
   figure: ${paths.reports_dir}/figures/risk/offsets.png
+
+# MLflow experiment <tracking.project>/risk (conf/tracking/default.yaml)
+tracking:
+  kind: risk

@@ -25,7 +25,7 @@ from tests.helpers.imports import SRC, closure, internal, modules
 from tests.helpers.paths import CONF_DIR, REPO_ROOT
 
 # keys of the primary configs that never change a stage's outputs (logging, speed, forcing)
-NOT_OUTPUT_KEYS = {"defaults", "threads", "progress", "force", "registry", "hydra"}
+NOT_OUTPUT_KEYS = {"defaults", "threads", "progress", "force", "registry", "hydra", "tracking"}
 # groups whose files are not params: where files go, the tracker, Hydra's own settings
 NOT_PARAM_GROUPS = ("paths", "tracking", "hydra", "logger", "schema")
 

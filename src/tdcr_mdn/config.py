@@ -143,7 +143,14 @@ class TrackingConfig:
     """The MLflow store (``conf/tracking/``); ``MLFLOW_TRACKING_URI`` overrides ``uri``."""
 
     uri: str = MISSING
-    experiment: str = "tdcr-mdn"
+    # the kind of work (simulate, sweeps, evaluate, plan, bench, risk): each primary config
+    # sets it; the experiment is ``<project>/<kind>`` (``conf/tracking/default.yaml``)
+    kind: str = MISSING
+    # ``tdcr-mdn-adhoc`` by default; the pipeline's commands (dvc.yaml) pass
+    # ``tracking.project=tdcr-mdn``, so ad-hoc and test runs never land in its experiments
+    project: str = "tdcr-mdn-adhoc"
+    experiment: str = "${tracking.project}/${tracking.kind}"
+    description: str | None = None  # the experiment's description (None: the kind's own)
     artifact_location: str | None = None
     enabled: bool = True
 

@@ -87,7 +87,8 @@ def _log_run(tracker: Tracker, cfg: DictConfig, report: dict[str, Any], out: Pat
     bench["run"].pop("client", None)
     plain = {"threads": to_plain(cfg.threads), "machine": report["machine"], "bench": bench}
     tags = {T.STAGE: "bench", T.BENCH: name}
-    with tracker.finishing(tracker.create_run(f"bench-{name}", tags)) as run_id:
+    run_id = tracker.create_run(f"bench-{name}", tags, start_time=tracker.opened_ms)
+    with tracker.finishing(run_id):
         tracker.log_params(run_id, {"bench": name, **params_of(plain)})
         tracker.log_metrics(run_id, record_metrics(report["records"], "bench"))
         tracker.log_artifacts(run_id, [(out, None)])

@@ -21,14 +21,20 @@ from tdcr_mdn.io import atomic_write_json
 from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking.artifacts import SweepSummary, load_model, resolve_model
+from tdcr_mdn.tracking.lineage import link_model, split_input
 from tdcr_mdn.tracking.runs import Tracker, config_dict, params_of
 
 # the schemas of the config groups this app composes
 register_configs({"metrics": E.EvaluationSettings}, robot=RobotSpec, data=DataPreset)
 
 
-def _log(tracker: Tracker, cfg: DictConfig, report: Any, files: dict, source: Any) -> str:
-    run_id = tracker.create_run(f"evaluate-{Path(files['metrics']).stem}", source.tags())
+def _log(tracker: Tracker, cfg: DictConfig, report: Any, files: dict, used: tuple) -> str:
+    """The evaluation's run, from the stage's start, linked to its model and data (``used``:
+    the provenance, the ``ModelRef`` and the evaluated split)."""
+    source, ref, split = used
+    name = f"evaluate-{Path(files['metrics']).stem}"
+    run_id = tracker.create_run(name, source.tags(), start_time=tracker.opened_ms)
+    link_model(tracker, run_id, ref, split_input(split.path, split.meta, "evaluation"))
     tracker.log_params(run_id, params_of(config_dict(cfg)))
     tracker.log_metrics(run_id, {f"eval/{k}": v for k, v in report.metrics().items()})
     tracker.log_points(run_id, [(f"eval/{k}", v, s) for k, v, s in report.curve_points()])
@@ -80,7 +86,7 @@ def _run(cfg: DictConfig, name: str, started: float) -> dict[str, Any]:
     figures = E.report_figures(report)
     files = E.write_report(report, headline, cfg.outputs.dir, name, figures=figures)
     if tracker is not None:  # the local metrics file also names the run, the logged one cannot
-        headline["evaluation_run_id"] = _log(tracker, cfg, report, files, source)
+        headline["evaluation_run_id"] = _log(tracker, cfg, report, files, (source, ref, split))
     headline["seconds_total"] = time.perf_counter() - started
     atomic_write_json(files["metrics"], headline)
     paths = {k: str(v) for k, v in files.items()}

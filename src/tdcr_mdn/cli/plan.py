@@ -1,8 +1,7 @@
 """``tdcr-plan``: plan, lower the robot's collision probability (or, in paper mode, the point
-bound) and validate trajectories in one environment (usage: ``conf/plan.yaml``).
-
-Writes ``reports/plan.json`` (DVC metrics), ``reports/plan/`` and an MLflow parent run per
-task set with a child per task; finished tasks come from ``outputs.cache``.
+bound) and validate trajectories in one environment (usage: ``conf/plan.yaml``). Writes
+``reports/plan.json`` (DVC metrics), ``reports/plan/`` and an MLflow parent run per task set
+(linked to its model) with a child per task; finished tasks come from ``outputs.cache``.
 """
 
 from __future__ import annotations
@@ -30,7 +29,8 @@ from tdcr_mdn.robot.config import RobotSpec
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
-from tdcr_mdn.tracking.artifacts import load_model, resolve_model
+from tdcr_mdn.tracking.artifacts import ModelRef, load_model, resolve_model
+from tdcr_mdn.tracking.lineage import link_model
 from tdcr_mdn.tracking.runs import Tracker, metrics_of, params_of
 
 register_configs(  # the schemas of the config groups this app composes
@@ -58,7 +58,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         tasks = make_tasks(cfg.tasks, ctx.validity, ctx.lower, ctx.upper, n_tendons=robot.n_tendons)
         blocks = {k: to_plain(cfg[k]) for k in ("robot", "uncertainty", "planner", "validation")}
         keys = plan_keys(tasks, network=network, env=env, risk=risk, **blocks)
-        parent = _open_parent(tracker, cfg, keys, ref.uri, env.name)
+        parent = _open_parent(tracker, cfg, keys, ref, env.name)
         out, children = cfg.outputs, partial(_log_task, tracker, parent) if parent else None
         with tracker.finishing(parent) if parent else contextlib.nullcontext():
             records, reused = pipeline.run_tasks(
@@ -79,16 +79,17 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
 
 def _open_parent(
-    tracker: Tracker | None, cfg: DictConfig, keys: PlanKeys, uri: str, env: str
+    tracker: Tracker | None, cfg: DictConfig, keys: PlanKeys, ref: ModelRef, env: str
 ) -> str | None:
-    """The plan's parent run (found by its key, else created with its params), or None."""
+    """The plan's parent run (found by its key, else created), linked to its model; or None."""
     if tracker is None:
         return None
-    tags = {T.STAGE: "plan", T.MODEL_URI: uri}
-    parent, created = tracker.find_or_create(f"plan-{env}", {T.PLAN_KEY: keys.plan}, tags=tags)
+    tags, key, start = {T.STAGE: "plan"}, {T.PLAN_KEY: keys.plan}, tracker.opened_ms
+    parent, created = tracker.find_or_create(f"plan-{env}", key, tags=tags, start_time=start)
+    link_model(tracker, parent, ref)
     if created:
         params = {k: to_plain(cfg[k]) for k in ("env", "planner", "tasks", "validation")}
-        params.update(model={"uri": uri, "sha256": keys.model_sha256})
+        params.update(model={"uri": ref.uri, "sha256": keys.model_sha256})
         params.update(risk_model=str(cfg.risk_model))
         params.update(uncertainty={"name": cfg.uncertainty.name})
         tracker.log_params(parent, params_of(params))

@@ -30,7 +30,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     tracker = Tracker.from_config(cfg.tracking)
     if tracker is not None:  # one run per reading: a study read while it runs differs later
         run_name = f"plan-study-{cfg.objective}"
-        with tracker.finishing(tracker.create_run(run_name, {T.STAGE: "plan-study"})) as run_id:
+        run_id = tracker.create_run(run_name, {T.STAGE: "plan-study"}, start_time=tracker.opened_ms)
+        with tracker.finishing(run_id):
             tracker.log_params(run_id, params_of({"objective": cfg.objective, "envs": envs}))
             tracker.log_metrics(run_id, metrics_of(summary, "study"))
             tracker.log_dict(run_id, summary, "plan_study.json")

@@ -26,6 +26,7 @@ from tdcr_mdn.sim.hysteresis import HysteresisConfig
 from tdcr_mdn.threads import compute_threads
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import load_model, resolve_model
+from tdcr_mdn.tracking.lineage import link_model
 from tdcr_mdn.tracking.runs import Tracker, metrics_of, params_of
 
 register_configs({"motions": V.PathSetSettings}, robot=RobotSpec, uncertainty=HysteresisConfig)
@@ -58,7 +59,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     atomic_write_json(cfg.outputs.metrics, summary)
     if tracker is not None:
         tags = {T.STAGE: "risk", T.MODEL_URI: ref.uri}
-        with tracker.finishing(tracker.create_run("risk", tags)) as run_id:
+        run_id = tracker.create_run("risk", tags, start_time=tracker.opened_ms)
+        link_model(tracker, run_id, ref)  # the MDN's version, sweep and data
+        with tracker.finishing(run_id):
             blocks = ("motions", "uncertainty", "environments", "checkpoint")
             plain = {k: to_plain(cfg[k]) for k in blocks}
             plain.update({k: cfg[k] for k in ("n_rollouts", "n_samples", "clearance", "margin")})

@@ -54,6 +54,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
 
 def _simulate(cfg: DictConfig) -> dict[str, Any]:
+    tracker = Tracker.from_config(cfg.tracking)  # its run starts with the stage
     plain = {group: OmegaConf.to_container(cfg[group], resolve=True) for group in GROUPS}
     protocol = build(DataPreset, plain["data"], field="data")
     with compute_threads(cfg.threads):
@@ -75,13 +76,14 @@ def _simulate(cfg: DictConfig) -> dict[str, Any]:
     figure = atomic_savefig(fig, Path(cfg.figure.path), dpi=130)
     summary["figure"] = str(figure)
     atomic_write_json(Path(cfg.summary), summary)
-    _track(cfg, plain, summary)
+    _track(tracker, cfg, plain, summary)
     return summary
 
 
-def _track(cfg: DictConfig, plain: dict[str, Any], summary: dict[str, Any]) -> None:
-    """One ``simulate`` run: params, ``simulate/...`` metrics, the figure and the summary."""
-    tracker = Tracker.from_config(cfg.tracking)
+def _track(
+    tracker: Tracker | None, cfg: DictConfig, plain: dict[str, Any], summary: dict[str, Any]
+) -> None:
+    """One ``simulate`` run from the stage's start: params, metrics, figure and summary."""
     if tracker is None:
         return
     tags = {
@@ -94,7 +96,8 @@ def _track(cfg: DictConfig, plain: dict[str, Any], summary: dict[str, Any]) -> N
         **metrics_of(summary["counts"], "simulate"),
         **metrics_of(summary["timings"], "simulate"),
     }
-    with tracker.finishing(tracker.create_run(f"simulate-{summary['data']}", tags)) as run_id:
+    name = f"simulate-{summary['data']}"
+    with tracker.finishing(tracker.create_run(name, tags, start_time=tracker.opened_ms)) as run_id:
         tracker.log_params(run_id, params_of(plain))
         tracker.log_metrics(run_id, metrics)
         tracker.log_artifacts(run_id, [(summary["figure"], None), (cfg.summary, None)])

@@ -45,6 +45,7 @@ register_configs(
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Fit the captures, train the offset network, write and log everything; the summary."""
     with compute_threads(cfg.threads), one_run_at_a_time(cfg.outputs.model, "tdcr-train-risk"):
+        tracker = Tracker.from_config(cfg.tracking)  # its run starts with the stage
         split_dir = cfg.split_path or Path(cfg.paths.data_dir) / str(cfg.data.name) / "train"
         split, robot_config = load_split(split_dir), to_plain(cfg.robot)
         recorded = split.meta.get("robot")
@@ -74,7 +75,6 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     summary = {**summary_record(record), "data": data}
     atomic_write_json(cfg.outputs.summary, summary)
     histories = [m["history"] for m in record["training"]["members"]]
-    tracker = Tracker.from_config(cfg.tracking)
     if tracker is not None:
         _log(tracker, cfg, model, summary, histories)
     return summary
@@ -82,12 +82,10 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
 def _log(tracker: Tracker, cfg: DictConfig, model: Any, summary: dict, histories: list) -> None:
     """One ``train-risk`` run: params, fit statistics, curves, files, the registered model."""
-    tags = {
-        T.STAGE: "train-risk",
-        T.DATA: summary["data"]["split"],
-        T.DATA_SHA: summary["data"]["sha256"],
-    }
-    with tracker.finishing(tracker.create_run("train-risk", tags)) as run_id:
+    data = summary["data"]
+    tags = {T.STAGE: "train-risk", T.DATA: data["split"], T.DATA_SHA: data["sha256"]}
+    run_id = tracker.create_run("train-risk", tags, start_time=tracker.opened_ms)
+    with tracker.finishing(run_id):
         blocks = {k: to_plain(cfg[k]) for k in ("fit", "actuation", "robot")}
         tracker.log_params(run_id, params_of({**blocks, "seed": cfg.seed}))
         tracker.log_metrics(run_id, metrics_of(summary["fit"], "risk/fit"))

@@ -7,11 +7,20 @@ arrays ``weights [B, K]``, ``means [B, K, 3]`` m, ``precision_factors [B, K, 3, 
 
 :func:`load_network` reads any reference: a checkpoint file, ``models:/<name>/<version>``,
 ``models:/<name>@<alias>``, ``runs:/<id>/<path>`` or ``mlflow-artifacts:/...``.
+
+A logged model carries the code it needs: the ``tdcr_mdn`` package's source (``code/``,
+MLflow's ``code_paths``; ``python_model.pkl`` names ``tdcr_mdn`` classes) and the
+project's pinned runtime requirements (``requirements.txt``), so ``mlflow.pyfunc.load_model``
+works in an environment without this source tree. :func:`register_from_run` registers the
+model of a sweep's selected job from that job's own run, with the alias ``champion`` and
+descriptions.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -27,14 +36,38 @@ from mlflow.tracking import MlflowClient
 from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN
 from tdcr_mdn.models.network import MLFLOW_SCHEMES, MixtureDensityNetwork
 from tdcr_mdn.tracking import tags as T
-from tdcr_mdn.tracking.runs import check_reachable, open_store
+from tdcr_mdn.tracking.runs import PACKAGE_DIR, check_reachable, open_store
 
 NETWORK_ARTIFACT = "network"
 ACTUATION_ARTIFACT = "actuation"
+DISTRIBUTION = "tdcr-mdn"  # the installed project, whose pins the model requires
+CODE_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", ".*")
 FILE_FIX = (
     "train it again (tdcr-train), restore it (`dvc pull` / `dvc checkout` where DVC tracks "
     "it), or give another checkpoint or a models:/<name>/<version> URI"
 )
+
+
+def model_requirements() -> list[str]:
+    """The pip requirements of a logged model: the project's pinned runtime dependencies
+    (its installed metadata, extras left out), or torch and numpy pinned to the versions
+    running when the project is not installed."""
+    try:
+        wanted = importlib.metadata.requires(DISTRIBUTION) or []
+    except importlib.metadata.PackageNotFoundError:
+        wanted = []
+    pins = [r.split(";", 1)[0].strip() for r in wanted if "extra ==" not in r]
+    if pins:
+        return pins
+    return [f"torch=={torch.__version__.split('+')[0]}", f"numpy=={np.__version__}"]
+
+
+def package_code(folder: str | os.PathLike[str]) -> list[str]:
+    """Copy the ``tdcr_mdn`` package's source (no caches) into ``folder``; the
+    ``code_paths`` of a logged model."""
+    target = Path(folder) / PACKAGE_DIR.name
+    shutil.copytree(PACKAGE_DIR, target, ignore=CODE_IGNORE)
+    return [str(target)]
 
 
 class MDNPyfunc(PythonModel):
@@ -94,7 +127,8 @@ def log_actuation(
             "artifacts": {ACTUATION_ARTIFACT: str(file)},
             "signature": infer_signature(example, outputs),
             "input_example": example,
-            "pip_requirements": [f"torch=={torch.__version__.split('+')[0]}", "numpy"],
+            "pip_requirements": model_requirements(),
+            "code_paths": package_code(tmp),
             "registered_model_name": registered_model_name,
         }
         with mlflow.start_run(run_id=run_id, nested=mlflow.active_run() is not None):
@@ -249,7 +283,8 @@ def log_network(
             "artifacts": {NETWORK_ARTIFACT: str(file)},
             "signature": model_signature(network),
             "input_example": input_example(network),
-            "pip_requirements": [f"torch=={torch.__version__.split('+')[0]}", "numpy"],
+            "pip_requirements": model_requirements(),
+            "code_paths": package_code(tmp),
             "registered_model_name": registered_model_name,
         }
         active = mlflow.active_run()
@@ -276,6 +311,40 @@ def register_network(
         client.set_model_version_tag(name, version, key, str(value))
     if mlflow.active_run() is not None and mlflow.active_run().info.run_id == run_id:
         mlflow.end_run()
+    return version
+
+
+def register_from_run(
+    client: Any,
+    network: MixtureDensityNetwork,
+    *,
+    run_id: str,
+    name: str,
+    alias: str | None = None,
+    model_description: str | None = None,
+    version_description: str | None = None,
+    version_tags: Mapping[str, str] | None = None,
+) -> str:
+    """Log ``network`` into the finished run ``run_id`` (a sweep's job) as its model
+    ``model`` and register it as ``name`` from there; set ``alias`` to the new version and
+    the model's and version's descriptions and tags; return the version.
+
+    The run keeps its status and end time (logging reopens it for the moment).
+    """
+    info = client.get_run(run_id).info
+    try:
+        version = register_network(
+            client, network, run_id=run_id, name=name, version_tags=version_tags
+        )
+    finally:
+        if info.end_time:  # a finished run: its status and end time as they were
+            client.set_terminated(run_id, info.status, end_time=info.end_time)
+    if alias:
+        client.set_registered_model_alias(name, alias, version)
+    if model_description:
+        client.update_registered_model(name, description=model_description)
+    if version_description:
+        client.update_model_version(name, version, description=version_description)
     return version
 
 
@@ -337,8 +406,9 @@ def _network_loader(map_location: str | torch.device) -> Callable[[Path], Mixtur
 def model_run_of_uri(client: Any, uri: str) -> tuple[str | None, str | None]:
     """``(model run id, sweep parent run id)`` of a ``models:/`` or ``runs:/`` URI.
 
-    A registered model is logged in the sweep's parent run, which names the selected job
-    (tag ``tdcr.selected_job``); the model's own run is that job's child run.
+    A registered model is logged in its job's run (a child of the sweep's parent); one
+    registered by an earlier version from the sweep's parent run is found through the
+    parent's ``tdcr.selected_job`` tag.
     """
     run_id = None
     check_registered(client, uri)

@@ -13,6 +13,13 @@ never touches the tracker.
 under a lock file beside the ``.db`` (``<db>.lock``), so jobs started together on a fresh
 store do not race in MLflow's migration; a server is asked once, with a short timeout,
 whether it answers, so an unreachable one fails in seconds with the way to the local store.
+
+Every experiment is marked as machine-learning work (tag ``mlflow.experimentKind`` =
+``custom_model_development``, so MLflow 3 opens it in its runs view, not the GenAI one) and
+carries a description (``mlflow.note.content``). Every run gets MLflow's context tags
+(``mlflow.source.name``/``type``, ``mlflow.user``, and the git commit of the tdcr-mdn source
+that ran), and a stage's run starts when the stage started (``Tracker.opened_ms``, the
+moment the command line connected), not when it logs.
 """
 
 from __future__ import annotations
@@ -30,19 +37,24 @@ import mlflow
 from mlflow.entities import Metric, Param
 from mlflow.exceptions import MlflowException
 from mlflow.tracking import MlflowClient
+from mlflow.tracking.context.registry import resolve_tags
+from mlflow.utils import git_utils
 from omegaconf import OmegaConf
 
 from tdcr_mdn.io import file_lock
 from tdcr_mdn.tracking import tags as T
+from tdcr_mdn.tracking.experiments import experiment_description
 from tdcr_mdn.tracking.flatten import finite_number, flatten, metrics_of, params_of, record_metrics
 
 __all__ = [
     "Tracker",
     "check_reachable",
     "config_dict",
+    "context_tags",
     "flatten",
     "last_steps",
     "metrics_of",
+    "now_ms",
     "open_store",
     "params_of",
     "record_metrics",
@@ -57,6 +69,37 @@ PARAM_LENGTH = 6000  # MLflow's limit of a param value
 TAG_LENGTH = 5000
 REACH_TIMEOUT_S = 5.0  # how long the first request to a tracking server may take
 LOCAL_STORE_HINT = "tracking.uri=sqlite:///mlflow.db"
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"  # MLflow 3's view of an experiment
+ML_EXPERIMENT_KIND = "custom_model_development"  # its machine-learning (runs) view
+NOTE_TAG = "mlflow.note.content"  # an experiment's or run's description
+GIT_TAGS = {
+    "mlflow.source.git.commit": git_utils.get_git_commit,
+    "mlflow.source.git.branch": git_utils.get_git_branch,
+    "mlflow.source.git.repoURL": git_utils.get_git_repo_url,
+}
+PACKAGE_DIR = Path(__file__).resolve().parents[1]  # src/tdcr_mdn: the code that runs
+
+
+def now_ms() -> int:
+    """The time now in milliseconds since the epoch (MLflow's run times)."""
+    return int(time.time() * 1000)
+
+
+_CONTEXT: dict[str, str] = {}
+
+
+def context_tags() -> dict[str, str]:
+    """MLflow's standard context tags of this process (``mlflow.source.name``,
+    ``mlflow.source.type``, ``mlflow.user``, ...) with the git commit, branch and remote of
+    the tdcr-mdn source that runs (not of the console script's folder); computed once."""
+    if not _CONTEXT:
+        tags = {k: str(v) for k, v in resolve_tags().items() if k != "mlflow.runName"}
+        for key, lookup in GIT_TAGS.items():
+            value = lookup(str(PACKAGE_DIR))
+            if value:
+                tags[key] = value
+        _CONTEXT.update(tags)
+    return dict(_CONTEXT)
 
 
 def resolve_tracking_uri(tracking_uri: str | None) -> str:
@@ -127,9 +170,15 @@ def open_store(tracking_uri: str | None) -> str:
     return uri
 
 
-def setup_mlflow(tracking_uri: str | None, experiment: str, artifact_location: str | None) -> str:
-    """Point MLflow at the store (:func:`open_store`) and make sure ``experiment`` exists;
-    return its id.
+def setup_mlflow(
+    tracking_uri: str | None,
+    experiment: str,
+    artifact_location: str | None,
+    description: str | None = None,
+) -> str:
+    """Point MLflow at the store (:func:`open_store`) and make sure ``experiment`` exists,
+    marked as machine-learning work and described (:func:`describe_experiment`); return
+    its id.
 
     ``artifact_location`` is used only when the experiment is created (a local
     folder is made absolute), which keeps artifacts out of the working directory.
@@ -139,8 +188,20 @@ def setup_mlflow(tracking_uri: str | None, experiment: str, artifact_location: s
     lock = store_lock(uri)
     with file_lock(lock) if lock is not None else contextlib.nullcontext():
         exp_id = _find_or_create_experiment(experiment, artifact_location)
+    describe_experiment(MlflowClient(uri), exp_id, description)
     mlflow.set_experiment(experiment_id=exp_id)
     return exp_id
+
+
+def describe_experiment(client: Any, experiment_id: str, description: str | None) -> None:
+    """Tag the experiment ``mlflow.experimentKind=custom_model_development`` (MLflow 3 then
+    opens its runs, not the GenAI view) and ``mlflow.note.content=description``, each only
+    where it has none (a kind or description set in the UI is kept)."""
+    have = client.get_experiment(experiment_id).tags
+    wanted = {EXPERIMENT_KIND_TAG: ML_EXPERIMENT_KIND, NOTE_TAG: description}
+    for key, value in wanted.items():
+        if value and not have.get(key):
+            client.set_experiment_tag(experiment_id, key, value)
 
 
 def _find_or_create_experiment(experiment: str, artifact_location: str | None) -> str:
@@ -202,23 +263,39 @@ class Tracker:
         self.client = client
         self.experiment_id = experiment_id
         self.uri = uri  # the store's resolved URI (what Lightning's MLFlowLogger needs)
+        # when the tracker was made: a command line connects first, so this is the start of
+        # its stage, the start time of the stage's run (``create_run(start_time=...)``)
+        self.opened_ms = now_ms()
 
     @classmethod
     def connect(
-        cls, uri: str | None, experiment: str, artifact_location: str | None = None
+        cls,
+        uri: str | None,
+        experiment: str,
+        artifact_location: str | None = None,
+        description: str | None = None,
     ) -> Tracker:
         """Set MLflow up for ``uri`` (``MLFLOW_TRACKING_URI`` wins) and ``experiment``."""
-        experiment_id = setup_mlflow(uri, experiment, artifact_location)
+        experiment_id = setup_mlflow(uri, experiment, artifact_location, description)
         resolved = mlflow.get_tracking_uri()  # what setup_mlflow resolved and opened
         return cls(MlflowClient(resolved), experiment_id, resolved)
 
     @classmethod
     def from_config(cls, tracking: Mapping[str, Any]) -> Tracker | None:
-        """The tracker of a ``tracking:`` block (``conf/tracking/``); None when disabled."""
+        """The tracker of a ``tracking:`` block (``conf/tracking/``); None when disabled.
+
+        The experiment's description is ``tracking.description`` or that of its kind
+        (:data:`tdcr_mdn.tracking.experiments.EXPERIMENT_DESCRIPTIONS`)."""
         if not tracking.get("enabled", True):
             return None
+        description = tracking.get("description") or experiment_description(
+            tracking.get("kind"), tracking.get("project")
+        )
         return cls.connect(
-            tracking.get("uri"), str(tracking["experiment"]), tracking.get("artifact_location")
+            tracking.get("uri"),
+            str(tracking["experiment"]),
+            tracking.get("artifact_location"),
+            description,
         )
 
     # ------------------------------------------------------------------ finding runs
@@ -247,13 +324,23 @@ class Tracker:
         return runs[0] if runs else None
 
     def create_run(
-        self, name: str, tags: Mapping[str, str], *, parent_id: str | None = None
+        self,
+        name: str,
+        tags: Mapping[str, str],
+        *,
+        parent_id: str | None = None,
+        start_time: int | None = None,
     ) -> str:
-        """A new run named ``name`` with ``tags`` (a child of ``parent_id``); its id."""
-        all_tags = {k: str(v)[:TAG_LENGTH] for k, v in tags.items()}
+        """A new run named ``name`` with ``tags`` and MLflow's context tags
+        (:func:`context_tags`), a child of ``parent_id``, started at ``start_time`` (ms since
+        the epoch; None: now; a stage passes ``self.opened_ms``); its id."""
+        all_tags = {k: str(v)[:TAG_LENGTH] for k, v in {**context_tags(), **tags}.items()}
         if parent_id is not None:
             all_tags[T.MLFLOW_PARENT] = parent_id
-        return self.client.create_run(self.experiment_id, run_name=name, tags=all_tags).info.run_id
+        run = self.client.create_run(
+            self.experiment_id, start_time=start_time, run_name=name, tags=all_tags
+        )
+        return run.info.run_id
 
     def find_or_create(
         self,
@@ -264,9 +351,11 @@ class Tracker:
         parent_id: str | None = None,
         top_level: bool = False,
         lock: str | os.PathLike[str] | None = None,
+        start_time: int | None = None,
     ) -> tuple[str, bool]:
         """The run identified by ``key_tags`` (under ``parent_id``), marked running again, or
-        a new one with ``key_tags`` and ``tags``; returns ``(run_id, created)``.
+        a new one with ``key_tags`` and ``tags`` (started at ``start_time``, see
+        :meth:`create_run`); returns ``(run_id, created)``.
 
         ``lock`` names a lock file that serialises processes sharing the store.
         """
@@ -276,7 +365,8 @@ class Tracker:
             if found is not None:
                 self.client.update_run(found.info.run_id, status="RUNNING")
                 return found.info.run_id, False
-            run_id = self.create_run(name, {**key_tags, **(tags or {})}, parent_id=parent_id)
+            all_tags = {**key_tags, **(tags or {})}
+            run_id = self.create_run(name, all_tags, parent_id=parent_id, start_time=start_time)
             return run_id, True
 
         if lock is None:
@@ -350,9 +440,21 @@ class Tracker:
         for key, value in tags.items():
             self.client.set_tag(run_id, key, str(value)[:TAG_LENGTH])
 
-    def finish(self, run_id: str, status: str = "FINISHED") -> None:
-        """End the run (``FINISHED``, ``FAILED`` or ``KILLED``)."""
-        self.client.set_terminated(run_id, status)
+    def finish(self, run_id: str, status: str = "FINISHED", end_time: int | None = None) -> None:
+        """End the run (``FINISHED``, ``FAILED`` or ``KILLED``) at ``end_time`` (ms; None: now)."""
+        self.client.set_terminated(run_id, status, end_time=end_time)
+
+    def log_inputs(self, run_id: str, datasets: Sequence[Any]) -> None:
+        """Log ``mlflow.entities.DatasetInput`` s as the run's inputs, but those it already
+        has (same name and digest: MLflow keeps one input per data set and run)."""
+
+        def ident(item: Any) -> tuple[str, str]:
+            return item.dataset.name, item.dataset.digest
+
+        have = {ident(i) for i in self.client.get_run(run_id).inputs.dataset_inputs}
+        new = [d for d in datasets if ident(d) not in have]
+        if new:
+            self.client.log_inputs(run_id, datasets=new)
 
     @contextlib.contextmanager
     def finishing(self, run_id: str) -> Iterator[str]:

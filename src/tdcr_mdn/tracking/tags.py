@@ -13,7 +13,12 @@ Filter runs in the MLflow UI or ``search_runs`` with them, e.g.
 ``bench``          one benchmark target
 ``train-risk``     the whole-shape risk model's training (fits and offset network)
 ``risk``           one validation of the risk model against the simulated robot
+``plan-study``     one reading of the planning study
 =================  ==========================================================
+
+Runs go to one experiment per kind of work, ``<tracking.project>/<tracking.kind>``
+(:mod:`tdcr_mdn.tracking.experiments`): the pipeline's to ``tdcr-mdn/...``, everything else to
+``tdcr-mdn-adhoc/...`` (``conf/tracking/default.yaml``).
 """
 
 from __future__ import annotations
@@ -40,6 +45,15 @@ MODEL_JOB = "tdcr.model_job"
 SWEEP_PARENT = "tdcr.sweep_parent_run_id"
 DATA = "tdcr.data"
 DATA_SHA = "tdcr.data_sha256"
+
+# ... and which registered version, sweep and training data that model is
+MODEL_VERSION = "tdcr.model_version"  # "<registered name>/<version>" of the model
+MODEL_ALIASES = "tdcr.model_aliases"  # that version's aliases ("champion"), comma-separated
+SWEEP = "tdcr.sweep"  # the sweep (its name) the model came from
+MODEL_DATA_SHA = "tdcr.model_data_sha256"  # data.sha256 of the model's training job
+
+# a sweep's child that the selection chose (its model is the registered one)
+SELECTED = "tdcr.selected"
 
 # simulate and bench
 REUSED = "tdcr.reused"

@@ -32,6 +32,7 @@ from tdcr_mdn.config import path_name
 from tdcr_mdn.io import exclusive, sha256_json
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import JobResult, JobState
+from tdcr_mdn.tracking.lineage import array_hashes, split_input
 from tdcr_mdn.tracking.runs import Tracker, config_dict, last_steps, params_of
 from tdcr_mdn.training.sweep import ParentRun
 
@@ -76,11 +77,18 @@ def job_config(cfg: DictConfig) -> dict[str, Any]:
 
 def data_hashes(dm: Any) -> dict[str, dict[str, str]]:
     """sha256 of every array of the datamodule's train and test splits."""
-    out = {}
-    for name, split in (("train", dm.train_data), ("test", dm.test_data)):
-        arrays = split.meta.get("arrays", {})
-        out[name] = {k: v.get("sha256") for k, v in sorted(arrays.items())}
-    return out
+    return {name: array_hashes(split.meta) for name, split in _splits(dm)}
+
+
+def _splits(dm: Any) -> tuple[tuple[str, Any], ...]:
+    return (("train", dm.train_data), ("test", dm.test_data))
+
+
+def job_inputs(dm: Any) -> list[Any]:
+    """The job's data sets as MLflow run inputs: ``<data>/train`` (context ``training``)
+    and ``<data>/test`` (``test``), digests from :func:`data_hashes`' array hashes."""
+    contexts = {"train": "training", "test": "test"}
+    return [split_input(split.path, split.meta, contexts[name]) for name, split in _splits(dm)]
 
 
 _NOT_IN_NAME = re.compile(r"[^A-Za-z0-9._+=-]")
@@ -190,9 +198,11 @@ def open_job_run(
     *,
     data_sha256: str,
     overrides: Sequence[str],
+    inputs: Sequence[Any] = (),
 ) -> str:
     """The job's MLflow run (found by its key under the parent, or created), with its
-    params (logged once), overrides, status and resolved ``config.yaml``."""
+    params (logged once), data-set ``inputs`` (:func:`job_inputs`), overrides, status and
+    resolved ``config.yaml``."""
     lock = job.folder.parent / ".mlflow-runs.lock"
     parent_id = parent.run_id if parent is not None else None
 
@@ -215,6 +225,7 @@ def open_job_run(
         tracker.finish(run_id, status="KILLED")
         run_id, _ = find_or_create()
     tracker.log_params(run_id, {**params_of(job_config(cfg)), "data.sha256": data_sha256})
+    tracker.log_inputs(run_id, inputs)
     tracker.set_tags(run_id, {T.OVERRIDES: " ".join(overrides) or "(none)", T.STATUS: "running"})
     tracker.log_dict(run_id, config_dict(cfg), "config.yaml")
     return run_id

@@ -8,6 +8,14 @@ metrics), the NLL-vs-K plot data (DVC plots format) and figure, and logs them to
 with the selected model (lowest validation NLL among models without collapse, ties to fewer
 components; the test NLL is reported beside it, never used to choose), which it registers in
 the MLflow model registry. ``tdcr_mdn.training.callback.SweepCallback`` calls both.
+
+The parent's metrics mean what they say: one value per job under an explicit name
+(``val_nll/k03``, ``test_nll/k03``, ``effective_k/k03``, ...; the job's name after the
+slash) and the selected job's values apart (``selected/n_components``,
+``selected/val_nll``, ...). Each child carries ``n_components`` (param), ``val_nll`` and
+``test_nll`` (metrics) for the compare view, and ``tdcr.selected`` (``true`` on the
+selected one); the selected job's model is logged in its own run and registered from there
+with the alias ``champion``.
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ import csv
 import io
 import json
 import logging
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,12 +38,22 @@ from tdcr_mdn.io import atomic_savefig, atomic_write_text, sha256_json
 from tdcr_mdn.models.figures import nll_vs_k_figure
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import JobResult, SweepJob, SweepSummary
-from tdcr_mdn.tracking.registry import load_network, register_network
+from tdcr_mdn.tracking.registry import load_network, register_from_run
 from tdcr_mdn.tracking.runs import Tracker
 
 log = logging.getLogger(__name__)
 
 MODE_STATISTICS = ("effective_k", "min_weight", "dead_fraction")
+_NOT_IN_METRIC = re.compile(r"[^A-Za-z0-9_.\- /]")  # what an MLflow metric name may hold
+CHAMPION = "champion"  # the registry alias of the selected model
+MODEL_DESCRIPTION = (
+    "Mixture density network of tdcr-mdn: [B, T] float32 tendon displacements (m) in, the "
+    "body's Gaussian mixture out (weights [B, K], means [B, K, 3] m, precision_factors "
+    "[B, K, 3, 3] 1/m). Each version is the model a sweep selected (lowest validation NLL "
+    "without mode collapse), registered from that job's run; the alias 'champion' is the "
+    "latest selection. Load: tdcr_mdn.tracking.registry.load_network('models:/<name>@champion') "
+    "or mlflow.pyfunc.load_model(...)."
+)
 
 
 @dataclass
@@ -244,18 +263,49 @@ def summarize(cfg: DictConfig, parent: ParentRun, tracker: Tracker | None = None
     return out
 
 
-def sweep_metrics(summary: SweepSummary) -> list[tuple[str, float, int]]:
-    """``(key, value, step = K)`` of the parent's NLL-vs-K and mode-collapse curves."""
-    out = []
-    for job in summary.jobs.values():
+def metric_suffix(job: str) -> str:
+    """A job's name as the last part of a metric name (``k03``, ``k03-depth_2``)."""
+    return _NOT_IN_METRIC.sub("_", job)
+
+
+def sweep_metrics(summary: SweepSummary) -> dict[str, float]:
+    """The parent's per-job metrics by explicit name (``val_nll/k03``, ...) and the
+    selected job's (``selected/...``)."""
+    out: dict[str, float] = {}
+    for name, job in summary.jobs.items():
         values = {
-            "sweep/val_nll": job.val_nll,
-            "sweep/test_nll": job.test_nll,
-            **{f"sweep/{k}": job.mode.get(k) for k in MODE_STATISTICS},
-            "sweep/collapsed": float(job.collapsed),
+            "val_nll": job.val_nll,
+            "test_nll": job.test_nll,
+            **{k: job.mode.get(k) for k in MODE_STATISTICS},
+            "collapsed": float(job.collapsed),
         }
-        out += [(k, float(v), job.n_components) for k, v in values.items() if v is not None]
+        suffix = metric_suffix(name)
+        out.update({f"{k}/{suffix}": float(v) for k, v in values.items() if v is not None})
+    selected = summary.jobs[summary.selected_job]
+    out.update(
+        {
+            "selected/n_components": float(selected.n_components),
+            "selected/val_nll": float(selected.val_nll),
+            "selected/test_nll": float(selected.test_nll),
+            "selected/collapsed": float(selected.collapsed),
+        }
+    )
+    if selected.mode.get("effective_k") is not None:
+        out["selected/effective_k"] = float(selected.mode["effective_k"])
     return out
+
+
+def log_children(tracker: Tracker, summary: SweepSummary) -> None:
+    """Each job's run: ``n_components`` (param), ``val_nll``/``test_nll`` (metrics) and
+    ``tdcr.selected`` (``true`` on the selected job, ``false`` on the others)."""
+    for name, job in summary.jobs.items():
+        if job.run_id is None:
+            continue
+        tracker.log_params(job.run_id, {"n_components": job.n_components})
+        have = tracker.client.get_run(job.run_id).data.metrics
+        final = {"val_nll": job.val_nll, "test_nll": job.test_nll}
+        tracker.log_metrics(job.run_id, {k: v for k, v in final.items() if have.get(k) != v})
+        tracker.set_tags(job.run_id, {T.SELECTED: str(name == summary.selected_job).lower()})
 
 
 def log_parent(
@@ -265,18 +315,12 @@ def log_parent(
     figure: Path,
     registry: str | None,
 ) -> dict[str, str] | None:
-    """The parent's curves, selection, summary, figure and table; registers the selected
-    model as ``registry`` (once per selected model); ends the parent run."""
-    tracker.log_points(run_id, sweep_metrics(summary))
+    """The parent's metrics, selection, summary, figure and table, the children's compare
+    fields; registers the selected model as ``registry`` (once per selected model); ends
+    the parent run."""
+    tracker.log_metrics(run_id, sweep_metrics(summary))
+    log_children(tracker, summary)
     selection = summary.selection
-    tracker.log_metrics(
-        run_id,
-        {
-            "sweep/selected_k": float(selection["n_components"]),
-            "sweep/selected_val_nll": float(selection["val_nll"]),
-            "sweep/selected_test_nll": float(selection["test_nll"]),
-        },
-    )
     tracker.set_tags(run_id, {T.SELECTED_JOB: selection["job"]})
     tracker.log_dict(run_id, summary.to_dict(), "sweep.json")
     tracker.log_artifacts(run_id, [(figure, "figures")])
@@ -305,20 +349,33 @@ def nll_table(summary: SweepSummary) -> dict[str, list[Any]]:
 def register_selected(
     tracker: Tracker, run_id: str, summary: SweepSummary, registry: str
 ) -> dict[str, str]:
-    """Register the selected job's network as ``registry`` from the parent run, unless this
-    parent already registered this very model (tag ``tdcr.registered``)."""
+    """Register the selected job's network as ``registry`` from that job's run (the
+    parent's when the job has none), with the alias ``champion`` and descriptions, unless
+    this parent already registered this very model (tag ``tdcr.registered``)."""
     name = summary.selected_job
     job = summary.jobs[name]
     marker = f"{name}:{sha256_json(job.model_dir)[:8]}"
     previous = tracker.tags(run_id).get(T.REGISTERED, "")
     if previous.startswith(marker + "@"):
-        return {"name": registry, "version": previous.rsplit("@", 1)[1]}
-    version = register_network(
+        return {"name": registry, "version": previous.rsplit("@", 1)[1], "alias": CHAMPION}
+    version = register_from_run(
         tracker.client,
         load_network(job.network_file),
-        run_id=run_id,
+        run_id=job.run_id or run_id,
         name=registry,
-        version_tags={"n_components": str(job.n_components), "val_nll": f"{job.val_nll:.6f}"},
+        alias=CHAMPION,
+        model_description=MODEL_DESCRIPTION,
+        version_description=(
+            f"Sweep {summary.sweep}: job {name} (K = {job.n_components}, validation NLL "
+            f"{job.val_nll:.4f}, test NLL {job.test_nll:.4f} nats/point), selected by: "
+            f"{summary.selection['rule']}. Job run {job.run_id}, sweep parent run {run_id}."
+        ),
+        version_tags={
+            "n_components": str(job.n_components),
+            "val_nll": f"{job.val_nll:.6f}",
+            "sweep": summary.sweep,
+            "job": name,
+        },
     )
     tracker.set_tags(run_id, {T.REGISTERED: f"{marker}@{version}"})
-    return {"name": registry, "version": version}
+    return {"name": registry, "version": version, "alias": CHAMPION}

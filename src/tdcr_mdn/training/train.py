@@ -25,6 +25,7 @@ from tdcr_mdn.training.job import (
     Job,
     close_job_run,
     data_hashes,
+    job_inputs,
     job_key,
     job_lock,
     job_name,
@@ -88,7 +89,13 @@ def _train_job(
     run_id = None
     if tracker is not None and owner:
         run_id = open_job_run(
-            tracker, cfg, job, parent, data_sha256=sha256_json(hashes)[:16], overrides=overrides
+            tracker,
+            cfg,
+            job,
+            parent,
+            data_sha256=sha256_json(hashes)[:16],
+            overrides=overrides,
+            inputs=job_inputs(dm),
         )
     module = fit.build_module(cfg, dm)
     resumed_from = fit.resumed_epoch(job, module)
