@@ -72,6 +72,7 @@ def test_explore_dataset(nano: NanoProject, monkeypatch: pytest.MonkeyPatch) -> 
 
 
 def test_results_from_mlflow(nano: NanoProject, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TDCR_PROJECT", "tdcr-mdn-adhoc")  # the nano project's runs are ad hoc
     monkeypatch.setenv("MLFLOW_TRACKING_URI", nano.tracking_uri)
     notebook = _execute("02_results.ipynb", nano.root)
     text = _text(notebook)

@@ -39,7 +39,7 @@ def _client(uri: str) -> MlflowClient:
 
 
 def _eval_runs(client) -> list:
-    exp = client.get_experiment_by_name("tdcr-mdn")
+    exp = client.get_experiment_by_name("tdcr-mdn-adhoc/evaluate")
     return client.search_runs(
         [exp.experiment_id],
         filter_string="tags.`tdcr.stage` = 'evaluate'",

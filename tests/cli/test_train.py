@@ -85,9 +85,9 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
 
     prun = client.get_run(parent.run_id)
     assert prun.info.status == "FINISHED"
-    steps = [m.step for m in client.get_metric_history(parent.run_id, "sweep/val_nll")]
-    assert sorted(steps) == [1, 2, 3]
-    selected_k = int(prun.data.metrics["sweep/selected_k"])
+    per_job = {k for k in prun.data.metrics if k.startswith("val_nll/")}
+    assert per_job == {"val_nll/k01", "val_nll/k02", "val_nll/k03"}
+    selected_k = int(prun.data.metrics["selected/n_components"])
     assert selected_k == summary["selection"]["n_components"]
 
     report = json.loads((root / "reports" / "sweep.json").read_text())

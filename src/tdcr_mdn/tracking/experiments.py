@@ -31,9 +31,9 @@ EXPERIMENT_DESCRIPTIONS = {
 
 def experiment_description(kind: str | None, project: str | None) -> str:
     """The description of the experiment ``<project>/<kind>`` (ad hoc when ``project`` is
-    not the pipeline's)."""
-    text = EXPERIMENT_DESCRIPTIONS.get(str(kind), f"tdcr-mdn runs of kind {kind!r}.")
-    if project != PIPELINE_PROJECT:
+    given and not the pipeline's)."""
+    text = EXPERIMENT_DESCRIPTIONS.get(str(kind), "tdcr-mdn runs.")
+    if project and project != PIPELINE_PROJECT:
         text += (
             f" Ad hoc ({project}): commands run by hand, nano/smoke data and tests; the "
             f"pipeline's runs (dvc repro, make) are in {PIPELINE_PROJECT}/{kind}."

@@ -88,7 +88,8 @@ def model_links(client: Any, uri: str, run_id: str | None, parent_run_id: str | 
     if client is None:
         return links
     version = _registered_version(client, uri, run_id)
-    if version is not None:
+    if version is not None:  # read in full: a search leaves the aliases out
+        version = client.get_model_version(version.name, str(version.version))
         links[T.MODEL_VERSION] = f"{version.name}/{version.version}"
         links[T.MODEL_ALIASES] = ",".join(sorted(getattr(version, "aliases", []) or []))
         run_id = run_id or version.run_id

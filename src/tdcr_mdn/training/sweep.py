@@ -25,6 +25,7 @@ import io
 import json
 import logging
 import re
+import urllib.parse
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -39,7 +40,7 @@ from tdcr_mdn.models.figures import nll_vs_k_figure
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import JobResult, SweepJob, SweepSummary
 from tdcr_mdn.tracking.registry import load_network, register_from_run
-from tdcr_mdn.tracking.runs import Tracker
+from tdcr_mdn.tracking.runs import NOTE_TAG, Tracker
 
 log = logging.getLogger(__name__)
 
@@ -321,13 +322,41 @@ def log_parent(
     tracker.log_metrics(run_id, sweep_metrics(summary))
     log_children(tracker, summary)
     selection = summary.selection
-    tracker.set_tags(run_id, {T.SELECTED_JOB: selection["job"]})
+    tracker.set_tags(
+        run_id,
+        {T.SELECTED_JOB: selection["job"], NOTE_TAG: parent_note(summary, tracker.experiment_id)},
+    )
     tracker.log_dict(run_id, summary.to_dict(), "sweep.json")
     tracker.log_artifacts(run_id, [(figure, "figures")])
     tracker.log_dict(run_id, nll_table(summary), "nll_vs_k_table.json")
     registered = register_selected(tracker, run_id, summary, registry) if registry else None
     tracker.finish(run_id)
     return registered
+
+
+def compare_link(summary: SweepSummary, experiment_id: str) -> str:
+    """The MLflow UI's compare page of the sweep's children (relative link)."""
+    runs = urllib.parse.quote(json.dumps([j.run_id for j in summary.jobs.values() if j.run_id]))
+    experiments = urllib.parse.quote(json.dumps([experiment_id]))
+    return f"#/compare-runs?runs={runs}&experiments={experiments}"
+
+
+def parent_note(summary: SweepSummary, experiment_id: str | None = None) -> str:
+    """The parent run's description (markdown): the jobs, the selection, the compare link."""
+    selection = summary.selection
+    ks = ", ".join(str(j.n_components) for j in summary.jobs.values())
+    text = (
+        f"Sweep **{summary.sweep}** over K = {ks}: selected **{selection['job']}** "
+        f"(K = {selection['n_components']}, validation NLL {selection['val_nll']:.4f}, test NLL "
+        f"{selection['test_nll']:.4f} nats/point). Per-job values: `val_nll/<job>`, "
+        "`test_nll/<job>`, `effective_k/<job>`; the selected job's: `selected/*`."
+    )
+    if experiment_id is not None:
+        text += (
+            f" [Compare the children]({compare_link(summary, experiment_id)}): the scatter "
+            "plot with X = param `n_components`, Y = metric `val_nll`."
+        )
+    return text
 
 
 def nll_table(summary: SweepSummary) -> dict[str, list[Any]]:
