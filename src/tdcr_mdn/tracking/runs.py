@@ -188,7 +188,7 @@ def setup_mlflow(
     lock = store_lock(uri)
     with file_lock(lock) if lock is not None else contextlib.nullcontext():
         exp_id = _find_or_create_experiment(experiment, artifact_location)
-    describe_experiment(MlflowClient(uri), exp_id, description)
+        describe_experiment(MlflowClient(uri), exp_id, description)  # one writer at a time
     mlflow.set_experiment(experiment_id=exp_id)
     return exp_id
 
