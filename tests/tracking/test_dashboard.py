@@ -87,6 +87,9 @@ def test_parent_metrics_are_per_job_and_selected(nano, client) -> None:
     selection = nano.sweep["selection"]
     assert metrics["selected/n_components"] == selection["n_components"]
     assert metrics["selected/val_nll"] == pytest.approx(selection["val_nll"])
+    children = sorted(j["run_id"] for j in jobs.values())
+    note = parent.data.tags["mlflow.note.content"]  # the run's description: the compare link
+    assert "#/compare-runs?runs=" in note and all(c in note for c in children)
     for key in ("val_nll/k01", "selected/val_nll"):
         (point,) = client.get_metric_history(parent.info.run_id, key)  # one value, no steps
         assert point.step == 0
