@@ -49,7 +49,7 @@ stages:
           cache: false
 
   simulate:
-    cmd: tdcr-simulate data=default
+    cmd: tdcr-simulate data=default tracking.project=tdcr-mdn
     deps:
       - src/tdcr_mdn/__init__.py
       - src/tdcr_mdn/cli/__init__.py
@@ -75,6 +75,7 @@ stages:
       - src/tdcr_mdn/sim
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking/__init__.py
+      - src/tdcr_mdn/tracking/experiments.py
       - src/tdcr_mdn/tracking/flatten.py
       - src/tdcr_mdn/tracking/runs.py
       - src/tdcr_mdn/tracking/tags.py
@@ -107,6 +108,7 @@ stages:
       model.optimizer.weight_decay=${train.model.optimizer.weight_decay}
       datamodule.batch_size=${train.datamodule.batch_size}
       trainer.max_epochs=${train.trainer.max_epochs}
+      tracking.project=tdcr-mdn
     deps:
       - data/default
       - src/tdcr_mdn/__init__.py
@@ -175,6 +177,7 @@ stages:
       tdcr-evaluate data=default
       seed=${evaluate.seed}
       metrics.hdr_samples=${evaluate.metrics.hdr_samples}
+      tracking.project=tdcr-mdn
     deps:
       - data/default
       - models/n_components
@@ -256,6 +259,7 @@ stages:
       planner.search.seeds=${plan.planner.search.seeds}
       planner.optimizer.n_iterations=${plan.planner.optimizer.n_iterations}
       validation.n_rollouts=${plan.validation.n_rollouts}
+      tracking.project=tdcr-mdn
     deps:
       - models/risk/actuation.pt
       - models/n_components
@@ -345,6 +349,7 @@ stages:
       seed=${train_risk.seed}
       actuation.n_components=${train_risk.actuation.n_components}
       fit.iterations=${train_risk.fit.iterations}
+      tracking.project=tdcr-mdn
     deps:
       - data/default
       - src/tdcr_mdn/__init__.py
@@ -378,6 +383,7 @@ stages:
       - src/tdcr_mdn/robot/statics.py
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking/__init__.py
+      - src/tdcr_mdn/tracking/experiments.py
       - src/tdcr_mdn/tracking/flatten.py
       - src/tdcr_mdn/tracking/registry.py
       - src/tdcr_mdn/tracking/runs.py
@@ -412,6 +418,7 @@ stages:
       seed=${risk.seed}
       n_rollouts=${risk.n_rollouts}
       motions.n_paths=${risk.motions.n_paths}
+      tracking.project=tdcr-mdn
     deps:
       - models/risk/actuation.pt
       - models/n_components

@@ -40,3 +40,7 @@ outputs:
   fits: ${paths.models_dir}/risk/fitted_captures.npz
   summary: ${paths.reports_dir}/risk_model.json     # the record (headline: metrics/ beside it)
   figure: ${paths.reports_dir}/figures/risk/offsets.png
+
+# MLflow experiment <tracking.project>/risk (conf/tracking/default.yaml)
+tracking:
+  kind: risk
