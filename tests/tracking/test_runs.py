@@ -96,6 +96,18 @@ def test_metrics_curves_points_and_artifacts(tracker, tmp_path):
     assert tracker.client.get_run(run_id).info.status == "FAILED"
 
 
+def test_a_metric_history_replays_into_another_run_once(tracker):
+    source = tracker.create_run("trained", {})
+    tracker.log_points(source, [("val", 3.0, 0), ("val", 2.0, 1), ("val", 1.5, 2), ("lr", 0.1, 0)])
+    history = tracker.metric_history(source)
+    assert [p[:2] for p in history["val"]] == [(0, 3.0), (1, 2.0), (2, 1.5)]
+    target = tracker.create_run("copy", {})
+    assert tracker.log_history(target, {"val": history["val"][:1]}) == 1  # a partial copy
+    assert tracker.log_history(target, history) == 3  # is completed
+    assert tracker.metric_history(target) == history  # steps, values and timestamps
+    assert tracker.log_history(target, history) == 0  # nothing twice
+
+
 # ---------------------------------------------------------------------- flattening
 def test_flatten_enters_mappings_and_lists_of_mappings():
     tree = {"a": {"b": 1, "c": [1, 2]}, "d": [{"e": 1}, {"e": 2}], "f": None}

@@ -1,7 +1,9 @@
 """Typed records the stages hand each other, and the one way to find a trained model.
 
 * :class:`JobState` (``<job dir>/state.json``) and :class:`JobResult` (``result.json``):
-  a training job's identity while it runs and its outcome once finished.
+  a training job's identity while it runs and its outcome once finished;
+  :class:`JobHistory` (``history.json``): its per-epoch curves, replayed into a store that
+  lacks the job.
 * :class:`SweepSummary` (``paths.sweep_summary``, DVC metrics): the jobs of a multirun,
   the selection rule and the selected job.
 * :func:`resolve_model`: ``checkpoint.uri`` if given, else the sweep's job with
@@ -195,6 +197,38 @@ class JobResult:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+@dataclass
+class JobHistory:
+    """A finished job's per-epoch curves as its MLflow run held them (``history.json``),
+    so that a store that lacks the job gets them without retraining.
+
+    Attributes:
+        run_id: the run they were read from.
+        metrics: ``{key: [[step, value, timestamp ms], ...]}``.
+    """
+
+    run_id: str | None
+    metrics: dict[str, list[list[float]]]
+
+    @classmethod
+    def read(cls, path: str | os.PathLike[str]) -> JobHistory | None:
+        history = _read(cls, path)
+        bad = [
+            k
+            for k, points in (history.metrics if history else {}).items()
+            if any(len(p) != 3 for p in points)
+        ]
+        if bad:
+            raise ValueError(
+                f"{path}: field metrics.{bad[0]}: allowed are [step, value, timestamp] "
+                "points (delete it: the job's run then gets its final metrics only)"
+            )
+        return history
+
+    def write(self, path: str | os.PathLike[str]) -> None:
+        atomic_write_json(path, dataclasses.asdict(self))
 
 
 # ---------------------------------------------------------------------- the sweep summary

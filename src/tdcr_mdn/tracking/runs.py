@@ -331,6 +331,29 @@ class Tracker:
         items = [Metric(k, float(v), now, int(s)) for k, v, s in points if finite_number(v)]
         self._log_metric_items(run_id, items)
 
+    def metric_history(self, run_id: str) -> dict[str, list[tuple[int, float, int]]]:
+        """Every metric of the run as ``{key: [(step, value, timestamp ms), ...]}`` by step
+        (what :meth:`log_history` replays into another run)."""
+        out = {}
+        for key in sorted(self.client.get_run(run_id).data.metrics):
+            points = self.client.get_metric_history(run_id, key)
+            out[key] = sorted((int(m.step), float(m.value), int(m.timestamp)) for m in points)
+        return out
+
+    def log_history(self, run_id: str, history: Mapping[str, Iterable[Sequence[float]]]) -> int:
+        """Replay a :meth:`metric_history` (``(step, value, timestamp ms)`` points, the
+        original timestamps kept) into ``run_id``; a curve's steps the run already holds are
+        not logged again. Returns the number of points logged."""
+        last = last_steps(self.client, run_id)
+        items = [
+            Metric(key, float(value), int(stamp), int(step))
+            for key, points in history.items()
+            for step, value, stamp in points
+            if int(step) > last.get(key, -1) and finite_number(value)
+        ]
+        self._log_metric_items(run_id, items)
+        return len(items)
+
     def _log_metric_items(self, run_id: str, items: list[Any]) -> None:
         for i in range(0, len(items), METRIC_CHUNK):
             self.client.log_batch(run_id, metrics=items[i : i + METRIC_CHUNK])

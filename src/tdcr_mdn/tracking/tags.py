@@ -32,6 +32,9 @@ TASK_KEY = "tdcr.task_key"
 SWEPT_KEYS = "tdcr.swept_keys"
 SELECTED_JOB = "tdcr.selected_job"
 REGISTERED = "tdcr.registered"  # "<job>:<model dir hash>@<registry version>"
+# a finished job logged into a store that lacked it, without retraining: the run it was
+# trained in (in the store it was trained against)
+RELOGGED_FROM = "tdcr.relogged_from"
 
 # links from an evaluation or a plan to the model and data it used
 MODEL_URI = "tdcr.model_uri"

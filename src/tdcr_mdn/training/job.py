@@ -8,6 +8,12 @@ again with the same key skips it when finished and resumes it from ``last.ckpt``
 MLflow run otherwise, so an interrupted Hydra multirun is finished by running the same
 command again; a changed key starts the folder afresh.
 
+A finished job is not retrained, but it is logged into a store that lacks it
+(:func:`relog_finished_job`: another ``MLFLOW_TRACKING_URI``, or another multirun's
+parent): a child run with its params, ``config.yaml``, per-epoch curves (``history.json``,
+exported from the run it was trained in when it finished), final metrics and files;
+``result.json`` then names that run.
+
 Two processes never run the same job at once: :func:`job_lock` holds the lock file
 ``<models_dir>/<sweep_name>/.<job>.lock`` (beside the folder, which a fresh start removes)
 for the whole job, and a second process waits for it, then finds the job finished.
@@ -31,7 +37,7 @@ from omegaconf import DictConfig, OmegaConf
 from tdcr_mdn.config import path_name
 from tdcr_mdn.io import exclusive, sha256_json
 from tdcr_mdn.tracking import tags as T
-from tdcr_mdn.tracking.artifacts import JobResult, JobState
+from tdcr_mdn.tracking.artifacts import JobHistory, JobResult, JobState
 from tdcr_mdn.tracking.runs import Tracker, config_dict, last_steps, params_of
 from tdcr_mdn.training.sweep import ParentRun
 
@@ -58,6 +64,7 @@ RUN_ARTIFACTS = (
     ("result.json", None),
     ("samples.png", "figures"),
 )
+HISTORY_FILE = "history.json"  # the job's curves (JobHistory), replayed by relog_finished_job
 
 
 def job_config(cfg: DictConfig) -> dict[str, Any]:
@@ -190,9 +197,13 @@ def open_job_run(
     *,
     data_sha256: str,
     overrides: Sequence[str],
+    supersede: bool = True,
 ) -> str:
     """The job's MLflow run (found by its key under the parent, or created), with its
-    params (logged once), overrides, status and resolved ``config.yaml``."""
+    params (logged once), overrides, status and resolved ``config.yaml``.
+
+    ``supersede``: a found run that holds metrics while the folder starts afresh is left for
+    a new run (False: it is completed, as :func:`relog_finished_job` does)."""
     lock = job.folder.parent / ".mlflow-runs.lock"
     parent_id = parent.run_id if parent is not None else None
 
@@ -207,7 +218,8 @@ def open_job_run(
         )
 
     run_id, created = find_or_create()
-    if not created and job.state is None and tracker.client.get_run(run_id).data.metrics:
+    stale = supersede and not created and job.state is None
+    if stale and tracker.client.get_run(run_id).data.metrics:
         # the folder starts afresh (force, or it was removed): its old curves are of other
         # weights, so the new training gets a run of its own
         log.info("job %s: run %s holds an earlier training: superseded", job.name, run_id)
@@ -220,14 +232,78 @@ def open_job_run(
     return run_id
 
 
-def close_job_run(tracker: Tracker, run_id: str, job: Job, result: JobResult) -> None:
+def close_job_run(
+    tracker: Tracker, run_id: str, job: Job, result: JobResult, *, keep_history: bool = False
+) -> None:
     """Log the finished job's metrics (those the run does not hold at that step yet: the
-    job may have been interrupted after logging them) and files to its run; end the run."""
+    job may have been interrupted after logging them) and files to its run; end the run.
+
+    The run's curves are written to ``history.json`` (``keep_history``: an existing file,
+    the curves of the run the job was trained in, is kept)."""
     last = last_steps(tracker.client, run_id)
     metrics = {**result.metrics, "best/epoch": float(result.best_epoch)}
     fresh = {k: v for k, v in metrics.items() if result.epochs > last.get(k, -1)}
     if fresh:
         tracker.log_metrics(run_id, fresh, step=result.epochs)
+    if not (keep_history and (job.folder / HISTORY_FILE).is_file()):
+        history = JobHistory(run_id=run_id, metrics=tracker.metric_history(run_id))
+        history.write(job.folder / HISTORY_FILE)
     tracker.log_artifacts(run_id, [(job.folder / f, folder) for f, folder in RUN_ARTIFACTS])
     tracker.set_tags(run_id, {T.STATUS: "done"})
     tracker.finish(run_id)
+
+
+def relog_finished_job(
+    tracker: Tracker,
+    cfg: DictConfig,
+    job: Job,
+    parent: ParentRun | None,
+    *,
+    data_sha256: str,
+    overrides: Sequence[str],
+) -> tuple[str, bool]:
+    """Make sure the store of ``tracker`` holds the finished ``job`` (``job.finished``) as a
+    done run under ``parent``, without retraining; return ``(run_id, logged)``.
+
+    A store that holds it already is left as it is (``logged`` False). Otherwise the run
+    (found by the job's key and completed, or created) gets what :func:`open_job_run` and
+    :func:`close_job_run` give a trained job: params, tags, ``config.yaml``, the curves of
+    ``history.json`` with their steps and timestamps (only the final metrics when the job
+    has no such file), final metrics, the job's files, and the tag ``tdcr.relogged_from``
+    naming the run it was trained in. ``result.json`` is updated to name the run.
+    """
+    result = job.finished
+    if result is None:
+        raise ValueError(f"job {job.name}: not finished, so there is nothing to log again")
+    parent_id = parent.run_id if parent is not None else None
+    found = tracker.find_run({T.JOB_KEY: job.key}, parent_id=parent_id, top_level=parent is None)
+    done = found is not None and found.data.tags.get(T.STATUS) == "done"
+    if done and found.info.status == "FINISHED":
+        run_id, logged = found.info.run_id, False
+    else:
+        run_id = open_job_run(
+            tracker,
+            cfg,
+            job,
+            parent,
+            data_sha256=data_sha256,
+            overrides=overrides,
+            supersede=False,
+        )
+        history = JobHistory.read(job.folder / HISTORY_FILE)
+        if history is not None:
+            tracker.log_history(run_id, history.metrics)
+        else:
+            log.warning(
+                "job %s: no %s, so its run gets the final metrics only", job.name, HISTORY_FILE
+            )
+        trained_in = history.run_id if history is not None else result.run_id
+        if trained_in is not None and trained_in != run_id:
+            tracker.set_tags(run_id, {T.RELOGGED_FROM: trained_in})
+        close_job_run(tracker, run_id, job, result, keep_history=True)
+        log.info("job %s: finished before, logged into run %s without training", job.name, run_id)
+        logged = True
+    if result.run_id != run_id:
+        result.run_id = run_id
+        result.write(job.folder / "result.json")
+    return run_id, logged

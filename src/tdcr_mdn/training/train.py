@@ -30,6 +30,7 @@ from tdcr_mdn.training.job import (
     job_name,
     open_job,
     open_job_run,
+    relog_finished_job,
 )
 from tdcr_mdn.training.sweep import ParentRun
 
@@ -84,6 +85,15 @@ def _train_job(
     name = folder.name
     job = open_job(folder, name, job_key(cfg, hashes), parent, force=cfg.force, owner=owner)
     if job.finished is not None:
+        if tracker is not None and owner:  # a store that lacks the job gets it logged
+            relog_finished_job(
+                tracker,
+                cfg,
+                job,
+                parent,
+                data_sha256=sha256_json(hashes)[:16],
+                overrides=overrides,
+            )
         return {**job.finished.to_dict(), "skipped": True}
     run_id = None
     if tracker is not None and owner:
