@@ -69,6 +69,7 @@ stages:
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking/__init__.py
       - src/tdcr_mdn/tracking/flatten.py
+      - src/tdcr_mdn/tracking/locations.py
       - src/tdcr_mdn/tracking/runs.py
       - src/tdcr_mdn/tracking/tags.py
     params:
@@ -337,6 +338,7 @@ stages:
       - src/tdcr_mdn/threads.py
       - src/tdcr_mdn/tracking/__init__.py
       - src/tdcr_mdn/tracking/flatten.py
+      - src/tdcr_mdn/tracking/locations.py
       - src/tdcr_mdn/tracking/registry.py
       - src/tdcr_mdn/tracking/runs.py
       - src/tdcr_mdn/tracking/tags.py

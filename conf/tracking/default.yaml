@@ -1,4 +1,7 @@
 # MLflow: embedded SQLite store in the project; MLFLOW_TRACKING_URI overrides it.
+# MLflow stores artifact locations as absolute paths; a copied or moved project re-points
+# those under the store's folder to the copy when a stage first opens it
+# (tdcr_mdn.tracking.locations), so the copy never writes into the original's mlartifacts/.
 defaults:
   - schema
   - _self_

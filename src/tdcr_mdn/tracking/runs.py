@@ -13,6 +13,8 @@ never touches the tracker.
 under a lock file beside the ``.db`` (``<db>.lock``), so jobs started together on a fresh
 store do not race in MLflow's migration; a server is asked once, with a short timeout,
 whether it answers, so an unreachable one fails in seconds with the way to the local store.
+Opening an SQLite store that was copied or moved re-points its artifact locations to the
+new folder (:mod:`tdcr_mdn.tracking.locations`).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from omegaconf import OmegaConf
 from tdcr_mdn.io import file_lock
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.flatten import finite_number, flatten, metrics_of, params_of, record_metrics
+from tdcr_mdn.tracking.locations import follow_store, mark_experiment, sqlite_file
 
 __all__ = [
     "Tracker",
@@ -124,6 +127,7 @@ def open_store(tracking_uri: str | None) -> str:
     if lock is not None:
         with file_lock(lock):
             mlflow.search_experiments(max_results=1)  # creates and migrates a fresh store
+            follow_store(MlflowClient(uri), sqlite_file(uri))  # a copied store's artifacts
     return uri
 
 
@@ -139,6 +143,8 @@ def setup_mlflow(tracking_uri: str | None, experiment: str, artifact_location: s
     lock = store_lock(uri)
     with file_lock(lock) if lock is not None else contextlib.nullcontext():
         exp_id = _find_or_create_experiment(experiment, artifact_location)
+        if lock is not None:  # its artifact locations follow the store when it is copied
+            mark_experiment(MlflowClient(uri), exp_id, sqlite_file(uri))
     mlflow.set_experiment(experiment_id=exp_id)
     return exp_id
 

@@ -48,6 +48,10 @@ DATA_SHA = "tdcr.data_sha256"
 REUSED = "tdcr.reused"
 BENCH = "tdcr.bench"
 
+# an experiment of an SQLite store: the store file it was last used from (its artifact
+# locations follow a copied or moved store: tdcr_mdn.tracking.locations)
+STORE_DB = "tdcr.store_db"
+
 # MLflow's own tags
 MLFLOW_PARENT = "mlflow.parentRunId"
 MLFLOW_RUN_NAME = "mlflow.runName"
