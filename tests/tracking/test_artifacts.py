@@ -9,6 +9,7 @@ import pytest
 
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import (
+    JobHistory,
     JobResult,
     JobState,
     ModelRef,
@@ -134,3 +135,13 @@ def test_a_given_checkpoint_is_linked_to_its_runs(tmp_path: Path, tracker) -> No
     # a job of the summary's own sweep takes the summary's parent
     JobState(key="x", job="k05", run_id=child, parent_key="pk").write(job_dir / "state.json")
     assert resolve_model({"uri": str(job_dir / "mdn.pt")}, path).parent_run_id == "parent-run"
+
+
+def test_a_job_history_is_checked_point_by_point(tmp_path):
+    file = tmp_path / "history.json"
+    JobHistory(run_id="r1", metrics={"val/nll": [[0, -1.5, 1000], [1, -2.0, 2000]]}).write(file)
+    assert JobHistory.read(file).metrics["val/nll"][1] == [1.0, -2.0, 2000.0]
+    assert JobHistory.read(tmp_path / "none.json") is None
+    file.write_text('{"run_id": "r1", "metrics": {"val/nll": [[0, -1.5]]}}')
+    with pytest.raises(ValueError, match=r"metrics\.val/nll: .*\[step, value, timestamp\]"):
+        JobHistory.read(file)
