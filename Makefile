@@ -9,7 +9,8 @@ export DVC_NO_ANALYTICS := 1
 export PYTHONHASHSEED := 0
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study
+.PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study \
+  dashboard-check chromium
 
 $(STAMP): pyproject.toml
 	@$(MAKE) --no-print-directory sysdeps
@@ -32,6 +33,30 @@ sysdeps:
 	    echo "error: open3d needs the system library libusb-1.0 (Debian/Ubuntu: sudo apt-get install libusb-1.0-0; Fedora: sudo dnf install libusb1; macOS: brew install libusb)"; exit 1; \
 	  fi; \
 	fi
+
+# The MLflow dashboard check uses the system's headless Chromium (Debian package chromium).
+chromium:
+	@if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null \
+	  && ! command -v google-chrome >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing chromium (headless browser of make dashboard-check)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else \
+	    echo "error: make dashboard-check needs Chromium (Debian/Ubuntu: sudo apt-get install chromium; Fedora: sudo dnf install chromium; macOS: brew install --cask chromium)"; exit 1; \
+	  fi; \
+	fi
+
+# `mlflow server` on 127.0.0.1 over a nano sweep's store (or DASHBOARD_STORE, e.g.
+# sqlite:///$(CURDIR)/mlflow.db after make run): the sweep's runs, a child's metric charts and
+# the registry in headless Chromium must show the parent, its children and the registered
+# model; screenshots and pages go to reports/dashboard/.
+DASHBOARD_STORE ?=
+DASHBOARD_SWEEP ?= n_components
+DASHBOARD_MODEL ?= $(if $(DASHBOARD_STORE),tdcr-mdn,tdcr-mdn-nano)
+dashboard-check: $(STAMP) chromium
+	TDCR_DASHBOARD_DIR=$(CURDIR)/reports/dashboard TDCR_DASHBOARD_STORE=$(DASHBOARD_STORE) \
+	  TDCR_DASHBOARD_SWEEP=$(DASHBOARD_SWEEP) TDCR_DASHBOARD_MODEL=$(DASHBOARD_MODEL) \
+	  $(PY) -m pytest -m slow -p no:cacheprovider tests/tracking/test_dashboard.py
 
 run: $(STAMP)
 	$(VENV)/bin/dvc repro
