@@ -24,6 +24,7 @@ def test_the_pages_name_the_sweep_its_children_and_the_model(tracker, network):
     from tdcr_mdn.tracking.registry import register_network
 
     parent = tracker.create_run("dash", {"tdcr.stage": "train-sweep"})
+    tracker.log_params(parent, {"sweep_name": "dash"})
     kids = [tracker.create_run(f"k0{k}", {"tdcr.stage": "train"}, parent_id=parent) for k in (1, 2)]
     tracker.set_tags(parent, {"tdcr.selected_job": "k02"})
     with pytest.raises(ValueError, match="registry='tdcr-dash'"):

@@ -181,12 +181,15 @@ def sweep_pages(client: Any, sweep: str, registry: str) -> list[DashboardPage]:
     experiments = [e.experiment_id for e in client.search_experiments()]
     parents = client.search_runs(
         experiments,
-        filter_string=f"tags.`{T.STAGE}` = 'train-sweep' and attributes.run_name = '{sweep}'",
+        filter_string=f"tags.`{T.STAGE}` = 'train-sweep' and params.sweep_name = '{sweep}'",
         order_by=["attributes.start_time DESC"],
         max_results=1,
     )
     if not parents:
-        raise ValueError(f"sweep={sweep!r}: the store has no sweep parent run of that name")
+        raise ValueError(
+            f"sweep={sweep!r}: the store has no sweep parent run with that sweep_name (run "
+            "`tdcr-train -m ...` against this store first, or name another sweep)"
+        )
     parent = parents[0]
     children = client.search_runs(
         [parent.info.experiment_id],
