@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tdcr_mdn.tracking.dashboard import check_dashboard, find_chromium, page_text, sweep_pages
+from tests.helpers.dashboard import check_dashboard, find_chromium, page_text, sweep_pages
 
 
 def test_page_text_is_what_a_reader_sees():

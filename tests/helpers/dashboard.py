@@ -1,5 +1,7 @@
 """The MLflow dashboard as a user sees it: ``mlflow server`` on a store, pages in Chromium.
 
+(A test helper: ``make dashboard-check`` runs ``tests/tracking/test_dashboard.py``.)
+
 :func:`check_dashboard` starts ``mlflow server`` on ``127.0.0.1`` (a free port, one
 worker) over the store, loads three pages of the MLflow UI in headless Chromium and returns
 what each page shows:
