@@ -77,6 +77,7 @@ stages:
       - src/tdcr_mdn/tracking/__init__.py
       - src/tdcr_mdn/tracking/experiments.py
       - src/tdcr_mdn/tracking/flatten.py
+      - src/tdcr_mdn/tracking/locations.py
       - src/tdcr_mdn/tracking/runs.py
       - src/tdcr_mdn/tracking/tags.py
     params:
@@ -385,6 +386,7 @@ stages:
       - src/tdcr_mdn/tracking/__init__.py
       - src/tdcr_mdn/tracking/experiments.py
       - src/tdcr_mdn/tracking/flatten.py
+      - src/tdcr_mdn/tracking/locations.py
       - src/tdcr_mdn/tracking/registry.py
       - src/tdcr_mdn/tracking/runs.py
       - src/tdcr_mdn/tracking/tags.py

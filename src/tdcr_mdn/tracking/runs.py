@@ -20,6 +20,9 @@ carries a description (``mlflow.note.content``). Every run gets MLflow's context
 (``mlflow.source.name``/``type``, ``mlflow.user``, and the git commit of the tdcr-mdn source
 that ran), and a stage's run starts when the stage started (``Tracker.opened_ms``, the
 moment the command line connected), not when it logs.
+
+Opening an SQLite store that was copied or moved re-points its artifact locations to the
+new folder (:mod:`tdcr_mdn.tracking.locations`).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from tdcr_mdn.io import file_lock
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.experiments import experiment_description
 from tdcr_mdn.tracking.flatten import finite_number, flatten, metrics_of, params_of, record_metrics
+from tdcr_mdn.tracking.locations import follow_store, mark_experiment, sqlite_file
 
 __all__ = [
     "Tracker",
@@ -167,6 +171,7 @@ def open_store(tracking_uri: str | None) -> str:
     if lock is not None:
         with file_lock(lock):
             mlflow.search_experiments(max_results=1)  # creates and migrates a fresh store
+            follow_store(MlflowClient(uri), sqlite_file(uri))  # a copied store's artifacts
     return uri
 
 
@@ -189,6 +194,8 @@ def setup_mlflow(
     with file_lock(lock) if lock is not None else contextlib.nullcontext():
         exp_id = _find_or_create_experiment(experiment, artifact_location)
         describe_experiment(MlflowClient(uri), exp_id, description)  # one writer at a time
+        if lock is not None:  # its artifact locations follow the store when it is copied
+            mark_experiment(MlflowClient(uri), exp_id, sqlite_file(uri))
     mlflow.set_experiment(experiment_id=exp_id)
     return exp_id
 
@@ -420,6 +427,29 @@ class Tracker:
         now = int(time.time() * 1000)
         items = [Metric(k, float(v), now, int(s)) for k, v, s in points if finite_number(v)]
         self._log_metric_items(run_id, items)
+
+    def metric_history(self, run_id: str) -> dict[str, list[tuple[int, float, int]]]:
+        """Every metric of the run as ``{key: [(step, value, timestamp ms), ...]}`` by step
+        (what :meth:`log_history` replays into another run)."""
+        out = {}
+        for key in sorted(self.client.get_run(run_id).data.metrics):
+            points = self.client.get_metric_history(run_id, key)
+            out[key] = sorted((int(m.step), float(m.value), int(m.timestamp)) for m in points)
+        return out
+
+    def log_history(self, run_id: str, history: Mapping[str, Iterable[Sequence[float]]]) -> int:
+        """Replay a :meth:`metric_history` (``(step, value, timestamp ms)`` points, the
+        original timestamps kept) into ``run_id``; a curve's steps the run already holds are
+        not logged again. Returns the number of points logged."""
+        last = last_steps(self.client, run_id)
+        items = [
+            Metric(key, float(value), int(stamp), int(step))
+            for key, points in history.items()
+            for step, value, stamp in points
+            if int(step) > last.get(key, -1) and finite_number(value)
+        ]
+        self._log_metric_items(run_id, items)
+        return len(items)
 
     def _log_metric_items(self, run_id: str, items: list[Any]) -> None:
         for i in range(0, len(items), METRIC_CHUNK):

@@ -358,8 +358,11 @@ def log_parent(
 ) -> dict[str, str] | None:
     """The parent's metrics, selection, summary, figure and table, the children's compare
     fields; registers the selected model as ``registry`` (once per selected model); ends
-    the parent run."""
-    tracker.log_metrics(run_id, sweep_metrics(summary))
+    the parent run. A re-run of the sweep logs only values the parent does not hold."""
+    have = tracker.client.get_run(run_id).data.metrics
+    tracker.log_metrics(
+        run_id, {k: v for k, v in sweep_metrics(summary).items() if have.get(k) != v}
+    )
     log_children(tracker, summary)
     selection = summary.selection
     tracker.set_tags(
