@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import nbformat
 import pytest
 from nbclient import NotebookClient
+from nbclient.exceptions import CellExecutionError
 
 from tests.helpers.nano_project import NanoProject, build_nano_project
 from tests.helpers.paths import NOTEBOOKS
@@ -71,11 +73,36 @@ def test_explore_dataset(nano: NanoProject, monkeypatch: pytest.MonkeyPatch) -> 
     assert _images(notebook) >= 3
 
 
+def _project_folder(root: Path) -> Path:
+    """``root`` marked as a project root (``dvc.yaml``, ``conf/``) with a ``notebooks/``."""
+    (root / "conf").mkdir(parents=True, exist_ok=True)
+    (root / "dvc.yaml").touch()
+    (root / "notebooks").mkdir(exist_ok=True)
+    return root / "notebooks"
+
+
 def test_results_from_mlflow(nano: NanoProject, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", nano.tracking_uri)
-    notebook = _execute("02_results.ipynb", nano.root)
+    """Run from the notebook's own folder with no URI set: the root's store is read and no
+    ``mlflow.db`` appears beside the notebook."""
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    folder = _project_folder(nano.root)
+    notebook = _execute("02_results.ipynb", folder)
     text = _text(notebook)
+    assert not (folder / "mlflow.db").exists()
+    assert f"store sqlite:///{nano.root / 'mlflow.db'}" in text
     assert nano.evaluation["run_id"] in text
     assert f"({nano.sweep['parent_run_id']}): 2 children" in text
     assert f"calibration error {nano.evaluation['calibration_error']:.3f}" in text
     assert _images(notebook) >= 2  # NLL against K, reliability diagram
+
+
+def test_results_never_create_a_store(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A relative SQLite URI is taken from the project root; a store that is not there is
+    an error naming it, and no empty ``mlflow.db`` is left anywhere."""
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "sqlite:///mlflow.db")
+    folder = _project_folder(tmp_path)
+    with pytest.raises(
+        CellExecutionError, match=re.escape(f"no MLflow store at {tmp_path / 'mlflow.db'}")
+    ):
+        _execute("02_results.ipynb", folder)
+    assert not list(tmp_path.rglob("mlflow.db"))
