@@ -6,12 +6,16 @@ are safe in worker processes and tests; save them with ``tdcr_mdn.io.atomic_save
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import matplotlib
 import numpy as np
 import torch
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from tdcr_mdn.data.split import DataSplit
 from tdcr_mdn.models.network import MixtureDensityNetwork
@@ -25,7 +29,8 @@ def samples_figure(
     n_points: int = 600,
     seed: int = 0,
 ) -> Figure:
-    """Top row: captured points of each configuration; bottom row: MDN samples (by component).
+    """Top row: captured points of each configuration; bottom row: MDN samples, coloured by
+    the mixture component most responsible for each (the legend names the colours).
 
     Axes in millimetres, robot-base frame; one column per configuration.
     """
@@ -37,7 +42,7 @@ def samples_figure(
     samples = gmm.sample(n_points, generator=gen).numpy()
     comp = gmm.responsibilities(torch.from_numpy(samples)).argmax(1).numpy()
     dmm = [", ".join(f"{v * 1e3:.1f}" for v in row) for row in d.tolist()]
-    fig = Figure(figsize=(3.2 * len(configs), 6.4), layout="constrained")
+    fig = Figure(figsize=(3.6 * len(configs), 7.6), layout="constrained")
     for col, c in enumerate(configs):
         cloud = np.asarray(split.cloud(c))
         if cloud.shape[0] > n_points:
@@ -60,14 +65,39 @@ def samples_figure(
             ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1.5, depthshade=False, **colour)
             for setter, k in ((ax.set_xlim, 0), (ax.set_ylim, 1), (ax.set_zlim, 2)):
                 setter(centre[k] - half, centre[k] + half)
-            ax.set_box_aspect((1, 1, 1))
+            _tidy_3d_axes(ax)
             ax.set_title(title, fontsize=8)
-            ax.set_xlabel("x [mm]", fontsize=7)
-            ax.set_ylabel("y [mm]", fontsize=7)
-            ax.set_zlabel("z [mm]", fontsize=7)
-            ax.tick_params(labelsize=6)
-    fig.suptitle("captured points (top) and samples of the predicted mixture (bottom)", fontsize=9)
+    fig.legend(
+        handles=_component_handles(gmm.n_components),
+        loc="outside lower center",
+        ncols=max(1, min(gmm.n_components, 10, int(3.4 * len(configs)))),
+        fontsize=7,
+        title="bottom row: colour = the mixture component\nmost responsible for a sample"
+        + (" (colours repeat after 10)" if gmm.n_components > 10 else ""),
+        title_fontsize=7,
+    )
+    title = "captured points (top) and samples of the predicted mixture (bottom)"
+    fig.suptitle(textwrap.fill(title, width=40 * len(configs)), fontsize=9)
     return fig
+
+
+def _tidy_3d_axes(ax: Any) -> None:
+    """Cube aspect drawn a little smaller than its box (room for the labels), at most four
+    ticks an axis and none at its ends (where two axes' labels meet), labelled in mm."""
+    ax.set_box_aspect((1, 1, 1), zoom=0.85)
+    for axis, name in ((ax.xaxis, "x"), (ax.yaxis, "y"), (ax.zaxis, "z")):
+        axis.set_major_locator(MaxNLocator(nbins=4, prune="both"))
+        axis.set_label_text(f"{name} [mm]", fontsize=7)
+        axis.labelpad = 3
+    ax.tick_params(labelsize=6, pad=0)
+
+
+def _component_handles(n_components: int) -> list[Line2D]:
+    colours = matplotlib.colormaps["tab10"]
+    return [
+        Line2D([], [], ls="", marker="o", ms=4, color=colours(k % 10), label=f"component {k + 1}")
+        for k in range(min(n_components, 10))
+    ]
 
 
 def nll_vs_k_figure(rows: Sequence[Mapping[str, Any]]) -> Figure:
@@ -94,7 +124,7 @@ def nll_vs_k_figure(rows: Sequence[Mapping[str, Any]]) -> Figure:
             label=f"selected K = {chosen[0]['n_components']}",
         )
     ax.set_xlabel("number of mixture components K")
-    ax.set_ylabel("mean NLL per point [nats, metres]")
+    ax.set_ylabel("mean NLL [nats/point, m]")
     ax.set_xticks(k)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -127,7 +157,7 @@ def offsets_figure(
     for name, values in history.items():
         ax.plot(values, label=name)
     ax.set_xlabel("epoch")
-    ax.set_ylabel("NLL [nats per capture, mm]")
+    ax.set_ylabel("NLL [nats/capture, mm]")
     ax.legend(fontsize=7)
     fig.suptitle("effective-displacement offsets: fitted to captures vs sampled from the model")
     return fig
