@@ -102,6 +102,7 @@ stages:
       - src/tdcr_mdn/data/split.py
       - src/tdcr_mdn/io.py
       - src/tdcr_mdn/models
+      - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py
@@ -323,6 +324,7 @@ stages:
       - src/tdcr_mdn/models/mixture.py
       - src/tdcr_mdn/models/network.py
       - src/tdcr_mdn/models/torch_files.py
+      - src/tdcr_mdn/plotting.py
       - src/tdcr_mdn/robot/__init__.py
       - src/tdcr_mdn/robot/config.py
       - src/tdcr_mdn/robot/constant_curvature.py

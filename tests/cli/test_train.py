@@ -102,6 +102,14 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
     assert (
         root / "reports" / "figures" / "train" / "sweep_test_k01_samples.png"
     ).stat().st_size > 0
+    # the sweep keeps a manifest of its figures (stale ones of removed jobs are deleted)
+    manifest = root / "reports" / "figures" / "train" / ".train-sweep_test.figures.json"
+    assert json.loads(manifest.read_text())["files"] == [
+        "sweep_test_k01_samples.png",
+        "sweep_test_k02_samples.png",
+        "sweep_test_k03_samples.png",
+        "sweep_test_nll_vs_k.png",
+    ]
 
     version = summary["registered"]["version"]
     net = load_network(f"models:/tdcr-mdn-test/{version}")

@@ -18,6 +18,7 @@ from tdcr_mdn.evaluation import (
     report_figures,
     save_figure,
 )
+from tests.helpers.figures import bad_unit_labels, clipped_texts, overlapping_texts
 
 
 def test_reliability_diagram_one_curve_per_k(tmp_path):
@@ -61,10 +62,35 @@ def test_mixture_samples_figure(random_mixture, generator, tmp_path):
     assert [ax.name for ax in fig.axes] == ["3d", "3d"]
     assert [ax.get_title() for ax in fig.axes] == ["best", "worst"]
     save_figure(fig, tmp_path / "fig5.png")
+    titles = [f"{label}: configuration 123, NLL -9.61" for label in ("best", "median", "worst")]
+    fig = mixture_samples_figure(gmm, clouds, [0, 1, 3], n_samples=200, titles=titles)
+    assert (overlapping_texts(fig), clipped_texts(fig), bad_unit_labels(fig)) == ([], [], [])
     with pytest.raises(ValueError, match="indices"):
         mixture_samples_figure(gmm, clouds, [4])
     with pytest.raises(ValueError, match="titles"):
         mixture_samples_figure(gmm, clouds, [0], titles=["a", "b"])
+
+
+def test_oracle_gap_has_units_and_a_robust_colour_scale():
+    """One configuration 3 nats/point worse than the rest does not flatten the colours of the
+    others: the scale spans the gaps' 2-98 percentiles and the colour bar marks the beyond."""
+    rng = np.random.default_rng(1)
+    oracle = rng.normal(-9.7, 0.1, size=80)
+    gap = np.abs(rng.normal(0.1, 0.05, size=80))
+    gap[0] = 3.0
+    fig = oracle_gap_scatter(oracle, oracle + gap)
+    points = fig.axes[0].collections[0]
+    lo, hi = points.get_clim()
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(gap, [2, 98])))
+    assert hi < 1.0 < gap.max()
+    colorbar = fig.axes[1]
+    assert colorbar.get_ylabel() == "gap = model - oracle NLL [nats/point]"
+    assert points.colorbar.extend == "both"
+    assert "nats/point" in fig.axes[0].get_title()
+    assert fig.axes[0].get_xlabel().endswith("[nats/point, m]")
+    assert bad_unit_labels(fig) == []
+    # the axes still hold every point, the outlier too
+    assert fig.axes[0].get_ylim()[1] >= (oracle + gap).max()
 
 
 def test_figure_bad_input():
@@ -91,6 +117,10 @@ def test_every_figure(report: EvaluationReport) -> None:
         "baselines",
         "samples_best_median_worst",
     }
+    for name, fig in figures.items():
+        assert bad_unit_labels(fig) == [], name
+        assert clipped_texts(fig) == [], name
+        assert overlapping_texts(fig) == [], name
     picks = report.representative_configurations()
     per_config = report.model.nll.per_configuration
     assert per_config[picks["best"]] == per_config.min()

@@ -16,7 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.transforms import Bbox
 
 # a label with a unit ends with it in square brackets: "x [mm]", "NLL [nats/point, m]"
-UNIT_LABEL = re.compile(r"^[^\[\]()]*\S \[[^\[\]]+\]$")
+UNIT_LABEL = re.compile(r"^[^\[\]]*\S \[[^\[\]]+\]$")
 # lengths and NLL written with another bracket style or another length unit
 OTHER_UNIT_STYLE = re.compile(r"\((?:m|mm|nats[^)]*|metres)\)|\[m\]|metres")
 

@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from omegaconf import OmegaConf
 
 from tdcr_mdn.tracking.runs import params_of
 from tdcr_mdn.training.job import job_name
-from tdcr_mdn.training.sweep import ParentRun, selected_job, swept_keys_of
+from tdcr_mdn.training.sweep import (
+    ParentRun,
+    prune_job_figures,
+    samples_figure_file,
+    selected_job,
+    swept_keys_of,
+)
 
 
 def row(job: str, k: int, val: float, test: float, collapsed: bool = False) -> dict:
@@ -42,3 +50,25 @@ def test_job_names_and_swept_keys() -> None:
 def test_flatten_for_params() -> None:
     flat = params_of({"a": {"b": 1, "c": [1, 2]}, "d": [{"e": 1}], "f": None})
     assert flat == {"a.b": "1", "a.c": "[1, 2]", "d.0.e": "1", "f": "None"}
+
+
+def test_a_sweep_deletes_the_figures_of_its_removed_jobs(tmp_path: Path) -> None:
+    """K = 1..3 then K = 1: the figures of k02 and k03 go; another sweep's figures and a
+    file nobody listed stay."""
+    nll = tmp_path / "nk_nll_vs_k.png"
+    other = samples_figure_file(tmp_path, "smoke", "k02")
+    for file in (nll, other, tmp_path / "mine.png"):
+        file.write_bytes(b"png")
+    jobs = {f"k0{k}": None for k in (1, 2, 3)}
+    for job in jobs:
+        samples_figure_file(tmp_path, "nk", job).write_bytes(b"png")
+    assert prune_job_figures(tmp_path, "nk", nll, jobs) == []
+    assert prune_job_figures(tmp_path, "smoke", nll.with_name("smoke_nll.png"), {}) == []
+    removed = prune_job_figures(tmp_path, "nk", nll, {"k01": None})
+    assert sorted(p.name for p in removed) == ["nk_k02_samples.png", "nk_k03_samples.png"]
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [
+        "mine.png",
+        "nk_k01_samples.png",
+        "nk_nll_vs_k.png",
+        "smoke_k02_samples.png",
+    ]

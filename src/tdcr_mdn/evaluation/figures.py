@@ -2,7 +2,8 @@
 the Agg canvas (no pyplot state, nothing shown); ``save_figure`` writes one atomically,
 ``report_figures`` draws every figure of an ``EvaluationReport``.
 
-Lengths are plotted in millimetres, NLL in nats per point (metres).
+Lengths are plotted in millimetres, NLL in nats per point with coordinates in metres; an
+axis label names its unit in square brackets (``x [mm]``, ``NLL [nats/point, m]``).
 """
 
 from __future__ import annotations
@@ -28,9 +29,19 @@ from tdcr_mdn.evaluation.calibration import calibration_error, check_levels
 from tdcr_mdn.evaluation.report import EvaluationReport
 from tdcr_mdn.io import atomic_savefig
 from tdcr_mdn.models import GaussianMixture
-from tdcr_mdn.plotting import equal_axes_3d
+from tdcr_mdn.plotting import equal_axes_3d, tidy_3d_axes
 
 _MM = 1000.0
+NLL_UNIT = "[nats/point, m]"
+# the baseline table's metrics as axis labels (unit in brackets)
+METRIC_LABELS = {
+    "nll": f"NLL {NLL_UNIT}",
+    "calibration_error": "calibration error",
+    "tip_error_mm": "tip error [mm]",
+    "chamfer_mm": "Chamfer distance [mm]",
+}
+# the oracle gap's colours span these percentiles, so one outlier does not flatten the rest
+GAP_PERCENTILES = (2.0, 98.0)
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -92,7 +103,7 @@ def reliability_diagram(
 
 
 def nll_histogram(
-    nll: Any | Mapping[str, Any], *, bins: int = 30, xlabel: str = "NLL per point (nats, m)"
+    nll: Any | Mapping[str, Any], *, bins: int = 30, xlabel: str = f"NLL {NLL_UNIT}"
 ) -> Figure:
     """Histogram of per-configuration (or per-point) NLL; a mapping overlays several models."""
     bins = check_positive_int(bins, "bins")
@@ -113,7 +124,11 @@ def nll_histogram(
 def oracle_gap_scatter(
     oracle_nll: Any, model_nll: Any, *, oracle_label: str = "oracle (cross-fitted)"
 ) -> Figure:
-    """Per-configuration model NLL against the oracle NLL ``[B]``; the diagonal is gap 0."""
+    """Per-configuration model NLL against the oracle NLL ``[B]``; the diagonal is gap 0.
+
+    Points are coloured by the gap, model minus oracle NLL (nats per point), on a scale
+    spanning the gaps' :data:`GAP_PERCENTILES` (the colour bar's arrows mark gaps beyond).
+    """
     oracle = _vector(oracle_nll, "oracle_nll")
     model = _vector(model_nll, "model_nll", len(oracle))
     gap = model - oracle
@@ -122,11 +137,24 @@ def oracle_gap_scatter(
     lo, hi = float(min(oracle.min(), model.min())), float(max(oracle.max(), model.max()))
     pad = 0.05 * (hi - lo) + 1e-9
     ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], color="0.5", linestyle="--", linewidth=1)
-    points = ax.scatter(oracle, model, c=gap, cmap="viridis", s=12)
-    fig.colorbar(points, ax=ax, label="gap (nats per point)")
-    ax.set(xlabel=f"{oracle_label} NLL", ylabel="model NLL")
-    ax.set_title(f"oracle gap: mean {gap.mean():.3f}, median {np.median(gap):.3f}")
+    vmin, vmax = robust_limits(gap, GAP_PERCENTILES)
+    points = ax.scatter(oracle, model, c=gap, cmap="viridis", s=12, vmin=vmin, vmax=vmax)
+    fig.colorbar(points, ax=ax, extend="both", label="gap = model - oracle NLL [nats/point]")
+    ax.set(xlabel=f"{oracle_label} NLL {NLL_UNIT}", ylabel=f"model NLL {NLL_UNIT}")
+    ax.set_title(
+        f"oracle gap: mean {gap.mean():.3f}, median {np.median(gap):.3f} nats/point\n"
+        f"colours span the gaps' {GAP_PERCENTILES[0]:g}-{GAP_PERCENTILES[1]:g} percentiles",
+        fontsize=9,
+    )
     return fig
+
+
+def robust_limits(values: np.ndarray, percentiles: tuple[float, float]) -> tuple[float, float]:
+    """``(low, high)`` percentiles of ``values``, widened to a non-empty range."""
+    lo, hi = (float(v) for v in np.percentile(values, percentiles))
+    if hi - lo < 1e-12:
+        lo, hi = lo - 0.5, hi + 0.5
+    return lo, hi
 
 
 def displacement_slice(
@@ -161,7 +189,7 @@ def displacement_slice(
         ax = fig.add_subplot(1, len(values), n + 1)
         points = ax.scatter(d[:, i] * _MM, d[:, j] * _MM, c=v, cmap="viridis", s=16)
         fig.colorbar(points, ax=ax, label=name)
-        ax.set(xlabel=f"tendon {i} displacement (mm)", ylabel=f"tendon {j} displacement (mm)")
+        ax.set(xlabel=f"tendon {i} displacement [mm]", ylabel=f"tendon {j} displacement [mm]")
     return fig
 
 
@@ -190,8 +218,9 @@ def baseline_comparison(
         ax = fig.add_subplot(1, len(metrics), n + 1)
         heights = [float(table[name][metric]) for name in names]
         ax.bar(range(len(names)), heights, color=[f"C{c}" for c in range(len(names))])
-        ax.set_xticks(range(len(names)), names, rotation=30, ha="right", fontsize=8)
+        ax.set_xticks(range(len(names)), names, rotation=90, fontsize=8)
         ax.set_title(metric, fontsize=9)
+        ax.set_ylabel(METRIC_LABELS.get(metric, metric), fontsize=8)
     return fig
 
 
@@ -232,6 +261,7 @@ def mixture_samples_figure(
         ax.scatter(*cloud.T, s=1, color="0.35", alpha=0.5, label="captured")
         ax.scatter(*samples[n].T, s=1, color="C1", alpha=0.4, label="mixture samples")
         equal_axes_3d(ax, np.concatenate([cloud, samples[n]]), margin=1e-6)
+        tidy_3d_axes(ax)
         ax.set_title(titles[n] if titles is not None else f"config {i}", fontsize=9)
         if n == 0:
             ax.legend(loc="upper left", fontsize=7, markerscale=6)
@@ -257,9 +287,7 @@ def report_figures(report: EvaluationReport) -> dict[str, Figure]:
     series = {f"MDN K={report.n_components}": report.model.nll.per_configuration}
     for name, base in report.baselines.items():
         series[name] = base.metrics.nll.per_configuration
-    out["nll_histogram"] = nll_histogram(
-        series, xlabel="NLL per point of a configuration (nats, m)"
-    )
+    out["nll_histogram"] = nll_histogram(series, xlabel=f"NLL of a configuration {NLL_UNIT}")
     if report.oracle is not None:
         out["oracle_gap"] = oracle_gap_scatter(
             report.oracle.oracle.cross_fitted, report.oracle.model_nll
@@ -269,7 +297,7 @@ def report_figures(report: EvaluationReport) -> dict[str, Figure]:
         out["displacement_slice"] = displacement_slice(
             report.displacements,
             {
-                "NLL per point (nats)": report.model.nll.per_configuration,
+                f"NLL {NLL_UNIT}": report.model.nll.per_configuration,
                 "calibration error": report.model.calibration_error_per_configuration,
             },
             axes=(int(s.slice_axes[0]), int(s.slice_axes[1])),

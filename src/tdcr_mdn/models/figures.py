@@ -15,10 +15,10 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import MaxNLocator
 
 from tdcr_mdn.data.split import DataSplit
 from tdcr_mdn.models.network import MixtureDensityNetwork
+from tdcr_mdn.plotting import tidy_3d_axes
 
 
 def samples_figure(
@@ -65,7 +65,7 @@ def samples_figure(
             ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1.5, depthshade=False, **colour)
             for setter, k in ((ax.set_xlim, 0), (ax.set_ylim, 1), (ax.set_zlim, 2)):
                 setter(centre[k] - half, centre[k] + half)
-            _tidy_3d_axes(ax)
+            tidy_3d_axes(ax)
             ax.set_title(title, fontsize=8)
     fig.legend(
         handles=_component_handles(gmm.n_components),
@@ -79,17 +79,6 @@ def samples_figure(
     title = "captured points (top) and samples of the predicted mixture (bottom)"
     fig.suptitle(textwrap.fill(title, width=40 * len(configs)), fontsize=9)
     return fig
-
-
-def _tidy_3d_axes(ax: Any) -> None:
-    """Cube aspect drawn a little smaller than its box (room for the labels), at most four
-    ticks an axis and none at its ends (where two axes' labels meet), labelled in mm."""
-    ax.set_box_aspect((1, 1, 1), zoom=0.85)
-    for axis, name in ((ax.xaxis, "x"), (ax.yaxis, "y"), (ax.zaxis, "z")):
-        axis.set_major_locator(MaxNLocator(nbins=4, prune="both"))
-        axis.set_label_text(f"{name} [mm]", fontsize=7)
-        axis.labelpad = 3
-    ax.tick_params(labelsize=6, pad=0)
 
 
 def _component_handles(n_components: int) -> list[Line2D]:

@@ -27,6 +27,7 @@ from omegaconf import DictConfig
 from tdcr_mdn.config import path_name
 from tdcr_mdn.io import atomic_savefig, atomic_write_text, sha256_json
 from tdcr_mdn.models.figures import nll_vs_k_figure
+from tdcr_mdn.plotting import replace_figures
 from tdcr_mdn.tracking import tags as T
 from tdcr_mdn.tracking.artifacts import JobResult, SweepJob, SweepSummary
 from tdcr_mdn.tracking.registry import load_network, register_network
@@ -222,6 +223,7 @@ def summarize(cfg: DictConfig, parent: ParentRun, tracker: Tracker | None = None
     rows = [{"job": name, **asdict(job)} for name, job in summary.jobs.items()]
     figure = Path(cfg.outputs.figures_dir) / f"{parent.sweep_name}_nll_vs_k.png"
     atomic_savefig(nll_vs_k_figure(rows), figure, dpi=120)
+    prune_job_figures(cfg.outputs.figures_dir, parent.sweep_name, figure, summary.jobs)
     out: dict[str, Any] = summary.to_dict()
     out["files"] = {
         "sweep_json": str(cfg.paths.sweep_summary),
@@ -242,6 +244,20 @@ def summarize(cfg: DictConfig, parent: ParentRun, tracker: Tracker | None = None
         selection["test_nll"],
     )
     return out
+
+
+def samples_figure_file(figures_dir: str | Path, sweep_name: str, job: str) -> Path:
+    """Where job ``job`` of sweep ``sweep_name`` copies its samples figure."""
+    return Path(figures_dir) / f"{sweep_name}_{job}_samples.png"
+
+
+def prune_job_figures(
+    figures_dir: str | Path, sweep_name: str, nll_figure: Path, jobs: Mapping[str, Any]
+) -> list[Path]:
+    """Keep the sweep's figures (its NLL-vs-K figure and its jobs' samples figures) on the
+    sweep's manifest and delete those it listed before that belong to no job of it now."""
+    files = [nll_figure] + [samples_figure_file(figures_dir, sweep_name, job) for job in jobs]
+    return replace_figures(figures_dir, f"train-{sweep_name}", [f for f in files if f.is_file()])
 
 
 def sweep_metrics(summary: SweepSummary) -> list[tuple[str, float, int]]:

@@ -31,7 +31,7 @@ from tdcr_mdn.training.job import (
     open_job,
     open_job_run,
 )
-from tdcr_mdn.training.sweep import ParentRun
+from tdcr_mdn.training.sweep import ParentRun, samples_figure_file
 
 log = logging.getLogger(__name__)
 
@@ -149,7 +149,7 @@ def _measure(
         job,
         n_configs=int(cfg.n_figure_configs),
         seed=int(cfg.seed),
-        copy_to=Path(cfg.outputs.figures_dir) / f"{cfg.sweep_name}_{job.name}_samples.png",
+        copy_to=samples_figure_file(cfg.outputs.figures_dir, cfg.sweep_name, job.name),
     )
     result = JobResult(
         job=job.name,
