@@ -65,7 +65,7 @@ validation:          # tdcr_mdn.planning.validation.ValidationSettings (schema/v
 figures:             # tdcr_mdn.planning.figures.FigureSettings (schema/figures)
   enabled: true
   n_std: 2.0               # ellipsoid size, standard deviations
-  plotlyjs: cdn            # plotly.js in the HTML files: cdn (small files) or true (offline)
+  plotlyjs: directory      # plotly.js: directory (offline, one plotly.min.js beside), true, cdn
 
 outputs:
   metrics: ${paths.reports_dir}/plan.json        # DVC metrics

@@ -92,7 +92,9 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
         name = record["task"]["name"]
         for suffix in ("objective.png", "scene.png", "scene.html"):
             assert (out / f"{name}_{suffix}").stat().st_size > 1000
-        assert "plotly" in (out / f"{name}_scene.html").read_text(encoding="utf-8")
+        html = (out / f"{name}_scene.html").read_text(encoding="utf-8")
+        assert '<script charset="utf-8" src="plotly.min.js"' in html and "cdn.plot.ly" not in html
+        assert (out / "plotly.min.js").stat().st_size > 1_000_000  # offline: plotly.js beside
         for method in ("bo", "random", "exhaustive"):
             traj = record["trajectories"][method]
             history = traj["objective_history"]

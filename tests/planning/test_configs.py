@@ -53,7 +53,7 @@ def test_plan_config_blocks_build_their_schemas():
     assert (validation.mc_alpha, validation.importance_below) == (0.05, 1e-3)
     tasks = build(TaskSetConfig, cfg.tasks, field="tasks")
     assert tasks.file is None and tasks.n_tasks == 6
-    assert build(FigureSettings, cfg.figures, field="figures").plotlyjs == "cdn"
+    assert build(FigureSettings, cfg.figures, field="figures").plotlyjs == "directory"
 
 
 @pytest.mark.parametrize(
@@ -92,7 +92,7 @@ def test_bad_task_and_figure_settings_name_the_field():
         build(TaskSetConfig, {"count": 3}, field="tasks")
     with pytest.raises(ValueError, match=r"figures\.n_std=0\.0: must be > 0"):
         build(FigureSettings, {"n_std": 0.0}, field="figures")
-    with pytest.raises(ValueError, match=r"figures\.plotlyjs=3: allowed cdn"):
+    with pytest.raises(ValueError, match=r"figures\.plotlyjs=3: allowed directory"):
         build(FigureSettings, {"plotlyjs": 3}, field="figures")
 
 

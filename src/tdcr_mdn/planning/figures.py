@@ -6,16 +6,19 @@ form ``1 - prod(1 - p_t)``; it is not the robot's collision probability.
 
 The scene shows the environment mesh, the robot's nominal backbone at every waypoint of
 a trajectory (the simulated robot without hysteresis), and the predicted mixtures'
-ellipsoids (``n_std`` standard deviations) at the waypoints. Matplotlib gives a PNG
-(mesh cropped to the region the robot uses, so the view is not a wall); plotly gives an
-interactive figure with the whole mesh, every trajectory toggled from the legend.
-:func:`task_figures` writes a solved task's figures, :func:`write_summary_figure` the
-task set's.
+ellipsoids (``n_std`` standard deviations) at the waypoints, all in millimetres.
+Matplotlib gives a PNG (mesh cropped to the region the robot uses, so the view is not a
+wall); plotly gives an interactive figure with the whole mesh (decimated past
+``max_mesh_faces``) and each trajectory's ellipsoids as one mesh, every trajectory toggled
+from the legend; its HTML loads plotly.js from ``plotly.min.js`` beside it (offline) by
+default. :func:`task_figures` writes a solved task's figures, :func:`write_summary_figure`
+the task set's.
 """
 
 from __future__ import annotations
 
 import os
+import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,12 +27,16 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import plotly.graph_objects as go
+import plotly.offline
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.spatial import cKDTree
 
 from tdcr_mdn.io import atomic_savefig, atomic_write_text
 from tdcr_mdn.planning.environment import Environment
 from tdcr_mdn.plotting import equal_axes_3d
+
+MM = 1e3  # the figures draw lengths in millimetres
+PLOTLY_JS = "plotly.min.js"  # the file an HTML of ``plotlyjs="directory"`` loads
 
 COLORS = {"initial": "#7f7f7f", "bo": "#1f77b4", "random": "#ff7f0e", "exhaustive": "#2ca02c"}
 LABELS = {
@@ -136,17 +143,17 @@ def scene_figure(
     """
     fig = plt.figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(projection="3d")
-    pts = [b.reshape(-1, 3) for b in backbones.values()]
+    pts = [b.reshape(-1, 3) * MM for b in backbones.values()]
     if gmm is not None:
         w, mu, cov = _mixture_numpy(gmm)
-        pts.append(mu.reshape(-1, 3))
+        pts.append(mu.reshape(-1, 3) * MM)
     allpts = np.concatenate(pts)
     allpts = allpts[np.isfinite(allpts).all(axis=1)]
-    faces = _crop_faces(env, allpts, margin, max_faces)
+    faces = _crop_faces(env, allpts / MM, margin, max_faces)
     if len(faces):
         ax.add_collection3d(
             Poly3DCollection(
-                env.triangles[faces],
+                env.triangles[faces] * MM,
                 facecolor="#c8864b",
                 edgecolor="#8c5a2b",
                 linewidth=0.1,
@@ -155,7 +162,7 @@ def scene_figure(
         )
     for name, b in backbones.items():
         color = COLORS.get(name, "k")
-        for i, line in enumerate(b):
+        for i, line in enumerate(b * MM):
             ax.plot(
                 *line.T,
                 color=color,
@@ -163,7 +170,7 @@ def scene_figure(
                 alpha=0.7,
                 label=LABELS.get(name, name) if i == 0 else None,
             )
-        ax.plot(*b[:, -1].T, color=color, lw=2.0, ls="--")
+        ax.plot(*b[:, -1].T * MM, color=color, lw=2.0, ls="--")
     if gmm is not None:
         cmap = plt.get_cmap("viridis")
         n = len(w)
@@ -172,14 +179,30 @@ def scene_figure(
                 if w[t, k] < min_weight:
                     continue
                 x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=10)
-                ax.plot_surface(x, y, z, color=cmap(t / max(n - 1, 1)), alpha=0.25, linewidth=0)
-    equal_axes_3d(ax, allpts, margin=0.01, unit="m")
+                ax.plot_surface(
+                    x * MM, y * MM, z * MM, color=cmap(t / max(n - 1, 1)), alpha=0.25, linewidth=0
+                )
+    equal_axes_3d(ax, allpts, margin=10.0, unit="mm")
     label = LABELS.get(mixture_trajectory, mixture_trajectory)
-    suffix = f"; ellipsoids ({n_std:g} sd) of the {label} mixtures" if gmm is not None else ""
-    ax.set_title(title + suffix, fontsize=9)
+    suffix = (
+        f"\nellipsoids ({n_std:g} sd) of the {label} mixtures, coloured from the first "
+        "waypoint (purple) to the last (yellow)"
+        if gmm is not None
+        else ""
+    )
+    ax.set_title(wrap_title(title + suffix, TITLE_WIDTH), fontsize=9)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     return fig
+
+
+TITLE_WIDTH = 90  # characters a line of a scene's title holds at 9 pt on 7.5 in
+
+
+def wrap_title(title: str, width: int, newline: str = "\n") -> str:
+    """``title`` with each of its lines wrapped at ``width`` characters."""
+    lines = [textwrap.fill(line, width) or line for line in title.split("\n")]
+    return newline.join(lines).replace("\n", newline)
 
 
 def scene_plotly(
@@ -190,8 +213,16 @@ def scene_plotly(
     n_std: float = 2.0,
     min_weight: float = 0.02,
     title: str = "",
+    max_mesh_faces: int = 20_000,
+    resolution: int = 8,
 ) -> Any:
-    """Interactive plotly scene: whole mesh, backbones and ellipsoids per trajectory.
+    """Interactive plotly scene (mm): whole mesh, backbones and ellipsoids per trajectory.
+
+    Light enough to open in seconds: the environment is one mesh of at most
+    ``max_mesh_faces`` faces (quadric decimation past that), a trajectory's ellipsoids are
+    one mesh (``resolution`` x ``resolution`` vertices each) beside one marker per
+    component mean that names its waypoint and weight on hover, and coordinates are
+    stored as float32 (face indices as uint16 where they fit).
 
     Args:
         env: the environment.
@@ -201,28 +232,56 @@ def scene_plotly(
         n_std: ellipsoid size in standard deviations.
         min_weight: components lighter than this are not drawn.
         title: figure title.
+        max_mesh_faces: the environment mesh is decimated to at most this many faces.
+        resolution: vertices per ellipsoid along each of its two grid directions.
 
     Returns:
-        a ``plotly.graph_objects.Figure`` (write it with ``to_html``).
+        a ``plotly.graph_objects.Figure`` (write it with :func:`write_scene_html`).
     """
-    traces: list[Any] = [_mesh_trace(env)]
+    traces: list[Any] = [_mesh_trace(env, max_mesh_faces)]
     for name, b in backbones.items():
         traces += _backbone_traces(name, b)
     for name, gmm in (mixtures or {}).items():
-        traces += _ellipsoid_traces(name, gmm, n_std, min_weight)
+        traces += _ellipsoid_traces(name, gmm, n_std, min_weight, resolution)
     fig = go.Figure(traces)
     fig.update_layout(
-        title=title,
-        scene={"aspectmode": "data", "xaxis_title": "x [m]", "yaxis_title": "y [m]",
-               "zaxis_title": "z [m]"},
+        title={"text": wrap_title(title, 120, "<br>"), "font": {"size": 13}},
+        scene={"aspectmode": "data", "xaxis_title": "x [mm]", "yaxis_title": "y [mm]",
+               "zaxis_title": "z [mm]"},
         legend={"itemsizing": "constant"},
-        margin={"l": 0, "r": 0, "t": 40, "b": 0},
+        margin={"l": 0, "r": 0, "t": 60, "b": 0},
     )  # fmt: skip
     return fig
 
 
-def _mesh_trace(env: Environment) -> Any:
-    v, f = env.vertices, env.faces
+def decimated_mesh(
+    vertices: np.ndarray, faces: np.ndarray, max_faces: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(vertices, faces)`` of the mesh with at most ``max_faces`` faces (quadric decimation
+    when it has more; the mesh itself otherwise)."""
+    if int(max_faces) < 4:
+        raise ValueError(f"max_mesh_faces={max_faces}: must be >= 4")
+    if len(faces) <= max_faces:
+        return vertices, faces
+    # open3d is imported here: a second of start-up only the rare large mesh needs
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.asarray(vertices, np.float64)),
+        o3d.utility.Vector3iVector(np.asarray(faces, np.int32)),
+    )
+    small = mesh.simplify_quadric_decimation(target_number_of_triangles=int(max_faces))
+    return np.asarray(small.vertices), np.asarray(small.triangles)
+
+
+def _indices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Face indices in the smallest type that holds them (the HTML stores them in binary)."""
+    return faces.astype(np.uint16 if n_vertices <= np.iinfo(np.uint16).max else np.uint32)
+
+
+def _mesh_trace(env: Environment, max_faces: int) -> Any:
+    v, f = decimated_mesh(env.vertices, env.faces, max_faces)
+    v, f = (v * MM).astype(np.float32), _indices(f, len(v))
     return go.Mesh3d(
         x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
         color="#d9b38c", opacity=0.2, name=f"environment ({env.name})", showlegend=True,
@@ -236,10 +295,11 @@ def _backbone_traces(name: str, backbones: np.ndarray) -> list[Any]:
     label = LABELS.get(name, name)
     xs, ys, zs = [], [], []
     for line in backbones:
-        xs += [*line[:, 0], None]
-        ys += [*line[:, 1], None]
-        zs += [*line[:, 2], None]
-    tip = backbones[:, -1]
+        xs += [*line[:, 0], np.nan]
+        ys += [*line[:, 1], np.nan]
+        zs += [*line[:, 2], np.nan]
+    tip = backbones[:, -1] * MM
+    xs, ys, zs = (np.asarray(c, dtype=np.float64) * MM for c in (xs, ys, zs))
     return [
         go.Scatter3d(
             x=xs, y=ys, z=zs, mode="lines", line={"color": color, "width": 3},
@@ -253,34 +313,52 @@ def _backbone_traces(name: str, backbones: np.ndarray) -> list[Any]:
     ]  # fmt: skip
 
 
-def _ellipsoid_traces(name: str, gmm: Any, n_std: float, min_weight: float) -> list[Any]:
-    """One surface per component of weight ``>= min_weight`` at each waypoint."""
+def _ellipsoid_traces(
+    name: str, gmm: Any, n_std: float, min_weight: float, resolution: int
+) -> list[Any]:
+    """The components of weight ``>= min_weight`` at every waypoint as one mesh (coloured
+    by waypoint), and their means as markers that name waypoint, component and weight."""
     w, mu, cov = _mixture_numpy(gmm)
-    traces: list[Any] = []
-    for t in range(len(w)):
-        for k in range(w.shape[1]):
-            if w[t, k] < min_weight:
-                continue
-            x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=10)
-            traces.append(
-                go.Surface(
-                    x=x, y=y, z=z, opacity=0.3, showscale=False,
-                    surfacecolor=np.full_like(x, t / max(len(w) - 1, 1)),
-                    colorscale="Viridis", cmin=0.0, cmax=1.0,
-                    name=f"{LABELS.get(name, name)}: ellipsoids ({n_std:g} sd)",
-                    legendgroup=f"{name}-mixtures", showlegend=not traces,
-                    hovertext=f"waypoint {t}, component {k}, weight {w[t, k]:.2f}",
-                    hoverinfo="text",
-                )
-            )  # fmt: skip
-    return traces
+    label = LABELS.get(name, name)
+    drawn = [(t, k) for t in range(len(w)) for k in range(w.shape[1]) if w[t, k] >= min_weight]
+    if not drawn:
+        return []
+    r = int(resolution)
+    quads = np.array([(a * r + b, a * r + b + 1, (a + 1) * r + b + 1, (a + 1) * r + b)
+                      for a in range(r - 1) for b in range(r - 1)])  # fmt: skip
+    grid = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    vertices, faces, colour = [], [], []
+    for n, (t, k) in enumerate(drawn):
+        x, y, z = ellipsoid_grid(mu[t, k], cov[t, k], n_std, resolution=r)
+        vertices.append(np.stack([x, y, z], axis=-1).reshape(-1, 3) * MM)
+        faces.append(grid + n * r * r)
+        colour.append(np.full(r * r, t / max(len(w) - 1, 1)))
+    v = np.concatenate(vertices).astype(np.float32)
+    f = _indices(np.concatenate(faces), len(v))
+    means = np.array([mu[t, k] for t, k in drawn]) * MM
+    return [
+        go.Mesh3d(
+            x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
+            intensity=np.concatenate(colour).astype(np.float32), colorscale="Viridis",
+            cmin=0.0, cmax=1.0, showscale=False, opacity=0.3, flatshading=False,
+            name=f"{label}: ellipsoids ({n_std:g} sd), first waypoint purple, last yellow",
+            legendgroup=f"{name}-mixtures", showlegend=True, hoverinfo="skip",
+        ),
+        go.Scatter3d(
+            x=means[:, 0], y=means[:, 1], z=means[:, 2], mode="markers",
+            marker={"size": 2, "color": "black"}, name=f"{label}: component means",
+            legendgroup=f"{name}-mixtures", showlegend=False, hoverinfo="text",
+            hovertext=[f"waypoint {t}, component {k}, weight {w[t, k]:.2f}" for t, k in drawn],
+        ),
+    ]  # fmt: skip
 
 
 def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
     """Per solved task and trajectory (initial and each method's seed 0): the trajectory
-    point bound (paper form), ``P_robot`` and the simulated robot's collision rate."""
+    point bound (paper form), ``P_robot`` and the simulated robot's collision rate; every
+    axis spans all its values (:func:`fit_value_axis`), the legend sits above the panels."""
     solved = [r for r in records if r.get("solved")]
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), layout="constrained")
     x = np.arange(len(solved))
     names = [r["task"]["name"] for r in solved]
     trajectories = [n for n in COLORS if any(n in r["trajectories"] for r in solved)]
@@ -291,19 +369,37 @@ def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
         ("simulated-robot collision rate", "simulated", False),
     )
     for ax, (label, value, log_scale) in zip(axes, panels, strict=True):
+        drawn = []
         for j, name in enumerate(trajectories):
             values = [_summary_value(r, name, value) for r in solved]
             offset = (j - (len(trajectories) - 1) / 2) * width
             ax.bar(x + offset, values, width=width, color=COLORS[name], label=LABELS[name])
+            drawn += values
         ax.set_ylabel(label)
-        if log_scale:
-            ax.set_yscale("log")
-        else:
-            ax.set_ylim(0, 1)
+        fit_value_axis(ax, drawn, log_scale)
         ax.set_xticks(x, names, rotation=90, fontsize=7)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    summary_legend(fig, axes[0])
     return fig
+
+
+def summary_legend(fig: Any, ax: Any) -> None:
+    """The trajectories' legend above the panels, out of the bars' way."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", ncols=len(labels), fontsize=8)
+
+
+def fit_value_axis(ax: Any, values: Sequence[float], log_scale: bool) -> None:
+    """Limits that hold every finite value: a log axis from below the smallest positive
+    value to above the largest (linear when a value is not positive), a linear one from 0
+    (probabilities and rates are not negative) to above the largest."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if log_scale and len(v) and (v > 0).all():
+        ax.set_yscale("log")
+        ax.set_ylim(v.min() / 1.5, v.max() * 1.5)
+        return
+    top = float(v.max()) if len(v) else 0.0
+    ax.set_ylim(min(0.0, float(v.min()) * 1.1) if len(v) else 0.0, top * 1.15 if top > 0 else 1.0)
 
 
 def _summary_value(record: Mapping[str, Any], name: str, quantity: str) -> float:
@@ -328,22 +424,40 @@ class FigureSettings:
     Attributes:
         enabled: draw the figures of every solved task and the summary figure.
         n_std: ellipsoid size, standard deviations.
-        plotlyjs: plotly.js in the HTML files: ``cdn`` (a link, small files), ``true``
-            (embedded, offline), or another ``include_plotlyjs`` of plotly's ``to_html``.
+        plotlyjs: plotly.js in the HTML files: ``directory`` (offline: one ``plotly.min.js``
+            beside them, written once), ``true`` (embedded in each, offline), ``cdn`` (a
+            link: needs the network), or another ``include_plotlyjs`` of plotly's
+            ``to_html``.
     """
 
     enabled: bool = True
     n_std: float = 2.0
-    plotlyjs: Any = "cdn"
+    plotlyjs: Any = "directory"
 
     def __post_init__(self) -> None:
         if not self.n_std > 0:
             raise ValueError(f"figures.n_std={self.n_std}: must be > 0 (standard deviations)")
         if not isinstance(self.plotlyjs, str | bool):
             raise ValueError(
-                f"figures.plotlyjs={self.plotlyjs!r}: allowed cdn, true, false, directory "
+                f"figures.plotlyjs={self.plotlyjs!r}: allowed directory, true, cdn, false "
                 "or the URL of a plotly.js (see plotly's to_html include_plotlyjs)"
             )
+
+
+def write_scene_html(fig: Any, path: str | os.PathLike[str], plotlyjs: str | bool) -> list[Path]:
+    """Write the plotly figure as HTML; with ``plotlyjs="directory"`` also
+    :data:`PLOTLY_JS` beside it (when it is not there yet, or another plotly's). Returns
+    the files written or kept: the HTML, then the script."""
+    path = Path(path)
+    include = plotlyjs if isinstance(plotlyjs, str) else bool(plotlyjs)
+    atomic_write_text(path, fig.to_html(include_plotlyjs=include, full_html=True))
+    if include != "directory":
+        return [path]
+    script = path.with_name(PLOTLY_JS)
+    text = plotly.offline.get_plotlyjs()
+    if not script.is_file() or script.stat().st_size != len(text.encode("utf-8")):
+        atomic_write_text(script, text)
+    return [path, script]
 
 
 def task_figure_files(out_dir: str | os.PathLike[str], name: str) -> list[Path]:
@@ -360,7 +474,7 @@ def task_figures(
     robot: Any,
     out_dir: str | os.PathLike[str],
     n_std: float = 2.0,
-    plotlyjs: str | bool = "cdn",
+    plotlyjs: str | bool = "directory",
     redraw: bool = True,
 ) -> list[Path]:
     """Write a solved task's point-bound-vs-iteration PNG and its 3-D scene (PNG and HTML).
@@ -372,15 +486,17 @@ def task_figures(
         robot: the simulated robot (``TendonRobot``) whose nominal backbones are drawn.
         out_dir: folder of the figures (see :func:`task_figure_files`).
         n_std: ellipsoid size, standard deviations.
-        plotlyjs: plotly.js in the HTML file: ``"cdn"`` (a link) or True (embedded).
+        plotlyjs: plotly.js in the HTML file: ``"directory"`` (``plotly.min.js`` beside it),
+            True (embedded) or ``"cdn"`` (a link).
         redraw: False keeps the files when all of them exist.
 
     Returns:
-        the three files.
+        the three files (not the shared ``plotly.min.js`` that ``"directory"`` writes).
     """
     name = record["task"]["name"]
     files = task_figure_files(out_dir, name)
-    if not redraw and all(f.is_file() for f in files):
+    script = [Path(out_dir) / PLOTLY_JS] if plotlyjs == "directory" else []
+    if not redraw and all(f.is_file() for f in files + script):
         return files
     traj = record["trajectories"]
     objective = record.get("objective", "point_bound")
@@ -398,21 +514,15 @@ def task_figures(
         backbones[m] = sol.positions.detach().cpu().numpy()
     mixtures = {m: predict(wp) for m, wp in waypoints.items()}
     bounds = ", ".join(
-        f"{m} {t['point_bound']:.3g} / {t['p_robot']['p']:.3g}" for m, t in traj.items()
+        f"{LABELS.get(m, m)} {t['point_bound']:.3g} / {t['p_robot']['p']:.3g}"
+        for m, t in traj.items()
     )
-    fig = scene_figure(
-        env,
-        backbones,
-        mixtures["bo"],
-        n_std=n_std,
-        title=f"{name} (point bound / P_robot: {bounds})",
-    )
+    title = f"{name}, {env.name}: point bound / P_robot of each trajectory\n{bounds}"
+    fig = scene_figure(env, backbones, mixtures["bo"], n_std=n_std, title=title)
     atomic_savefig(fig, files[1], dpi=120)
     plt.close(fig)
-    html = scene_plotly(
-        env, backbones, mixtures, n_std=n_std, title=f"{name}: point bound / P_robot {bounds}"
-    ).to_html(include_plotlyjs=plotlyjs if isinstance(plotlyjs, str) else bool(plotlyjs))
-    atomic_write_text(files[2], html)
+    html = scene_plotly(env, backbones, mixtures, n_std=n_std, title=title)
+    write_scene_html(html, files[2], plotlyjs)
     return files
 
 

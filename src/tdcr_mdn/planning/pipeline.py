@@ -45,13 +45,19 @@ from tdcr_mdn.planning.bound import (
 )
 from tdcr_mdn.planning.cache import read_task_record, write_task_record
 from tdcr_mdn.planning.environment import Environment
-from tdcr_mdn.planning.figures import FigureSettings, task_figures, write_summary_figure
+from tdcr_mdn.planning.figures import (
+    PLOTLY_JS,
+    FigureSettings,
+    task_figures,
+    write_summary_figure,
+)
 from tdcr_mdn.planning.objectives import PointBoundObjective, RobotRiskObjective
 from tdcr_mdn.planning.rollouts import simulated_collision_rate
 from tdcr_mdn.planning.search import SearchSettings
 from tdcr_mdn.planning.tasks import Task
 from tdcr_mdn.planning.validation import ValidationSettings, monte_carlo_check
 from tdcr_mdn.planning.validity import RobotValidity
+from tdcr_mdn.plotting import replace_figures
 from tdcr_mdn.sim.hysteresis import HysteresisConfig
 
 log = logging.getLogger(__name__)
@@ -503,7 +509,8 @@ def run_tasks(
     Writes the files of :func:`task_set_files` under ``out_dir`` (each record as
     ``tasks/<name>.json``) and, when ``figures.enabled``, each solved task's figures
     (``tdcr_mdn.planning.figures.task_figures``; a reused task keeps existing ones) and
-    the summary figure.
+    the summary figure, and deletes what an earlier set wrote there that this one does not
+    (figures and records of removed or now unsolved tasks; ``tdcr_mdn.plotting.replace_figures``).
 
     Args:
         tasks: the task set; ``keys``: their cache keys (``tdcr_mdn.planning.cache``).
@@ -518,9 +525,11 @@ def run_tasks(
         ``(records, reused)``: the records in the set's order and how many were reused.
     """
     figures = build(FigureSettings, figures, field="figures")
+    out_dir = Path(out_dir)
     files = task_set_files(out_dir)
     atomic_write_json(files["tasks"], {"env": ctx.env.name, "tasks": [t.to_dict() for t in tasks]})
     records: list[dict[str, Any]] = []
+    written: list[Path] = [files["tasks"]]  # what this set wrote: stale files of others go
     reused = 0
     for index, (task, key) in enumerate(zip(tasks, keys, strict=True)):
         record, fresh = cached_task(
@@ -539,10 +548,14 @@ def run_tasks(
                 redraw=fresh,
             )
         atomic_write_json(files["records"] / f"{task.name}.json", record)
+        written += [*drawn, files["records"] / f"{task.name}.json"]
         if on_task is not None:
             on_task(key, record, drawn)
         records.append(record)
         reused += not fresh
-    if figures.enabled and any(r["solved"] for r in records):
-        write_summary_figure(records, files["summary"])
+    if figures.enabled:  # (without figures, those drawn before are left as they are)
+        if any(r["solved"] for r in records):
+            written.append(write_summary_figure(records, files["summary"]))
+            written += [out_dir / PLOTLY_JS] if figures.plotlyjs == "directory" else []
+        replace_figures(out_dir, "plan", [f for f in written if f.is_file()])
     return records, reused

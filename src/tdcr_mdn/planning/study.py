@@ -21,7 +21,7 @@ import numpy as np
 
 from tdcr_mdn.config import path_name
 from tdcr_mdn.io import atomic_savefig, read_json
-from tdcr_mdn.planning.figures import COLORS, LABELS
+from tdcr_mdn.planning.figures import COLORS, LABELS, fit_value_axis, summary_legend
 from tdcr_mdn.planning.report import summarize
 
 
@@ -80,7 +80,7 @@ def study_figure(summary: Mapping[str, Any]) -> Any:
     """Per environment and trajectory: the mean point bound, mean ``P_robot`` and the
     simulated robot's pooled collision rate."""
     envs = [e for e, s in summary["environments"].items() if s.get("table")]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), layout="constrained")
     panels = (
         ("mean trajectory point bound", "point_bound", True),
         (r"mean $P_\mathrm{robot}$ (fresh estimate)", "p_robot", False),
@@ -89,17 +89,17 @@ def study_figure(summary: Mapping[str, Any]) -> Any:
     names = [n for n in COLORS if any(n in summary["environments"][e]["table"] for e in envs)]
     width, x = 0.8 / max(len(names), 1), np.arange(len(envs))
     for ax, (label, quantity, log_scale) in zip(axes, panels, strict=True):
+        drawn = []
         for j, name in enumerate(names):
             values = [_mean(summary["environments"][e]["table"].get(name), quantity) for e in envs]
             offset = (j - (len(names) - 1) / 2) * width
             ax.bar(x + offset, values, width=width, color=COLORS[name], label=LABELS[name])
+            drawn += values
         ax.set_ylabel(label)
-        if log_scale:
-            ax.set_yscale("log")
+        fit_value_axis(ax, drawn, log_scale)
         ax.set_xticks(x, envs)
-    axes[0].legend(fontsize=8)
+    summary_legend(fig, axes[0])
     fig.suptitle(f"planning study, objective {summary['objective']}")
-    fig.tight_layout()
     return fig
 
 
