@@ -9,7 +9,7 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from tdcr_mdn.plotting import equal_axes_3d
+from tdcr_mdn.plotting import equal_axes_3d, tidy_3d_axes
 
 
 def shapes_figure(robot: Any, solution: Any, labels: Sequence[str], title: str) -> Figure:
@@ -39,6 +39,7 @@ def shapes_figure(robot: Any, solution: Any, labels: Sequence[str], title: str) 
     ax.scatter([0], [0], [0], color="k", marker="s", s=30, label="base")
     all_pts = np.concatenate([positions.reshape(-1, 3), disk_p.reshape(-1, 3)])
     equal_axes_3d(ax, all_pts, margin=robot.disk_radius * 1e3)
+    tidy_3d_axes(ax, fontsize=8)
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()

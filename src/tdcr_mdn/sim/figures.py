@@ -7,7 +7,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from tdcr_mdn.data import DataSplit
-from tdcr_mdn.plotting import equal_axes_3d
+from tdcr_mdn.plotting import equal_axes_3d, tidy_3d_axes
 
 
 def capture_figure(split: DataSplit, index: int, trial: int = 0) -> Figure:
@@ -42,6 +42,7 @@ def capture_figure(split: DataSplit, index: int, trial: int = 0) -> Figure:
             right.plot(*b.T, color="k", lw=0.5, alpha=0.6)
     for ax in (left, right):
         equal_axes_3d(ax, cloud, margin=5.0)
+        tidy_3d_axes(ax, fontsize=8)
     fig.suptitle(f"{split.meta.get('source', '')} captures at d = ({d_mm}) mm")
     fig.tight_layout()
     return fig
