@@ -150,6 +150,7 @@ def test_study_axes_hold_their_values_and_rates_are_not_negative() -> None:
             heights = _bar_heights(ax)
             assert lo <= heights.min() and heights.max() <= hi
         assert fig.axes[2].get_ylim() == (0.0, 1.0)  # rates of 0: from 0, not -0.04
+        assert all(ax.get_xlim() == (-0.5, 0.5) for ax in fig.axes)  # the one environment
         assert clipped_texts(fig) == []
     finally:
         plt.close(fig)

@@ -356,7 +356,7 @@ def _ellipsoid_traces(
 def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
     """Per solved task and trajectory (initial and each method's seed 0): the trajectory
     point bound (paper form), ``P_robot`` and the simulated robot's collision rate; every
-    axis spans all its values (:func:`fit_value_axis`), the legend sits above the panels."""
+    axis spans all its values (:func:`fit_value_axis`), the legend sits below the panels."""
     solved = [r for r in records if r.get("solved")]
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), layout="constrained")
     x = np.arange(len(solved))
@@ -377,15 +377,16 @@ def summary_figure(records: Sequence[Mapping[str, Any]]) -> Any:
             drawn += values
         ax.set_ylabel(label)
         fit_value_axis(ax, drawn, log_scale)
+        ax.set_xlim(-0.5, len(x) - 0.5)  # every task's slot, bars of 0 or NaN too
         ax.set_xticks(x, names, rotation=90, fontsize=7)
     summary_legend(fig, axes[0])
     return fig
 
 
 def summary_legend(fig: Any, ax: Any) -> None:
-    """The trajectories' legend above the panels, out of the bars' way."""
+    """The trajectories' legend below the panels, out of the bars' way."""
     handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside upper center", ncols=len(labels), fontsize=8)
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=8)
 
 
 def fit_value_axis(ax: Any, values: Sequence[float], log_scale: bool) -> None:

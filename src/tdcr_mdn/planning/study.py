@@ -97,6 +97,7 @@ def study_figure(summary: Mapping[str, Any]) -> Any:
             drawn += values
         ax.set_ylabel(label)
         fit_value_axis(ax, drawn, log_scale)
+        ax.set_xlim(-0.5, len(x) - 0.5)  # every environment's slot, bars of 0 or NaN too
         ax.set_xticks(x, envs)
     summary_legend(fig, axes[0])
     fig.suptitle(f"planning study, objective {summary['objective']}")
