@@ -106,6 +106,14 @@ def test_sweep_parent_children_metrics_and_registry(root: Path, mlflow_uri: str)
     figures = root / "reports" / "figures" / "train" / "sweep_test"
     assert (figures / "nll_vs_k.png").stat().st_size > 0
     assert (figures / "k01_samples.png").stat().st_size > 0
+    # the sweep keeps a manifest of its figures (stale ones of removed jobs are deleted)
+    manifest = figures / ".train.figures.json"
+    assert json.loads(manifest.read_text())["files"] == [
+        "k01_samples.png",
+        "k02_samples.png",
+        "k03_samples.png",
+        "nll_vs_k.png",
+    ]
 
     version = summary["registered"]["version"]
     net = load_network(f"models:/tdcr-mdn-test/{version}")

@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import csv
 import io
+from pathlib import Path
 
 from omegaconf import OmegaConf
 
 from tdcr_mdn.tracking.artifacts import SweepJob, SweepSummary
 from tdcr_mdn.tracking.runs import params_of
 from tdcr_mdn.training.job import job_name
-from tdcr_mdn.training.sweep import ParentRun, nll_plot_csv, selected_job, swept_keys_of
+from tdcr_mdn.training.sweep import (
+    ParentRun,
+    nll_plot_csv,
+    prune_job_figures,
+    samples_figure_file,
+    selected_job,
+    swept_keys_of,
+)
 from tests.helpers.dvc_plots import needed_columns
 
 
@@ -64,3 +72,28 @@ def test_the_nll_table_has_the_columns_of_dvc_yaml_plot_and_marks_the_selected_k
     assert needed_columns()["reports/plots/nll_vs_k/n_components.csv"] <= set(rows[0])
     assert [r["selected"] for r in rows] == ["0", "1"]
     assert [float(r["test_nll"]) for r in rows] == [-8.9, -9.9]
+
+
+def test_a_sweep_deletes_the_figures_of_its_removed_jobs(tmp_path: Path) -> None:
+    """K = 1..3 then K = 1: the figures of k02 and k03 go; another sweep's figures and a
+    file nobody listed stay."""
+    nll = tmp_path / "nk" / "nll_vs_k.png"
+    other = samples_figure_file(tmp_path, "smoke", "k02")
+    assert other == tmp_path / "smoke" / "k02_samples.png"
+    for file in (nll, other, tmp_path / "nk" / "mine.png"):
+        file.parent.mkdir(exist_ok=True)
+        file.write_bytes(b"png")
+    jobs = {f"k0{k}": None for k in (1, 2, 3)}
+    for job in jobs:
+        samples_figure_file(tmp_path, "nk", job).write_bytes(b"png")
+    assert prune_job_figures(tmp_path, "nk", nll, jobs) == []
+    smoke_nll = tmp_path / "smoke" / "nll_vs_k.png"
+    assert prune_job_figures(tmp_path, "smoke", smoke_nll, {}) == []
+    removed = prune_job_figures(tmp_path, "nk", nll, {"k01": None})
+    assert sorted(p.name for p in removed) == ["k02_samples.png", "k03_samples.png"]
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*.png")) == [
+        "nk/k01_samples.png",
+        "nk/mine.png",
+        "nk/nll_vs_k.png",
+        "smoke/k02_samples.png",
+    ]

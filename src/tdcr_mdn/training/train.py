@@ -32,7 +32,7 @@ from tdcr_mdn.training.job import (
     open_job_run,
     relog_finished_job,
 )
-from tdcr_mdn.training.sweep import ParentRun, sweep_name_of
+from tdcr_mdn.training.sweep import ParentRun, samples_figure_file, sweep_name_of
 
 log = logging.getLogger(__name__)
 
@@ -174,7 +174,7 @@ def _measure(
         n_configs=int(cfg.n_figure_configs),
         seed=int(cfg.seed),
         # the job's folder is <models_dir>/<sweep>/<job>: its figures go to <figures_dir>/<sweep>/
-        copy_to=Path(cfg.outputs.figures_dir) / job.folder.parent.name / f"{job.name}_samples.png",
+        copy_to=samples_figure_file(cfg.outputs.figures_dir, job.folder.parent.name, job.name),
     )
     result = JobResult(
         job=job.name,
