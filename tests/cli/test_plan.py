@@ -128,6 +128,9 @@ def test_plan_end_to_end_writes_reports_and_mlflow_runs_and_resumes(
     assert (
         child.data.metrics["plan/p_robot/bo"] == solved_record["trajectories"]["bo"]["p_robot"]["p"]
     )
+    # the task's run lasts as long as the task did (it is logged when the task is done)
+    duration_s = (child.info.end_time - child.info.start_time) / 1000
+    assert solved_record["wall_s"] - 0.01 <= duration_s <= solved_record["wall_s"] + 30
     assert "plan/monte_carlo/all/binomial/p_value" in parents[0].data.metrics
     history = client.get_metric_history(child.info.run_id, "plan/objective_history/bo")
     assert [h.value for h in sorted(history, key=lambda h: h.step)] == pytest.approx(

@@ -11,6 +11,7 @@ from tdcr_mdn.planning.report import (
     task_curves,
     task_metrics,
     task_params,
+    task_started_ms,
 )
 from tdcr_mdn.planning.stats import RateEstimate
 from tdcr_mdn.planning.validation import MonteCarloCheck
@@ -107,6 +108,13 @@ def test_metrics_of_an_unsolved_task():
         "plan/roadmap_vertices": 120,
     }
     assert task_curves(UNSOLVED) == []
+
+
+def test_a_task_run_starts_its_wall_time_before_it_is_logged():
+    assert task_started_ms(UNSOLVED, now_s=1000.0) == 1000 * (1000 - 10)
+    long = {**UNSOLVED, "planning": {**UNSOLVED["planning"], "solvability_time_s": 60.0}}
+    assert task_started_ms(long, now_s=1000.0) == 1000 * (1000 - 70)
+    assert task_started_ms({**UNSOLVED, "wall_s": 12.5}, now_s=1000.0) == 987_500
 
 
 def test_metrics_of_a_solved_task():

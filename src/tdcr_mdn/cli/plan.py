@@ -1,8 +1,7 @@
 """``tdcr-plan``: plan, lower the robot's collision probability (or, in paper mode, the point
 bound) and validate trajectories in one environment (usage: ``conf/plan.yaml``). Writes
-``reports/plan.json`` (DVC metrics), ``reports/plan/`` and an MLflow parent run per task set
-(linked to its model) with a child per task; finished tasks come from ``outputs.cache``.
-"""
+``reports/plan.json``, ``reports/plan/`` and an MLflow parent run per task set (linked to its
+model) with a child per task; finished tasks come from ``outputs.cache``."""
 
 from __future__ import annotations
 
@@ -90,8 +89,7 @@ def _open_parent(
     if created:
         params = {k: to_plain(cfg[k]) for k in ("env", "planner", "tasks", "validation")}
         params.update(model={"uri": ref.uri, "sha256": keys.model_sha256})
-        params.update(risk_model=str(cfg.risk_model))
-        params.update(uncertainty={"name": cfg.uncertainty.name})
+        params.update(risk_model=str(cfg.risk_model), uncertainty={"name": cfg.uncertainty.name})
         tracker.log_params(parent, params_of(params))
     return parent
 
@@ -100,8 +98,10 @@ def _log_task(tracker: Tracker, parent: str, key: str, record: dict, files: list
     """Log a task into its child run of ``parent``, unless that run has already finished."""
     if tracker.find_run({T.TASK_KEY: key, T.STATUS: "finished"}, parent_id=parent) is not None:
         return
-    name, tags = record["task"]["name"], {T.STAGE: "plan-task"}
-    run_id, _ = tracker.find_or_create(name, {T.TASK_KEY: key}, tags=tags, parent_id=parent)
+    name, start = record["task"]["name"], report.task_started_ms(record)  # as long as the task
+    run_id, _ = tracker.find_or_create(
+        name, {T.TASK_KEY: key}, tags={T.STAGE: "plan-task"}, parent_id=parent, start_time=start
+    )
     tracker.log_params(run_id, params_of(report.task_params(record)))
     tracker.log_metrics(run_id, report.task_metrics(record))
     tracker.log_points(run_id, report.task_curves(record))

@@ -17,6 +17,7 @@ truth ``p_robot`` is validated against).
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -40,6 +41,18 @@ def task_params(record: Mapping[str, Any]) -> dict[str, Any]:
         "goal": [round(v, 9) for v in task["goal"]],
         "planning_status": record["planning"]["status"],
     }
+
+
+def task_started_ms(record: Mapping[str, Any], now_s: float | None = None) -> int:
+    """When a task's work began (ms since the epoch), for its run: ``now_s`` (the time it is
+    logged, default now) less the task's wall time, so the run shows how long the task
+    took (a task read from the cache shows the time it took when it was computed)."""
+    planning, wall_s = record["planning"], record.get("wall_s")
+    if wall_s is None:  # an unsolved task: its planning and its solvability runs
+        wall_s = planning.get("wall_s", planning.get("time_s", 0.0))
+        wall_s += planning.get("solvability_time_s", 0.0)
+    now_s = time.time() if now_s is None else float(now_s)
+    return int(1000 * (now_s - float(wall_s)))
 
 
 def _methods(record: Mapping[str, Any]) -> list[str]:
