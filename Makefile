@@ -85,7 +85,10 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
+# the slow tests include the launchers (the cluster extra) and the dashboard check (Chromium:
+# installed where it can be; where it cannot, that one test skips and says why)
 test-slow: $(CLUSTER_STAMP)
+	@$(MAKE) --no-print-directory chromium || echo "warning: no Chromium, tests/tracking/test_dashboard.py will skip"
 	$(PY) -m pytest -m slow
 
 lint: $(STAMP)
