@@ -10,6 +10,8 @@ header: |
     tdcr-train -m sweep=n_components          # the K sweep, K = 1..10
     tdcr-train -m sweep=n_components hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
     tdcr-train experiment=smoke               # seconds, on the nano data set
+    tdcr-train -m hparams_search=mdn_optuna   # Optuna search at a fixed K (resumes, optuna.db)
+    tdcr-train -m sweep=n_components hydra/launcher=submitit_local   # or slurm, ray ([cluster])
 
   Models go to models/<sweep_name>/<job>/; a multirun's summary to
   reports/sweeps/<sweep_name>.json, its NLL-vs-K plot data to
