@@ -66,14 +66,25 @@ def test_every_stage_run_has_context_tags(nano, client) -> None:
                 assert tags["mlflow.source.git.commit"] == head.stdout.strip(), stage
 
 
+def spans(runs: list, moment_ms: float) -> bool:
+    """Some run of ``runs`` was running at ``moment_ms`` (other tests of the session may add
+    runs of the same stage to the nano project; the one that wrote a file must span it)."""
+    return any(r.info.start_time <= moment_ms <= r.info.end_time for r in runs)
+
+
+def build_evaluation(nano, client):
+    """The evaluation run of the nano project's build (other tests may add more)."""
+    return client.get_run(nano.evaluation["run_id"])
+
+
 def test_simulate_and_evaluate_runs_span_their_stage(nano, client) -> None:
-    (simulate,) = runs_of(client, "tdcr-mdn-adhoc/simulate", "simulate")
+    simulations = runs_of(client, "tdcr-mdn-adhoc/simulate", "simulate")
     written = (nano.root / "reports" / "simulate_nano.json").stat().st_mtime * 1000
-    assert simulate.info.start_time <= written <= simulate.info.end_time
-    (evaluation,) = runs_of(client, "tdcr-mdn-adhoc/evaluate", "evaluate")
+    assert simulations and spans(simulations, written)
+    evaluations = runs_of(client, "tdcr-mdn-adhoc/evaluate", "evaluate")
     files = [Path(f) for k, f in nano.evaluation["files"].items() if k != "metrics"]
     first = min(f.stat().st_mtime for f in files) * 1000  # written before the run is logged
-    assert evaluation.info.start_time <= first <= evaluation.info.end_time
+    assert evaluations and spans(evaluations, first)
 
 
 def test_parent_metrics_are_per_job_and_selected(nano, client) -> None:
@@ -122,7 +133,7 @@ def test_train_and_evaluate_runs_log_their_data_sets(nano, client) -> None:
             arrays = json.loads(meta)["arrays"]
             digest = sha256_json({k: v["sha256"] for k, v in sorted(arrays.items())})[:16]
             assert inputs[f"nano/{split}"].dataset.digest == digest
-    (evaluation,) = runs_of(client, "tdcr-mdn-adhoc/evaluate", "evaluate")
+    evaluation = build_evaluation(nano, client)
     contexts = {
         i.dataset.name: {t.key: t.value for t in i.tags}["mlflow.data.context"]
         for i in evaluation.inputs.dataset_inputs
@@ -131,7 +142,7 @@ def test_train_and_evaluate_runs_log_their_data_sets(nano, client) -> None:
 
 
 def test_the_evaluation_names_its_model_version_sweep_and_data(nano, client) -> None:
-    (evaluation,) = runs_of(client, "tdcr-mdn-adhoc/evaluate", "evaluate")
+    evaluation = build_evaluation(nano, client)
     tags = evaluation.data.tags
     version = nano.sweep["registered"]["version"]
     assert tags[T.MODEL_VERSION] == f"{REGISTRY}/{version}"
