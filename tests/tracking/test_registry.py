@@ -78,6 +78,7 @@ print(json.dumps({{"file": tdcr_mdn.__file__, "shapes": shapes}}))
 def test_logged_model_loads_without_the_source_tree(tmp_path: Path, tracker, network) -> None:
     import json
     import os
+    import site
     import subprocess
     import sys
 
@@ -91,7 +92,11 @@ def test_logged_model_loads_without_the_source_tree(tmp_path: Path, tracker, net
     requirements = (local / "requirements.txt").read_text().split()
     assert any(r.startswith("torch==") for r in requirements)
     assert any(r.startswith("omegaconf==") for r in requirements)  # what tdcr_mdn imports
-    source = sorted({str(Path(tdcr_mdn.__file__).parents[1]), "/work/main/src"})
+    # the source tree this test runs from and the one the editable install points at
+    pth = [f for p in site.getsitepackages() for f in Path(p).glob("__editable__*tdcr_mdn*.pth")]
+    editable = [line.strip() for f in pth for line in f.read_text().splitlines()]
+    editable = [line for line in editable if line and not line.startswith("import")]
+    source = sorted({str(Path(tdcr_mdn.__file__).parents[1]), *editable})
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["MLFLOW_TRACKING_URI"] = tracker.uri
     script = FRESH_LOAD.format(source=source, uri=f"runs:/{run_id}/model")
