@@ -61,6 +61,9 @@ PAGE_TIMEOUT_S = 240.0
 WINDOW = "1600,1000"
 METRIC = "val/nll"  # the curve the child's metric page must show
 BY_NAME = urllib.parse.quote("tags.`mlflow.runName`", safe="")  # the UI's "Run Name" order
+# MLflow 3's UI opens in its GenAI view unless told otherwise (the experiment kind tag picks
+# the runs table, this query parameter the "Model training" side of the workflow switch)
+ML_VIEW = "workflowType=machine_learning"
 
 
 @dataclass
@@ -209,8 +212,9 @@ def sweep_pages(client: Any, sweep: str, registry: str) -> list[DashboardPage]:
     return [
         DashboardPage(
             "experiment",
-            f"#/experiments/{exp}/runs?orderByKey={BY_NAME}&orderByAsc=true",
-            [parent.info.run_name, *names],
+            f"#/experiments/{exp}/runs?orderByKey={BY_NAME}&orderByAsc=true&{ML_VIEW}",
+            # the machine-learning view's sidebar has "Model registry" (the GenAI one has not)
+            [parent.info.run_name, *names, "Model registry"],
         ),
         DashboardPage(
             "child-metrics",

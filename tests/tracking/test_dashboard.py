@@ -31,7 +31,8 @@ def test_the_pages_name_the_sweep_its_children_and_the_model(tracker, network):
         sweep_pages(tracker.client, "dash", "tdcr-dash")
     register_network(tracker.client, network, run_id=kids[1], name="tdcr-dash")
     pages = {p.name: p for p in sweep_pages(tracker.client, "dash", "tdcr-dash")}
-    assert pages["experiment"].expected == ["dash", "k01", "k02"]
+    assert pages["experiment"].expected == ["dash", "k01", "k02", "Model registry"]
+    assert pages["experiment"].url.endswith("&workflowType=machine_learning")  # not GenAI
     assert kids[1] in pages["child-metrics"].url  # the selected child
     assert pages["registry"].expected == ["tdcr-dash"]
     with pytest.raises(ValueError, match="sweep='other'"):
