@@ -2,7 +2,7 @@
 
 DVC's default page loads the three libraries from a CDN, so it shows nothing without a
 network. ``dvc plots show --html-template PAGE`` takes any page with a ``{plot_divs}``
-placeholder; :func:`offline_page` is one whose ``<script>`` holds the libraries themselves,
+field; :func:`offline_page` is one whose ``<script>`` holds the libraries themselves,
 bundled by ``vl-convert-python`` (a dev dependency that ships them). ``make plots`` writes
 the page and renders the plots with it:
 
@@ -48,7 +48,7 @@ PAGE = """<!DOCTYPE html>
 def offline_page() -> str:
     """A page for ``dvc plots show --html-template`` that loads nothing from the network."""
     bundle = vl_convert.javascript_bundle(vl_version=VEGA_LITE)
-    # the page is formatted once here, and again by DVC (only its {plot_divs} placeholder)
+    # the page is formatted once here, and again by DVC (only its {plot_divs} field)
     return PAGE.format(bundle=bundle.replace("</script", "<\\/script"))
 
 

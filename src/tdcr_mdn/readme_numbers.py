@@ -86,7 +86,7 @@ def read_headlines(reports: str | os.PathLike[str]) -> dict[str, dict[str, float
 
 
 def render(headlines: Mapping[str, Mapping[str, float]], template: str = TEMPLATE) -> str:
-    """``template`` with its placeholders filled from ``headlines``."""
+    """``template`` with its format fields filled from ``headlines``."""
     spaces = {name: SimpleNamespace(**values) for name, values in headlines.items()}
     try:
         return _Formatter().format(template, **spaces)
@@ -107,7 +107,7 @@ def fill_block(text: str, block: str) -> str:
 
 def template_pattern(template: str = TEMPLATE) -> re.Pattern[str]:
     """A regular expression that the rendered template matches for any numbers (each
-    placeholder some characters of one line)."""
+    format field some characters of one line)."""
     parts = re.split(r"\{[^{}]+\}", template)
     return re.compile(r"[^\n{}]+?".join(re.escape(p) for p in parts))
 

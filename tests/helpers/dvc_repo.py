@@ -25,16 +25,21 @@ def dvc(cwd: Path, *args: str) -> str:
 
 
 def fresh_clone(tmp_path: Path) -> Path:
-    """The repository's files as git sees them (committed or not, ignored ones left out),
-    committed into a new git repository: a clone without data, models or reports."""
-    files = subprocess.run(
-        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        check=True,
-    ).stdout.split(b"\0")
+    """The repository's files as git sees them (committed or not, ignored ones and untracked
+    reports left out), committed into a new git repository: a clone without data, models or
+    the outputs of a local run."""
+
+    def listed(*flags: str) -> set[str]:
+        out = subprocess.run(
+            ["git", "ls-files", "-z", *flags], cwd=REPO_ROOT, capture_output=True, check=True
+        )
+        return {f.decode() for f in out.stdout.split(b"\0") if f}
+
+    # untracked work in progress comes along, but not the untracked outputs a `make run` in
+    # this checkout left under reports/ (a clone has only the committed ones)
+    others = {f for f in listed("--others", "--exclude-standard") if not f.startswith("reports/")}
     repo = tmp_path / "clone"
-    for name in filter(None, (f.decode() for f in files)):
+    for name in sorted(listed("--cached") | others):
         if (REPO_ROOT / name).is_file():
             (repo / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO_ROOT / name, repo / name)

@@ -92,28 +92,15 @@ def _train_job(
     hashes = data_hashes(dm)
     name = folder.name
     job = open_job(folder, name, job_key(cfg, hashes), parent, force=cfg.force, owner=owner)
+    logs = tracker is not None and owner
+    identity = {"data_sha256": sha256_json(hashes)[:16], "overrides": overrides}
     if job.finished is not None:
-        if tracker is not None and owner:  # a store that lacks the job gets it logged
-            relog_finished_job(
-                tracker,
-                cfg,
-                job,
-                parent,
-                data_sha256=sha256_json(hashes)[:16],
-                overrides=overrides,
-            )
+        if logs:  # a store that lacks the job gets it logged
+            relog_finished_job(tracker, cfg, job, parent, **identity)
         return {**job.finished.to_dict(), "skipped": True}
     run_id = None
-    if tracker is not None and owner:
-        run_id = open_job_run(
-            tracker,
-            cfg,
-            job,
-            parent,
-            data_sha256=sha256_json(hashes)[:16],
-            overrides=overrides,
-            inputs=job_inputs(dm),
-        )
+    if logs:
+        run_id = open_job_run(tracker, cfg, job, parent, **identity, inputs=job_inputs(dm))
     module = fit.build_module(cfg, dm)
     resumed_from = fit.resumed_epoch(job, module)
     state = job.state
