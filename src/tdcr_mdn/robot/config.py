@@ -361,18 +361,82 @@ class TendonSpec:
 
 
 @dataclass
-class DisksSpec:
-    """The ``disks:`` block; the fields of :class:`Disks`."""
+class DiskSegmentSpec:
+    """The disks of one segment (an entry of ``disks.per_segment``).
 
-    count: int = Disks.count
+    Attributes:
+        count: disks on the segment (>= 0), the first ``spacing`` after its start.
+        spacing: distance between consecutive disks, m; unset: the segment's length over
+            ``count``, so the last disk sits at the segment's end.
+    """
+
+    count: int = MISSING
+    spacing: float | None = None
+
+
+@dataclass
+class DisksSpec:
+    """The ``disks:`` block; the fields of :class:`Disks`, or the disks segment by segment.
+
+    ``per_segment`` (one entry per segment, proximal first; the segments are the stretches
+    between the base, the distinct tendon ends and the tip) replaces ``count`` and
+    ``arc_lengths``: disk k of a segment starting at ``s0`` sits at ``s0 + k spacing``.
+    """
+
+    count: int | None = None  # unset: Disks.count, or the sum over per_segment
     radius: float = Disks.radius
     thickness: float = Disks.thickness
     mass: float = Disks.mass
     arc_lengths: tuple[float, ...] | None = None
+    per_segment: tuple[DiskSegmentSpec, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.arc_lengths is not None:
             self.arc_lengths = tuple(self.arc_lengths)
+        if self.per_segment is not None:
+            self.per_segment = tuple(self.per_segment)
+
+    def to_disks(self, length: float, tendons: tuple[Tendon, ...]) -> Disks:
+        """The :class:`Disks` of a robot of ``length`` m with these ``tendons``."""
+        fields = {"radius": self.radius, "thickness": self.thickness, "mass": self.mass}
+        if self.per_segment is None:
+            count = Disks.count if self.count is None else self.count
+            return Disks(count=count, arc_lengths=self.arc_lengths, **fields)
+        if self.arc_lengths is not None or self.count is not None:
+            raise ValueError(
+                "disks.per_segment is given: leave disks.count and disks.arc_lengths unset "
+                "(the segments' disks define them)"
+            )
+        bounds = [0.0, *sorted({t.end_on(length) for t in tendons} | {length})]
+        if len(self.per_segment) != len(bounds) - 1:
+            raise ValueError(
+                f"disks.per_segment has {len(self.per_segment)} entries: the tendon ends "
+                f"make {len(bounds) - 1} segments (ends {bounds[1:]} m)"
+            )
+        arcs: list[float] = []
+        for j, (seg, s0, s1) in enumerate(
+            zip(self.per_segment, bounds[:-1], bounds[1:], strict=True)
+        ):
+            arcs.extend(_segment_disks(f"disks.per_segment[{j}]", seg, s0, s1))
+        return Disks(count=len(arcs), arc_lengths=tuple(arcs), **fields)
+
+
+def _segment_disks(where: str, seg: DiskSegmentSpec, s0: float, s1: float) -> list[float]:
+    """Arc lengths (m) of the disks of the segment ``[s0, s1]`` that ``seg`` describes."""
+    count = seg.count
+    if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+        raise ValueError(f"{where}.count={count!r}: must be an integer >= 0")
+    if count == 0:
+        return []
+    spacing = (s1 - s0) / count if seg.spacing is None else seg.spacing
+    spacing = _positive(f"{where}.spacing", spacing, "m")
+    last = s0 + count * spacing
+    if last > s1 * (1.0 + 1e-9):
+        raise ValueError(
+            f"{where}: {count} disks {spacing!r} m apart end at {last!r} m, beyond the "
+            f"segment's end {s1!r} m (segment [{s0!r}, {s1!r}] m)"
+        )
+    return [min(s0 + k * spacing, s1) for k in range(1, count + 1)]
 
 
 @dataclass
@@ -454,15 +518,16 @@ class RobotSpec:
     def to_config(self) -> RobotConfig:
         """The validated physics parameters (SI units)."""
         length = _positive("length", self.length, "m")
-        disks = self.disks
+        tendons = tuple(t.to_tendon(i, length) for i, t in enumerate(self.tendons))
+        disks = None if self.disks is None else self.disks.to_disks(length, tendons)
         return RobotConfig(
             length=length,
             backbone_radius=self.backbone_radius,
             youngs_modulus=self.youngs_modulus,
             poisson_ratio=self.poisson_ratio,
-            tendons=tuple(t.to_tendon(i, length) for i, t in enumerate(self.tendons)),
+            tendons=tendons,
             density=self.density,
-            disks=None if disks is None else Disks(**asdict(disks)),
+            disks=disks,
             gravity=self.gravity,
             base_position=self.base.position,
             base_rotation=self.base.rotation,

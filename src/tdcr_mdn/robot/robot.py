@@ -289,13 +289,18 @@ class TendonRobot:
     def _check_displacements(self, d: Any, check_limits: bool) -> torch.Tensor:
         d = self._batch(d, "displacements", self.n_tendons, "m")
         lo, hi = self.displacement_limits
-        out = (d < lo) | (d > hi)
+        # Data sets store displacements in float32, whose rounding can put a configuration
+        # at a limit just outside it: within one float32 spacing of a limit counts as on it.
+        tol_lo, tol_hi = (_float32_spacing(x) for x in (lo, hi))
+        out = (d < lo - tol_lo) | (d > hi + tol_hi)
         if check_limits and bool(out.any()):
             b, j = (int(v) for v in out.nonzero()[0])
             raise ValueError(
                 f"displacements[{b}, {j}]={d[b, j].item()!r} m: outside the allowed range "
                 f"[{lo[j].item()!r}, {hi[j].item()!r}] m of tendon {j}"
             )
+        if check_limits:
+            d = torch.minimum(torch.maximum(d, lo), hi)
         # Physical bound regardless of limits: a tendon cannot be pulled by its rest length.
         too_far = d >= self.rest_lengths
         if bool(too_far.any()):
@@ -523,3 +528,9 @@ class TendonRobot:
             raise IndexError(f"index={index!r}: solution holds {solution.batch_size} shapes")
         vertices = self.body_vertices(solution[index])[0]
         return trimesh.Trimesh(vertices=vertices, faces=self.mesh.faces, process=False)
+
+
+def _float32_spacing(x: torch.Tensor) -> torch.Tensor:
+    """The float32 spacing at each of ``x`` (float64): how far float32 storage moves it."""
+    values = np.abs(x.detach().cpu().numpy()).astype(np.float32)
+    return torch.from_numpy(np.spacing(values).astype(np.float64)).to(x.dtype)
