@@ -9,6 +9,7 @@ defaults:
   - hydra: default
   - robot: tdcr_4tendon  # the displacements must lie in its limits; kept in meta.json
   - sensor: d405_pair    # its crop / voxel / outlier settings clean each capture
+  - optional lab: ${robot}  # the robot's own lab set-up (conf/lab/<robot>.yaml)
   - override hydra/help: import   # tdcr-import --help
 
 capture_dir: ???         # folder of the PLY/PCD captures the CSV names

@@ -22,6 +22,7 @@ defaults:
   - hydra: default
   - robot: tdcr_4tendon
   - uncertainty: hysteresis
+  - optional lab: ${robot}  # the robot's own lab set-up (conf/lab/<robot>.yaml)
   - env: cavity
   - planner: prm_bo
   - override hydra/help: plan   # tdcr-plan --help

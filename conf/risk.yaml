@@ -13,6 +13,7 @@ defaults:
   - hydra: default
   - robot: tdcr_4tendon
   - uncertainty: hysteresis
+  - optional lab: ${robot}  # the robot's own lab set-up (conf/lab/<robot>.yaml)
   - /env@envs.cavity: cavity
   - /env@envs.obstacle: obstacle
   - /env@envs.collapse: collapse

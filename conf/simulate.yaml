@@ -8,6 +8,7 @@ defaults:
   - robot: tdcr_4tendon
   - uncertainty: hysteresis
   - sensor: d405_pair
+  - optional lab: ${robot}  # the robot's own lab set-up (conf/lab/<robot>.yaml)
   - data: default
   - override hydra/help: simulate   # tdcr-simulate --help
 

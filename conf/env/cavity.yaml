@@ -5,3 +5,7 @@ _target_: tdcr_mdn.planning.make_cavity
 name: cavity
 seed: 0
 n_obstacles: 4
+# every length above is for a 0.2 m robot: built around the composed robot, they are scaled
+# by robot_length / design_length (1 for the reference robot; 2 for the 0.4 m rao_2seg)
+robot_length: ${robot.length}
+design_length: 0.2

@@ -12,3 +12,7 @@ shape: sphere
 radius: 0.035
 axis_distance: 0.07
 height: 0.10
+# every length above is for a 0.2 m robot: built around the composed robot, they are scaled
+# by robot_length / design_length (1 for the reference robot; 2 for the 0.4 m rao_2seg)
+robot_length: ${robot.length}
+design_length: 0.2

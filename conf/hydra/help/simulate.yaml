@@ -9,3 +9,4 @@ header: |
     tdcr-simulate                                    # data=default: data/default/
     tdcr-simulate data=nano                          # seconds: data/nano/
     tdcr-simulate data=paper uncertainty=none paths.data_dir=/some/dir
+    tdcr-simulate robot=rao_2seg paths=rao_2seg      # the two-segment robot: data/rao_2seg/default/

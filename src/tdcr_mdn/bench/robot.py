@@ -41,6 +41,7 @@ def run_benchmark(
     repeats: int = 3,
     seed: int = 0,
     max_tension: float | None = None,
+    tension_fraction: float | None = None,
 ) -> list[dict[str, Any]]:
     """One record per case and batch size: configs/s, s/config, converged fraction.
 
@@ -50,7 +51,10 @@ def run_benchmark(
         cases: a subset of :data:`CASES`.
         repeats: timed solves per case and batch (the fastest counts).
         seed: seed of the inputs.
-        max_tension: upper end of the drawn tensions, N (None: the robot's tension_limit).
+        max_tension: upper end of the drawn tensions, N (None: ``tension_fraction`` of the
+            robot's tension_limit).
+        tension_fraction: with ``max_tension`` None, the drawn tensions' upper end as a
+            share of the robot's tension_limit, in (0, 1] (None: 1).
     """
     cases = list(cases)
     unknown = sorted(set(cases) - set(CASES))
@@ -64,7 +68,12 @@ def run_benchmark(
     robot_cfg = to_plain(robot)
     solver = TendonRobot.from_config(robot_cfg)
     weightless = TendonRobot.from_config({**robot_cfg, "gravity": None})
-    max_tension = solver.tension_limit if max_tension is None else float(max_tension)
+    if max_tension is None:
+        fraction = 1.0 if tension_fraction is None else float(tension_fraction)
+        if not 0.0 < fraction <= 1.0:
+            raise ValueError(f"bench.run.tension_fraction={tension_fraction!r}: must be in (0, 1]")
+        max_tension = fraction * solver.tension_limit
+    max_tension = float(max_tension)
     if not 0.0 < max_tension <= solver.tension_limit:
         raise ValueError(
             f"bench.run.max_tension={max_tension!r} N: must be in (0, {solver.tension_limit}] N"

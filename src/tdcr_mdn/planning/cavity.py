@@ -149,6 +149,17 @@ def _check_dimensions(
         raise ValueError(f"n_obstacles={n_obstacles}: must be >= 0")
 
 
+def _scale(robot_length: float, design_length: float | None) -> float:
+    """The factor ``robot_length / design_length`` of an environment's lengths (1: None)."""
+    if design_length is None:
+        return 1.0
+    if not (design_length > 0 and robot_length > 0):
+        raise ValueError(
+            f"env.design_length={design_length}, env.robot_length={robot_length}: must be > 0 (m)"
+        )
+    return robot_length / design_length
+
+
 def make_cavity(
     seed: int = 0,
     *,
@@ -163,6 +174,7 @@ def make_cavity(
     axis_clearance: float = 0.03,
     wall_gap: float = 0.01,
     robot_length: float = 0.2,
+    design_length: float | None = None,
     sections: int = 64,
     arc_points: int = 30,
     obstacle_subdivisions: int = 2,
@@ -182,12 +194,20 @@ def make_cavity(
         axis_clearance: gap between obstacles and the straight home shape, m.
         wall_gap: gap between obstacles and the wall, the floor and each other, m.
         robot_length: length of the straight home shape kept clear, m.
+        design_length: the robot length, m, that every other length is given for: with
+            it, they are scaled by ``robot_length / design_length`` (a chamber built
+            around a longer robot); None: as given.
         sections, arc_points, obstacle_subdivisions: tessellation (triangle count).
         name: environment name.
 
     Returns:
         A watertight ``"cavity"`` :class:`Environment` with its base at the origin.
     """
+    k = _scale(robot_length, design_length)
+    chamber_radius, port_radius, port_depth = k * chamber_radius, k * port_radius, k * port_depth
+    floor_height, axis_clearance, wall_gap = k * floor_height, k * axis_clearance, k * wall_gap
+    obstacle_radius = tuple(k * r for r in obstacle_radius)
+    obstacle_distance = tuple(k * d for d in obstacle_distance)
     _check_dimensions(chamber_radius, port_radius, wall_gap, robot_length, n_obstacles)
     rng = np.random.default_rng(seed)
     profile = chamber_profile(
@@ -260,6 +280,7 @@ def make_obstacle(
     azimuth_deg: float | None = None,
     axis_clearance: float = 0.02,
     robot_length: float = 0.2,
+    design_length: float | None = None,
     subdivisions: int = 3,
     name: str = "obstacle",
 ) -> Environment:
@@ -277,6 +298,8 @@ def make_obstacle(
         axis_clearance: the least distance between the obstacle and the straight home
             shape (the segment from the base to ``robot_length`` on +z), m.
         robot_length: length of the home shape kept clear, m.
+        design_length: the robot length, m, that every other length is given for (scaled
+            by ``robot_length / design_length``, as in :func:`make_cavity`); None: as given.
         subdivisions: icosphere level (triangle count: 1,280 for a sphere at level 3).
         name: environment name.
 
@@ -292,6 +315,14 @@ def make_obstacle(
         raise ValueError(f"env.shape={shape!r}: allowed are {OBSTACLE_SHAPES}")
     if shape == "sphere" and not radius > 0:
         raise ValueError(f"env.radius={radius}: must be > 0 (metres)")
+    k = _scale(robot_length, design_length)
+    radius, rounding, axis_distance, height = (
+        k * radius,
+        k * rounding,
+        k * axis_distance,
+        k * height,
+    )
+    extents, axis_clearance = tuple(k * e for e in extents), k * axis_clearance
     rng = np.random.default_rng(seed)
     azimuth = np.radians(rng.uniform(0.0, 360.0) if azimuth_deg is None else azimuth_deg)
     if shape == "sphere":

@@ -318,11 +318,12 @@ def _generate(
         return GenerationResult(
             train, test, dict(train.meta["generation"]["counts"]), {}, key, True
         )
+    _check_same_robot(out_dir, meta)
     cache = cache_dir / f"{protocol.name}-{key[:16]}"
     cache.mkdir(parents=True, exist_ok=True)
     lab = Lab(robot, hysteresis, sensor)
     lo, hi = (np.asarray(_numpy(v), dtype=np.float64) for v in robot.displacement_limits)
-    grid = displacement_grid(lo, hi, protocol.grid_points)
+    grid = displacement_grid(lo, hi, protocol.points_per_tendon(len(lo)))
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
@@ -335,7 +336,8 @@ def _generate(
     if len(feasible) < protocol.n_configs:
         raise ValueError(
             f"data.n_configs={protocol.n_configs} but only {len(feasible)} of {len(grid)} grid "
-            f"points are feasible: raise data.grid_points (now {protocol.grid_points})"
+            f"points are feasible: raise data.grid_points (now {protocol.grid_points}) or, for "
+            f"{len(lo)} tendons, data.max_grid_size (now {protocol.max_grid_size})"
         )
     order = feasible[_seed(protocol, _STREAM_ORDER, 0).permutation(len(feasible))]
 
@@ -356,6 +358,25 @@ def _generate(
     train, test = _assemble(out_dir, kept, grid, meta, protocol, counts, key)
     timings["assembly_s"] = time.perf_counter() - t0
     return GenerationResult(train, test, counts, timings, key, False)
+
+
+def _check_same_robot(out_dir: Path, meta: Mapping[str, Any]) -> None:
+    """Refuse to replace a data set of another robot: a regenerated data set replaces the
+    one at ``out_dir`` only when both describe the same robot (by ``robot.name``)."""
+    ours = (meta.get("robot") or {}).get("name")
+    for split in ("train", "test"):
+        try:
+            theirs = json.loads((out_dir / split / "meta.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        other = (theirs.get("robot") or {}).get("name") if isinstance(theirs, dict) else None
+        if other and ours and other != ours:
+            raise ValueError(
+                f"{out_dir} holds a data set of robot {other!r}; generating one of robot "
+                f"{ours!r} there would replace it: give this robot folders of its own "
+                f"(paths=<robot>, e.g. conf/paths/rao_2seg.yaml, or paths.data_dir=...), "
+                f"another data.name, or delete {out_dir} first"
+            )
 
 
 def _run_trials(
