@@ -18,15 +18,15 @@ GROUPS = {
     "tdcr-train": {"ablation", "callbacks", "data", "datamodule", "experiment", "hparams_search",
                    "logger", "model", "paths", "sweep", "tracking", "trainer"},
     "tdcr-evaluate": {"data", "paths", "robot", "tracking"},
-    "tdcr-plan": {"env", "paths", "planner", "robot", "tracking", "uncertainty"},
+    "tdcr-plan": {"env", "lab", "paths", "planner", "robot", "tracking", "uncertainty"},
     "tdcr-plan-study": {"paths", "tracking"},
     "tdcr-risk": {"env@envs.cavity", "env@envs.collapse", "env@envs.effusion",
-                  "env@envs.obstacle", "paths", "robot", "tracking", "uncertainty"},
+                  "env@envs.obstacle", "lab", "paths", "robot", "tracking", "uncertainty"},
     "tdcr-train-risk": {"data", "paths", "robot", "tracking"},
-    "tdcr-bench": {"bench", "paths", "robot", "sensor", "tracking", "uncertainty"},
+    "tdcr-bench": {"bench", "lab", "paths", "robot", "sensor", "tracking", "uncertainty"},
     "tdcr-demo": {"paths", "robot"},
-    "tdcr-simulate": {"data", "paths", "robot", "sensor", "tracking", "uncertainty"},
-    "tdcr-import": {"paths", "robot", "sensor"},
+    "tdcr-simulate": {"data", "lab", "paths", "robot", "sensor", "tracking", "uncertainty"},
+    "tdcr-import": {"lab", "paths", "robot", "sensor"},
 }  # fmt: skip
 ALL_GROUPS = set().union(*GROUPS.values())
 

@@ -18,13 +18,15 @@ def gaussian_actuation(
     sigma: float, mean: float = 0.0, robot_config=None, memory_width: float | None = None
 ) -> ActuationMDN:
     """Offsets ~ N(mean, sigma^2 I) whatever the command: one component, constant; with a
-    ``memory_width``, plus ``sigma`` times the motion memory (in [-1, 1])."""
+    ``memory_width``, plus ``sigma`` times the motion memory (in [-1, 1]). The tendon count
+    is ``robot_config``'s (four without one)."""
+    n_tendons = 4 if robot_config is None else len(robot_config["tendons"])
     model = ActuationMDN(
-        n_tendons=4,
+        n_tendons=n_tendons,
         n_components=1,
         width=4,
         depth=1,
-        offset_scale=[sigma] * 4,
+        offset_scale=[sigma] * n_tendons,
         robot_config=robot_config,
         memory_width=memory_width,
     )

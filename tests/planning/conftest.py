@@ -20,7 +20,7 @@ from tests.helpers.robot_configs import robot_cfg
 
 def _env_from_config(name: str, **overrides):
     """Instantiate conf/env/<name>.yaml with paths.root_dir at the repository root."""
-    cfg = OmegaConf.create({"paths": {"root_dir": str(REPO)}})
+    cfg = OmegaConf.create({"paths": {"root_dir": str(REPO)}, "robot": {"length": 0.2}})
     cfg.env = OmegaConf.load(REPO / "conf" / "env" / f"{name}.yaml")
     for key, value in overrides.items():
         cfg.env[key] = value
