@@ -12,7 +12,7 @@ export PYTHONHASHSEED := 0
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
 .PHONY: run test test-slow lint format bench demo clean-outputs sysdeps risk-full plan-study \
-  plots readme-numbers dashboard-check chromium paper paper-numbers
+  plots readme-numbers dashboard-check chromium paper paper-numbers rao rao-numbers
 
 $(STAMP): pyproject.toml
 	@$(MAKE) --no-print-directory sysdeps
@@ -80,6 +80,18 @@ paper: $(STAMP)
 # the README's paper-study block from the study's outputs (after make paper)
 paper-numbers: $(STAMP)
 	$(PY) -m tdcr_mdn.paper_numbers README.md reports models
+
+# The second robot (README, "A second robot"): Rao et al.'s two-segment, six-tendon robot
+# through simulate, the K = 1..10 sweep, evaluation and the Cosserat benchmark on the
+# default preset (studies/rao_2seg/dvc.yaml; MLflow experiments tdcr-mdn-rao_2seg/*), then
+# its README block. About 6 min on 2 cores; a re-run resumes.
+rao: $(STAMP)
+	$(VENV)/bin/dvc repro studies/rao_2seg/dvc.yaml
+	@$(MAKE) --no-print-directory rao-numbers
+
+# the README's two-robot block from both robots' outputs (after make run and make rao)
+rao-numbers: $(STAMP)
+	$(PY) -m tdcr_mdn.robot_numbers README.md reports
 
 # `dvc plots show` offline: DVC's page with the Vega libraries inlined (no CDN) ->
 # reports/dvc_plots/index.html (tdcr_mdn.dvc_plots)

@@ -34,9 +34,13 @@ NOT_OUTPUT_KEYS = {"defaults", "threads", "progress", "force", "registry", "hydr
 NOT_PARAM_GROUPS = ("paths", "tracking", "hydra", "logger", "schema")
 
 
-# the root pipeline (`make run`) and the studies beside it (`make paper`), whose stages run
-# in the repository's root (wdir ../..) and are checked by the same rules
-PIPELINES = ("dvc.yaml", "studies/paper/dvc.yaml")
+# the root pipeline (`make run`) and the studies beside it (`make paper`, `make rao`), whose
+# stages run in the repository's root (wdir ../..) and are checked by the same rules
+STUDIES = {
+    "studies/paper/dvc.yaml": "tdcr-mdn-paper",
+    "studies/rao_2seg/dvc.yaml": "tdcr-mdn-rao_2seg",
+}
+PIPELINES = ("dvc.yaml", *STUDIES)
 
 
 @cache
@@ -219,7 +223,7 @@ def _paths(entries: list[Any] | None) -> list[str]:
 
 
 # stages whose record has no headline: tdcr-bench's report is a list of timing records
-NO_HEADLINE = {"bench_paper"}
+NO_HEADLINE = {"bench_paper", "bench_rao", "bench_rao_reference"}
 
 
 @pytest.mark.parametrize("stage", sorted(set(stages()) - NO_HEADLINE))
@@ -258,23 +262,32 @@ def test_the_plots_of_dvc_yaml_read_only_columns_the_writers_write() -> None:
         "reports/plots/eval_per_k.csv",
         "reports/plots/nll_vs_k/paper.csv",
         "reports/plots/paper_eval_reliability_all.csv",
+        "reports/rao_2seg/plots/nll_vs_k/n_components.csv",
+        "reports/rao_2seg/plots/eval_reliability_all.csv",
     }
 
 
-@pytest.mark.parametrize("stage", sorted(pipeline("studies/paper/dvc.yaml")))
-def test_the_study_runs_in_the_repository_root_and_apart_from_make_run(stage: str) -> None:
-    """Its paths are the repository's, none of them an output of the root pipeline, and it
-    logs to MLflow apart (tdcr-mdn-paper/*), never registering over tdcr-mdn."""
-    props = pipeline("studies/paper/dvc.yaml")[stage]
+@pytest.mark.parametrize(
+    ("study", "stage"), [(f, stage) for f in STUDIES for stage in sorted(pipeline(f))]
+)
+def test_the_studies_run_in_the_repository_root_and_apart_from_make_run(
+    study: str, stage: str
+) -> None:
+    """Its paths are the repository's, none of them an output of the root pipeline or of
+    another study, and it logs to MLflow apart (<project>/*), never registering over
+    tdcr-mdn."""
+    props = pipeline(study)[stage]
+    project = STUDIES[study]
     assert props.get("wdir") == "../..", f"{stage}: wdir ../.. (the repository's root)"
-    root_outs = {o for s in pipeline("dvc.yaml").values() for o in _paths(s["outs"])}
+    others = [f for f in PIPELINES if f != study]
+    taken = {o for f in others for s in pipeline(f).values() for o in _paths(s["outs"])}
     for out in _paths(props["outs"]) + _paths(props.get("metrics")):
-        clash = [o for o in root_outs if out == o or out.startswith(o.rstrip("/") + "/")]
-        assert not clash, f"{stage}: {out} is (inside) an output of make run: {clash}"
-    assert "tracking.project=tdcr-mdn-paper" in props["cmd"], stage
+        clash = [o for o in taken if out == o or out.startswith(o.rstrip("/") + "/")]
+        assert not clash, f"{stage}: {out} is (inside) an output of another pipeline: {clash}"
+    assert f"tracking.project={project}" in props["cmd"], stage
     if "tdcr-train" in props["cmd"]:
         cfg = composed(stage)
-        assert not cfg.registry.enabled or cfg.registry.name == "tdcr-mdn-paper", stage
+        assert not cfg.registry.enabled or cfg.registry.name == project, stage
 
 
 def test_make_run_reproduces_the_root_pipeline_only() -> None:
@@ -282,7 +295,8 @@ def test_make_run_reproduces_the_root_pipeline_only() -> None:
     default"); the Makefile names it anyway, and `make paper` names the study."""
     makefile = (REPO_ROOT / "Makefile").read_text()
     assert re.search(r"^run:.*\n\t\$\(VENV\)/bin/dvc repro dvc\.yaml$", makefile, re.M)
-    assert "dvc repro studies/paper/dvc.yaml" in makefile
+    for study in STUDIES:
+        assert f"dvc repro {study}" in makefile
 
 
 def test_the_caches_beside_the_sources_are_not_part_of_a_folder_dep() -> None:

@@ -17,7 +17,7 @@ TEMPLATE_COLUMNS = {
 
 
 # the pipelines whose top-level plots `dvc plots show` renders (the root's and the studies')
-PIPELINES = ("dvc.yaml", "studies/paper/dvc.yaml")
+PIPELINES = ("dvc.yaml", "studies/paper/dvc.yaml", "studies/rao_2seg/dvc.yaml")
 
 
 @cache
