@@ -84,8 +84,11 @@ paper-numbers: $(STAMP)
 # The second robot (README, "A second robot"): Rao et al.'s two-segment, six-tendon robot
 # through simulate, the K = 1..10 sweep, evaluation and the Cosserat benchmark on the
 # default preset (studies/rao_2seg/dvc.yaml; MLflow experiments tdcr-mdn-rao_2seg/*), then
-# its README block. About 6 min on 2 cores; a re-run resumes.
+# its README block, which sets the reference robot's sweep and evaluation beside (the root
+# pipeline's stages up to evaluate: up to date after make run, else about 4 min). About
+# 6 min on 2 cores; a re-run resumes.
 rao: $(STAMP)
+	$(VENV)/bin/dvc repro dvc.yaml:evaluate
 	$(VENV)/bin/dvc repro studies/rao_2seg/dvc.yaml
 	@$(MAKE) --no-print-directory rao-numbers
 
