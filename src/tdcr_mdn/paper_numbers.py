@@ -65,7 +65,8 @@ def read_outputs(reports: str | os.PathLike[str], models: str | os.PathLike[str]
     return out
 
 
-def _number(value: Any, spec: str) -> str:
+def format_number(value: Any, spec: str) -> str:
+    """``value`` in ``spec``; a missing or non-finite value as an en dash."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
     return format(value, spec)
@@ -110,40 +111,44 @@ def comparison_rows(out: Mapping[str, Any]) -> list[tuple[str, str, str]]:
             PAPER["collapse"],
             f"K = {collapse}" if collapse else f"none up to K = {max_k}",
         ),
-        ("test NLL of the selected model (nats per point, m)", n, _number(ev.get("nll"), ".2f")),
+        (
+            "test NLL of the selected model (nats per point, m)",
+            n,
+            format_number(ev.get("nll"), ".2f"),
+        ),
         (
             "calibration error (mean abs. HDR coverage − level)",
             n,
-            _number(ev.get("calibration_error"), ".3f"),
+            format_number(ev.get("calibration_error"), ".3f"),
         ),
         (
             "oracle gap, cross-fitted (nats per point)",
             n,
-            _number(ev.get("oracle_gap_cross_fitted"), ".2f"),
+            format_number(ev.get("oracle_gap_cross_fitted"), ".2f"),
         ),
-        ("NLL, noise-free Cosserat + fitted tube", n, _number(ev.get("cosserat_nll"), ".2f")),
+        ("NLL, noise-free Cosserat + fitted tube", n, format_number(ev.get("cosserat_nll"), ".2f")),
         (
             "NLL, constant curvature + fitted tube",
             n,
-            _number(ev.get("constant_curvature_nll"), ".2f"),
+            format_number(ev.get("constant_curvature_nll"), ".2f"),
         ),
         (
             "tip error, MDN / noise-free Cosserat (mm)",
             n,
-            f"{_number(tip[0], '.1f')} / {_number(tip[1], '.1f')}",
+            f"{format_number(tip[0], '.1f')} / {format_number(tip[1], '.1f')}",
         ),
-        ("backbone error of the MDN (mm)", n, _number(ev.get("backbone_error_mm"), ".1f")),
+        ("backbone error of the MDN (mm)", n, format_number(ev.get("backbone_error_mm"), ".1f")),
         (
             "time per configuration, batch 1: MDN / Cosserat solve (ms)",
             f"{PAPER['mdn_ms']} / {PAPER['cosserat_ms']}",
-            f"{_number(bench['predict_single_us'] / 1e3, '.3f')} / "
-            f"{_number(bench['cosserat_single_us'] / 1e3, '.3f')}",
+            f"{format_number(bench['predict_single_us'] / 1e3, '.3f')} / "
+            f"{format_number(bench['cosserat_single_us'] / 1e3, '.3f')}",
         ),
         (
             "training time: the K sweep's jobs summed / the selected job (min)",
             n,
-            f"{_number(sum(seconds) / 60, '.1f')} / "
-            f"{_number((mine_train or math.nan) / 60, '.1f')}",
+            f"{format_number(sum(seconds) / 60, '.1f')} / "
+            f"{format_number((mine_train or math.nan) / 60, '.1f')}",
         ),
     ]
 
@@ -156,9 +161,10 @@ def ablation_table(rows: Sequence[Mapping[str, Any]]) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['variant']} | {r['n_components']} | {_number(r['val_nll'], '.2f')} | "
-            f"{_number(r['effective_k'], '.2f')} | {_number(r['dead_components'], 'd')} | "
-            f"{_number(r['min_weight'], '.3f')} | {_number(r['epochs'], 'd')} |"
+            f"| {r['variant']} | {r['n_components']} | {format_number(r['val_nll'], '.2f')} | "
+            f"{format_number(r['effective_k'], '.2f')} | "
+            f"{format_number(r['dead_components'], 'd')} | "
+            f"{format_number(r['min_weight'], '.3f')} | {format_number(r['epochs'], 'd')} |"
         )
     return "\n".join(lines)
 

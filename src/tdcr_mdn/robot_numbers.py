@@ -16,7 +16,6 @@ A missing output raises FileNotFoundError naming the file and the command that w
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 from collections.abc import Mapping
@@ -25,6 +24,7 @@ from typing import Any
 
 from tdcr_mdn.io import atomic_savefig, atomic_write_text
 from tdcr_mdn.paper_numbers import first_collapse
+from tdcr_mdn.paper_numbers import format_number as _f
 from tdcr_mdn.readme_numbers import fill_block
 
 START, END = "<!-- robots:start -->", "<!-- robots:end -->"
@@ -59,12 +59,6 @@ def read_outputs(reports: str | os.PathLike[str]) -> dict[str, Any]:
     for robot, rel in BENCH.items():
         out[robot]["bench"] = _read(Path(reports) / SECOND / rel, "`make rao` (its benchmarks)")
     return out
-
-
-def _f(value: Any, spec: str) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "–"
-    return format(value, spec)
 
 
 def robot_cells(r: Mapping[str, Any]) -> dict[str, str]:

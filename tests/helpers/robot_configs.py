@@ -20,11 +20,11 @@ EI = E * INERTIA
 EA = E * AREA
 
 
-def robot_cfg(**overrides):
-    """The reference robot's YAML values (``conf/robot/tdcr_4tendon.yaml`` without its
-    defaults list, not checked by the schema yet) with dotted-key overrides, e.g.
-    ``gravity=None``: a bad value fails where the robot is built."""
-    cfg = OmegaConf.load(ROBOT_YAML)
+def robot_cfg(file=ROBOT_YAML, **overrides):
+    """A robot's YAML values (``file``: the reference robot's ``conf/robot/tdcr_4tendon.yaml``)
+    without its defaults list, not checked by the schema yet, with dotted-key overrides,
+    e.g. ``gravity=None``: a bad value fails where the robot is built."""
+    cfg = OmegaConf.load(file)
     cfg.pop("defaults")
     for key, value in overrides.items():
         OmegaConf.update(cfg, key, value, merge=False)

@@ -23,11 +23,7 @@ RAO = CONF_DIR / "robot" / "rao_2seg.yaml"
 
 
 def rao_cfg(**overrides):
-    cfg = OmegaConf.load(RAO)
-    cfg.pop("defaults")
-    for key, value in overrides.items():
-        OmegaConf.update(cfg, key, value, merge=False)
-    return cfg
+    return robot_cfg(RAO, **overrides)
 
 
 def test_the_published_parameters():
@@ -42,9 +38,8 @@ def test_the_published_parameters():
     # 0.0115 kg/m published as mass per length
     assert rc.density * math.pi * rc.backbone_radius**2 == pytest.approx(0.0115, rel=1e-3)
     robot = TendonRobot.from_config(OmegaConf.to_container(rao_cfg()))
-    nodes = robot.arc_length.numpy() if hasattr(robot, "arc_length") else None
-    if nodes is not None:  # a node at every disk
-        assert np.isin(np.round(0.02 * np.arange(1, 21), 12), np.round(nodes, 12)).all()
+    nodes = robot.arc_length.numpy()  # a node at every disk
+    assert np.isin(np.round(0.02 * np.arange(1, 21), 12), np.round(nodes, 12)).all()
 
 
 @pytest.mark.parametrize("backend", ["compiled", "torch"])

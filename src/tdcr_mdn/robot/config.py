@@ -18,7 +18,7 @@ import numpy as np
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from tdcr_mdn.config import build
-from tdcr_mdn.robot.routing import Tendon
+from tdcr_mdn.robot.routing import Tendon, segment_bounds
 
 
 def _real(name: str, value: Any) -> float:
@@ -407,7 +407,7 @@ class DisksSpec:
                 "disks.per_segment is given: leave disks.count and disks.arc_lengths unset "
                 "(the segments' disks define them)"
             )
-        bounds = [0.0, *sorted({t.end_on(length) for t in tendons} | {length})]
+        bounds = segment_bounds(tendons, length)
         if len(self.per_segment) != len(bounds) - 1:
             raise ValueError(
                 f"disks.per_segment has {len(self.per_segment)} entries: the tendon ends "

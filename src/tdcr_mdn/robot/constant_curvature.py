@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from tdcr_mdn.robot.lie import se3_exp
-from tdcr_mdn.robot.routing import Tendon
+from tdcr_mdn.robot.routing import Tendon, segment_bounds
 
 _DTYPE = torch.float64
 
@@ -108,11 +108,6 @@ def bending_arcs(
     curvature = torch.stack((-kappa * torch.sin(phi), kappa * torch.cos(phi)), -1)
     R, p = arc_poses(curvature, torch.from_numpy(np.array(arc_length, dtype=np.float64)))
     return p.numpy(), R[..., :, 2].numpy()
-
-
-def segment_bounds(tendons: list[Tendon], length: float) -> list[float]:
-    """``[M + 1]`` m: the base, the distinct tendon ends and the tip, increasing."""
-    return sorted({0.0, length, *(t.end_on(length) for t in tendons)})
 
 
 def tendon_length_gradients(

@@ -179,6 +179,9 @@ class TendonRobot:
         self.gravity_base = self.base_rotation.T @ self.gravity
         lim = torch.tensor(cfg.displacement_limits, dtype=_DTYPE)
         self.displacement_limits = (lim[:, 0].clone(), lim[:, 1].clone())
+        # data sets store displacements in float32, whose rounding can put a configuration
+        # at a limit just outside it: within one float32 spacing of a limit counts as on it
+        self._limit_slack = tuple(_float32_spacing(x) for x in self.displacement_limits)
         n_d = self.disks.count
         if self.disks.arc_lengths is not None:
             disk_s = np.asarray(self.disks.arc_lengths, dtype=float)
@@ -289,10 +292,8 @@ class TendonRobot:
     def _check_displacements(self, d: Any, check_limits: bool) -> torch.Tensor:
         d = self._batch(d, "displacements", self.n_tendons, "m")
         lo, hi = self.displacement_limits
-        # Data sets store displacements in float32, whose rounding can put a configuration
-        # at a limit just outside it: within one float32 spacing of a limit counts as on it.
-        tol_lo, tol_hi = (_float32_spacing(x) for x in (lo, hi))
-        out = (d < lo - tol_lo) | (d > hi + tol_hi)
+        slack_lo, slack_hi = self._limit_slack
+        out = (d < lo - slack_lo) | (d > hi + slack_hi)
         if check_limits and bool(out.any()):
             b, j = (int(v) for v in out.nonzero()[0])
             raise ValueError(

@@ -9,6 +9,7 @@ termination at arc length ``end`` (None: the tip), where it is fixed to the back
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -65,6 +66,12 @@ class Tendon:
         """Length (m) of the tendon along the straight, unstrained backbone of ``length`` m,
         from the base to its termination."""
         return self.end_on(length) * math.hypot(1.0, self.offset * self.twist)
+
+
+def segment_bounds(tendons: Sequence[Tendon], length: float) -> list[float]:
+    """``[M + 1]`` m: the base, the distinct tendon ends and the tip of a backbone of
+    ``length`` m, increasing (the segments are the stretches between them)."""
+    return sorted({0.0, length, *(t.end_on(length) for t in tendons)})
 
 
 def tendon_geometry(
