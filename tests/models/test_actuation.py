@@ -60,6 +60,46 @@ def test_density_is_the_mixture_scipy_computes(model: ActuationMDN) -> None:
     assert nll == pytest.approx(-np.mean(want) + 4 * np.log(1e3), rel=1e-4)
 
 
+def test_unobserved_entries_are_integrated_out(model: ActuationMDN) -> None:
+    """With ``observed``, each row's density is scipy's mixture of the marginal Gaussians
+    over its observed entries (every pattern of four tendons, none to all), whatever the
+    unobserved entries hold; its NLL counts the millimetres of the observed entries only."""
+    patterns = np.array(list(itertools.product([False, True], repeat=4)))  # [16, 4]
+    rng = np.random.default_rng(2)
+    d = rng.uniform(-0.01, 0.04, (16, 4)).astype(np.float32)
+    x = rng.normal(0, 5e-4, (16, 4)).astype(np.float32)
+    weights, means, tril, _ = (v.double().numpy() for v in model.parameters_in_metres(d))
+    want = []
+    for b, o in enumerate(patterns):
+        cov = tril[b] @ tril[b].transpose(0, 2, 1)
+        want.append(
+            np.log(
+                sum(
+                    weights[b, k]
+                    * multivariate_normal(means[b, k][o], cov[k][np.ix_(o, o)]).pdf(x[b][o])
+                    for k in range(3)
+                )
+            )
+            if o.any()
+            else 0.0
+        )
+    observed = torch.from_numpy(patterns)
+    got = model.log_prob(torch.from_numpy(d), torch.from_numpy(x), observed=observed)
+    np.testing.assert_allclose(got.detach().double().numpy(), want, rtol=1e-4, atol=1e-9)
+    junk = np.where(patterns, x, 1.0).astype(np.float32)  # 1 m where not observed
+    again = model.log_prob(torch.from_numpy(d), torch.from_numpy(junk), observed=observed)
+    torch.testing.assert_close(again, got)
+    full = model.log_prob(torch.from_numpy(d), torch.from_numpy(x))
+    torch.testing.assert_close(got[-1], full[-1])  # all observed: the full density
+    nll = offset_nll(model, torch.from_numpy(d), torch.from_numpy(x), observed=observed)
+    counts = patterns.sum(1)
+    assert nll.item() == pytest.approx(-np.mean(np.array(want) - counts * np.log(1e3)), rel=1e-4)
+    nll.backward()  # differentiable through the grouping
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in model.parameters())
+    with pytest.raises(ValueError, match="observed: expected shape"):
+        model.log_prob(torch.from_numpy(d), torch.from_numpy(x), observed=observed[:, :3])
+
+
 def test_shared_random_numbers_sample_the_mixture(model: ActuationMDN) -> None:
     rng = np.random.default_rng(2)
     d = np.array([[0.0, 0.01, 0.02, 0.005], [0.02, 0.0, 0.0, 0.01]], dtype=np.float32)

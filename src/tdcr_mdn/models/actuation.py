@@ -160,15 +160,35 @@ class ActuationMDN(nn.Module):
         gain = self.memory_head(h) if self.memory_head is not None else h.new_zeros(b, t)
         return self.logits_head(h), self.means_head(h).view(b, k, t), tril, gain
 
-    def log_prob(self, commanded: Tensor, offsets: Tensor, memory: Tensor | None = None) -> Tensor:
-        """``log p(offsets | commanded, memory)``, nats per m^T: ``[B, T]`` m, ``[B, T]`` m,
-        ``[B, T]`` in [-1, 1] (None: no memory) -> ``[B]``."""
+    def log_prob(
+        self,
+        commanded: Tensor,
+        offsets: Tensor,
+        memory: Tensor | None = None,
+        observed: Tensor | None = None,
+    ) -> Tensor:
+        """``log p(offsets | commanded, memory)``: ``[B, T]`` m, ``[B, T]`` m, ``[B, T]`` in
+        [-1, 1] (None: no memory) -> ``[B]``, nats per m^T.
+
+        ``observed [B, T]`` bool (None: every entry) gives the density of each row's
+        observed entries alone (nats per m^n, n of them), the mixture's marginal over the
+        others: a slack tendon's offset does not show in the cloud, so it is integrated
+        out rather than filled in."""
         logits, means, tril, gain = self.normalised(commanded)
-        mixture = MixtureSameFamily(
-            Categorical(logits=logits), MultivariateNormal(means, scale_tril=tril)
-        )
         x = offsets / self.offset_scale - (0.0 if memory is None else gain * memory)
-        return mixture.log_prob(x) - torch.log(self.offset_scale).sum()
+        log_scale = torch.log(self.offset_scale)
+        if observed is None:
+            mixture = MixtureSameFamily(
+                Categorical(logits=logits), MultivariateNormal(means, scale_tril=tril)
+            )
+            return mixture.log_prob(x) - log_scale.sum()
+        observed = torch.as_tensor(observed, dtype=torch.bool, device=x.device)
+        if observed.shape != x.shape:
+            raise ValueError(
+                f"observed: expected shape {tuple(x.shape)}, got {tuple(observed.shape)}"
+            )
+        marginal = marginal_log_prob(logits, means, tril, x, observed)
+        return marginal - (observed.to(x.dtype) * log_scale).sum(-1)
 
     def parameters_in_metres(
         self, commanded: Tensor | np.ndarray
@@ -393,11 +413,44 @@ def advance_memory(
     return (np.asarray(after) - y) / width
 
 
+def marginal_log_prob(
+    logits: Tensor, means: Tensor, tril: Tensor, x: Tensor, observed: Tensor
+) -> Tensor:
+    """``[B]``: the log-density of each row's observed entries of ``x [B, T]`` under the
+    marginal of the full-covariance mixture ``(logits [B, K], means [B, K, T], scale_tril
+    [B, K, T, T])`` over them (covariance ``L[o] L[o]^T`` for the observed indices ``o``);
+    0 for a row with nothing observed. Rows are grouped by their pattern of observed
+    entries (at most 2^T groups)."""
+    out = x.new_zeros(x.shape[0])
+    patterns, inverse = torch.unique(observed, dim=0, return_inverse=True)
+    for p, pattern in enumerate(patterns):
+        if not bool(pattern.any()):
+            continue
+        rows = torch.nonzero(inverse == p).squeeze(1)
+        if bool(pattern.all()):
+            normal = MultivariateNormal(means[rows], scale_tril=tril[rows])
+        else:
+            index = torch.nonzero(pattern).squeeze(1)
+            factor = tril[rows][..., index, :]  # [r, K, o, T]
+            normal = MultivariateNormal(
+                means[rows][..., index], covariance_matrix=factor @ factor.transpose(-1, -2)
+            )
+        mixture = MixtureSameFamily(Categorical(logits=logits[rows]), normal)
+        out = out.index_put((rows,), mixture.log_prob(x[rows][:, pattern]))
+    return out
+
+
 def offset_nll(
-    model: ActuationMDN, commanded: Tensor, offsets: Tensor, memory: Tensor | None = None
+    model: ActuationMDN,
+    commanded: Tensor,
+    offsets: Tensor,
+    memory: Tensor | None = None,
+    observed: Tensor | None = None,
 ) -> Tensor:
     """Mean negative log-likelihood of ``offsets [B, T]`` m given ``commanded [B, T]`` m, in
     nats per sample with the offsets measured in millimetres (readable numbers: the density
-    per m^T is ``T log 1000`` nats higher)."""
-    log_prob = model.log_prob(commanded, offsets, memory)
-    return -(log_prob.mean() - model.n_tendons * math.log(1e3))
+    per m^n is ``n log 1000`` nats higher, n the entries observed; ``observed [B, T]`` bool,
+    None: every entry, see :meth:`ActuationMDN.log_prob`)."""
+    log_prob = model.log_prob(commanded, offsets, memory, observed)
+    n = model.n_tendons if observed is None else observed.sum(-1).to(log_prob.dtype)
+    return -(log_prob - n * math.log(1e3)).mean()

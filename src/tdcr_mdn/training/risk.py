@@ -121,19 +121,16 @@ class FittedCaptures:
     def offsets(self) -> np.ndarray:
         return self.effective - self.commanded
 
-    def training_offsets(self, usable: np.ndarray, seed: int) -> np.ndarray:
-        """``[C', T]`` m, the offsets of the ``usable`` captures for training: a slack
-        tendon's offset is not observed (the fit reports the value nearest the command),
-        so it is drawn from the spread of that tendon's taut offsets instead of an exact
-        zero the mixture would collapse onto."""
-        offsets, taut = self.offsets[usable].copy(), self.taut[usable]
-        rng = np.random.default_rng([seed, 13])
-        for j in range(offsets.shape[1]):
-            observed = offsets[taut[:, j], j]
-            missing = ~taut[:, j]
-            if missing.any() and observed.size > 1:
-                offsets[missing, j] = rng.choice(observed, size=int(missing.sum()))
-        return offsets
+    def taut_offset_scale(self, rows: np.ndarray) -> np.ndarray:
+        """``[T]`` m: the spread of each tendon's offsets over the ``rows`` where it is taut
+        (a slack tendon's offset is not observed: the fit reports the value nearest the
+        command), 1 um where no row has it taut."""
+        out = np.full(self.offsets.shape[1], 1e-6)
+        for j in range(len(out)):
+            taut = self.offsets[rows][self.taut[rows][:, j], j]
+            if taut.size > 1:
+                out[j] = taut.std() + 1e-7
+        return out
 
     def usable(self, max_residual: float) -> np.ndarray:
         """``[C]`` bool: converged, with an RMS residual within ``max_residual``."""
@@ -227,7 +224,8 @@ def train_member(
     its best validation epoch and ``{history: {train, val}, best_epoch, best_val_nll, ...}``
     (NLL in nats per capture, offsets in millimetres)."""
     torch.manual_seed(seed)
-    d, offsets = fitted.commanded[usable], fitted.training_offsets(usable, seed)
+    # a slack tendon's offset is not observed: the likelihood integrates it out (observed)
+    d, offsets, observed = fitted.commanded[usable], fitted.offsets[usable], fitted.taut[usable]
     val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
     repeats = _bootstrap(fitted.config[usable], ~val, seed) if bootstrap else np.ones(len(d), int)
     memory = None
@@ -241,14 +239,15 @@ def train_member(
         activation=settings.activation,
         input_mean=d[~val].mean(0),
         input_scale=d[~val].std(0) + 1e-6,
-        offset_scale=offsets[~val].std(0) + 1e-7,
+        offset_scale=fitted.taut_offset_scale(np.flatnonzero(usable)[~val]),
         robot_config=robot_config,
         memory_width=memory_width,
     )
     rows = {"train": np.repeat(np.flatnonzero(~val), repeats[~val]), "val": np.flatnonzero(val)}
     tensors = {
-        name: tuple(
-            None if x is None else torch.from_numpy(x[r]).float() for x in (d, offsets, memory)
+        name: (
+            *(None if x is None else torch.from_numpy(x[r]).float() for x in (d, offsets, memory)),
+            torch.from_numpy(observed[r]),
         )
         for name, r in rows.items()
     }
@@ -362,7 +361,7 @@ def train_risk_model(
     model, training = train_actuation(
         fitted, train_settings, usable=usable, robot_config=robot_config, seed=seed
     )
-    offsets = fitted.training_offsets(usable, seed)
+    offsets = np.where(fitted.taut, fitted.offsets, np.nan)[usable]  # the observed ones
     record = {
         "fit": {
             "captures": len(usable),
@@ -372,7 +371,7 @@ def train_risk_model(
                 q: 1e3 * float(np.quantile(fitted.residual_rms[fitted.converged], v))
                 for q, v in (("median", 0.5), ("p90", 0.9))
             },
-            "offset_rms_mm": (1e3 * np.sqrt((offsets**2).mean(0))).tolist(),
+            "offset_rms_mm": (1e3 * np.sqrt(np.nanmean(offsets**2, axis=0))).tolist(),
             "slack_fraction": float(1.0 - fitted.taut[usable].mean()),
         },
         "training": training,
