@@ -43,7 +43,7 @@ from tqdm.auto import tqdm
 from tdcr_mdn.data import FORMAT_VERSION, DataFormatError, DataSplit, load_split, write_split
 from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.data.split import dataset_sha256
-from tdcr_mdn.io import atomic_open, exclusive
+from tdcr_mdn.io import atomic_open, exclusive, read_json
 from tdcr_mdn.sim.hysteresis import HysteresisConfig, effective_displacements
 from tdcr_mdn.sim.sensor import DepthSensor, SensorConfig
 
@@ -366,8 +366,8 @@ def _check_same_robot(out_dir: Path, meta: Mapping[str, Any]) -> None:
     ours = (meta.get("robot") or {}).get("name")
     for split in ("train", "test"):
         try:
-            theirs = json.loads((out_dir / split / "meta.json").read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+            theirs = read_json(out_dir / split / "meta.json")  # None: no data set there
+        except ValueError:  # unreadable: nothing to protect, the writer replaces it
             continue
         other = (theirs.get("robot") or {}).get("name") if isinstance(theirs, dict) else None
         if other and ours and other != ours:

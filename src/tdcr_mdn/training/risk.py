@@ -125,11 +125,12 @@ class FittedCaptures:
         """``[T]`` m: the spread of each tendon's offsets over the ``rows`` where it is taut
         (a slack tendon's offset is not observed: the fit reports the value nearest the
         command), 1 um where no row has it taut."""
-        out = np.full(self.offsets.shape[1], 1e-6)
+        offsets, taut = self.offsets[rows], self.taut[rows]
+        out = np.full(offsets.shape[1], 1e-6)
         for j in range(len(out)):
-            taut = self.offsets[rows][self.taut[rows][:, j], j]
-            if taut.size > 1:
-                out[j] = taut.std() + 1e-7
+            values = offsets[taut[:, j], j]
+            if values.size > 1:
+                out[j] = values.std() + 1e-7
         return out
 
     def usable(self, max_residual: float) -> np.ndarray:
