@@ -31,6 +31,9 @@ actuation:            # tdcr_mdn.training.risk.ActuationTrainSettings
   width: 64
   depth: 2
   memory_widths: [2.5e-4, 5.0e-4, 1.0e-3]  # m: the motion memory of each ensemble member
+  lr: 1.0e-2          # full-batch AdamW; the best validation epoch is kept
+  bootstrap: false    # true: each member on a resample of the configurations
+  val_fraction: 0.15  # configurations held out: early stopping and the model's error
 
 registry:
   enabled: true

@@ -52,6 +52,8 @@ SCORE_KEYS = {
     "spearman",
     "above_upper_fraction",
     "significantly_above_fraction",
+    "below_lower_fraction",
+    "mean_interval_width",
     "above_upper_expected",
     "bins",
 }
@@ -152,6 +154,10 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     assert report == json_ready(summary)
     numbers = check_headline(root / "reports" / "risk_model.json")
     assert numbers["members"] == 2 and numbers["best_val_nll"] == report["training"]["best_val_nll"]
+    # the error of the means, measured on the validation configurations, travels with it
+    error = summary["training"]["model_error"]
+    np.testing.assert_allclose(1e-6 * np.array(error["covariance_mm2"]), ensemble.model_error)
+    assert error["configs"] >= 1 and numbers["model_error_sd_mm"] == max(error["sd_mm"]) > 0
     with np.load(root / "models" / "risk" / "fitted_captures.npz") as fits:
         config, trial = fits["config"], fits["trial"]
         assert {(int(c), int(t)) for c, t in zip(config, trial, strict=True)} == captures
@@ -173,6 +179,7 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     metrics = trained.data.metrics
     assert metrics["risk/best_val_nll"] == pytest.approx(summary["training"]["best_val_nll"])
     assert metrics["risk/fit/captures"] == len(captures)
+    assert metrics["risk/model_error_sd_mm/0"] == pytest.approx(error["sd_mm"][0])
     assert metrics["risk/fit/usable_fraction"] == pytest.approx(summary["fit"]["usable_fraction"])
     for i, member in enumerate(members):
         val = client.get_metric_history(trained.info.run_id, f"risk/member{i}/val_nll")
@@ -190,6 +197,7 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     assert version.run_id == trained.info.run_id
     registered = load_actuation(f"models:/{REGISTERED}/{version.version}", tracking_uri=mlflow_uri)
     assert len(registered.members) == 2
+    np.testing.assert_array_equal(registered.model_error, ensemble.model_error)
     for a, b in zip(registered.members, ensemble.members, strict=True):
         assert a.config == b.config
         pairs = zip(a.state_dict().values(), b.state_dict().values(), strict=True)

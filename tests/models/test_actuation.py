@@ -328,3 +328,41 @@ def test_unreadable_files_are_refused_naming_the_file(tmp_path: Path) -> None:
     torch.save(payload, tmp_path / "support.pt")
     with pytest.raises(ValueError, match=r"support\.pt: .*support must be finite \[N, 4\]"):
         ActuationEnsemble.load(tmp_path / "support.pt")
+
+
+def test_mean_offsets_are_the_mixtures_means(model: ActuationMDN) -> None:
+    """Against torch.distributions' mixture mean, plus the memory term."""
+    from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
+
+    rng = np.random.default_rng(4)
+    d = rng.uniform(-0.01, 0.04, (6, 4)).astype(np.float32)
+    weights, means, tril, _ = model.parameters_in_metres(d)
+    mixture = MixtureSameFamily(
+        Categorical(probs=weights), MultivariateNormal(means, scale_tril=tril)
+    )
+    np.testing.assert_allclose(model.mean_offsets(d), mixture.mean.double().numpy(), rtol=1e-5)
+    memory = _member(9, 5e-4, n_components=2, width=8, depth=1)
+    m = rng.uniform(-1, 1, (6, 4))
+    gain = memory.parameters_in_metres(d)[3].double().numpy()
+    np.testing.assert_allclose(
+        memory.mean_offsets(d, m), memory.mean_offsets(d) + gain * m, rtol=1e-12
+    )
+
+
+def test_the_ensembles_model_error_round_trips_and_is_checked(tmp_path: Path) -> None:
+    members = [_member(10, 5e-4, width=4, depth=1)]
+    a = np.array([[2.0, 0.5, 0, 0], [0.5, 1.0, 0, 0], [0, 0, 1.5, 0], [0, 0, 0, 0.0]]) * 1e-8
+    back = ActuationEnsemble.load(ActuationEnsemble(members, model_error=a).save(tmp_path / "e.pt"))
+    np.testing.assert_array_equal(back.model_error, a)
+    assert (
+        ActuationEnsemble.load(ActuationEnsemble(members).save(tmp_path / "n.pt")).model_error
+        is None
+    )
+    for bad, message in (
+        (np.eye(3) * 1e-8, r"model_error must be finite \[4, 4\] m\^2, got \(3, 3\)"),
+        (a + np.triu(np.ones((4, 4)), 1) * 1e-8, r"model_error must be symmetric"),
+        (np.diag([1e-8, -1e-8, 0, 0]), r"model_error must be positive semi-definite"),
+        (np.full((4, 4), np.nan), r"model_error must be finite"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            ActuationEnsemble(members, model_error=bad)

@@ -12,7 +12,7 @@ import trimesh
 from tdcr_mdn.models.actuation import ActuationEnsemble
 from tdcr_mdn.planning import Environment
 from tdcr_mdn.planning.collider import BodyCollider
-from tdcr_mdn.planning.risk import RiskModel, colliding_samples
+from tdcr_mdn.planning.risk import ERROR_DRAWS, ERROR_SAMPLES, RiskModel, colliding_samples
 from tdcr_mdn.planning.risk_validation import body_clearance
 from tdcr_mdn.planning.rollouts import dense_motion, densify_path, simulated_collision_rate
 from tdcr_mdn.planning.validation import body_collisions, body_edges
@@ -195,3 +195,51 @@ def test_exact_mode_is_the_linearised_bodies_collided_one_by_one(
         ours = colliding_samples(risk.near_body(body, soup, clearance, reach), offsets)
         np.testing.assert_array_equal(ours, brute)
         assert shift != 0.0 or 0 < brute.sum() < n, "the motion should be partly colliding"
+
+
+def test_the_interval_holds_the_models_error(robot, obstacle_env, near_contact) -> None:
+    """With the error of the model's mean offsets (``model_error``) the interval spans the
+    Clopper-Pearson limits of the same samples shifted by draws of that error; ``p`` does
+    not change; zero error or ``model_error=False`` gives the members' interval. And it
+    holds what it claims: for robots whose mean offset is off by draws of that error, the
+    true rate (2000 fresh samples) lies above the upper limit no more often than a 97.5 %
+    limit allows (binomial tail, 40 robots)."""
+    member, error = gaussian_actuation(3e-4), np.diag([1.0, 0.6, 0.8, 0.4]) * (1.5e-4) ** 2
+    plain = RiskModel(ActuationEnsemble([member]), robot)
+    risk = RiskModel(ActuationEnsemble([member], model_error=error), robot)
+    zero = RiskModel(ActuationEnsemble([member], model_error=np.zeros((4, 4))), robot)
+    a = plain.collision_probability(near_contact, obstacle_env, n_samples=300, seed=2)
+    b = risk.collision_probability(near_contact, obstacle_env, n_samples=300, seed=2)
+    c = risk.collision_probability(
+        near_contact, obstacle_env, n_samples=300, seed=2, model_error=False
+    )
+    assert a.p == b.p == c.p and (a.lower, a.upper) == (c.lower, c.upper)
+    # zero error: every draw counts the members' first ERROR_SAMPLES samples unshifted
+    n = ERROR_SAMPLES
+    z = zero.collision_probability(near_contact, obstacle_env, n_samples=n, seed=2)
+    a_n = plain.collision_probability(near_contact, obstacle_env, n_samples=n, seed=2)
+    assert (z.p, z.lower, z.upper) == (a_n.p, a_n.lower, a_n.upper)
+    assert b.lower < a.lower and b.upper > a.upper, (a, b)
+    shifts = risk.error_shifts(2)
+    assert shifts.shape == (ERROR_DRAWS, 4)
+    np.testing.assert_allclose(
+        np.cov(risk.error_shifts(5).T, bias=True), error, atol=0.7 * error.max()
+    )
+    # the true rates of robots whose mean is off by draws of the error
+    states = densify_path(robot, near_contact)
+    body = risk.linearised_body(states)
+    offsets = risk.sample_offsets(states, 2000, seed=11)[0]
+    truths = np.random.default_rng(3).multivariate_normal(np.zeros(4), error, 40)
+    reach = np.abs(offsets).max(axis=0) + np.abs(truths).max(axis=0)
+    near = risk.near_body(body, obstacle_env, 0.0, reach)
+    rates = np.array([colliding_samples(near, offsets + t).mean() for t in truths])
+    assert 0.05 < np.median(rates) < 0.95 and rates.std() > 0.05, rates
+    estimates = [
+        risk.collision_probability(near_contact, obstacle_env, n_samples=300, seed=s)
+        for s in range(40)
+    ]
+    above = sum(r > e.upper for r, e in zip(rates, estimates, strict=True))
+    below = sum(r < e.lower for r, e in zip(rates, estimates, strict=True))
+    # without the model's error the interval would miss most of them
+    assert sum(r > a.upper for r in rates) > 8 and sum(r < a.lower for r in rates) > 8
+    assert above <= 4 and below <= 4, (above, below)  # P(X >= 5 | 40, 0.025) = 1.4 %

@@ -75,6 +75,11 @@ def test_significantly_above_counts_only_what_the_rollouts_cannot_explain() -> N
     assert biased.significantly_above > 0.5
     assert biased.above_upper > biased.above_upper_expected + 0.3
     assert calibration(p, observed).significantly_above is None
+    # below the lower limit, and the width that buys the coverage
+    band = calibration(p, observed, upper=p + 0.05, lower=p - 0.05)
+    assert band.below_lower == pytest.approx(np.mean(observed < p - 0.05))
+    assert 0.02 < band.below_lower < 0.15 and band.mean_width == pytest.approx(0.1)
+    assert calibration(p, observed, upper=p).below_lower is None
 
 
 def _exact(k: int, n: int, confidence: float) -> tuple[float, float]:

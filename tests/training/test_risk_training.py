@@ -1,12 +1,22 @@
 """Training the offset network: a slack tendon's offset is not observed, so what the fit
-wrote there must not change the model."""
+wrote there must not change the model; the error of the trained means, measured on
+held-out configurations."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
-from tdcr_mdn.training.risk import ActuationTrainSettings, FittedCaptures, train_member
+from tdcr_mdn.training.risk import (
+    ActuationTrainSettings,
+    FittedCaptures,
+    _validation_mask,
+    group_mean_covariance,
+    model_error_covariance,
+    train_actuation,
+    train_member,
+)
 
 
 def _fitted(unobserved: float) -> FittedCaptures:
@@ -48,3 +58,61 @@ def test_the_offsets_of_slack_tendons_do_not_change_the_model() -> None:
     want = [fitted.offsets[rows][fitted.taut[rows][:, j], j].std() for j in range(4)]
     np.testing.assert_allclose(fitted.taut_offset_scale(rows), want, rtol=1e-3)
     assert np.isfinite(history_a["val"]).all()
+
+
+def _grouped(shared: np.ndarray, n_groups: int, n_rows: int, missing: float, seed: int):
+    """Residuals ``b_g + e_i``: ``b_g ~ N(0, shared)`` per group, ``e_i`` independent
+    scatter of a covariance that differs from group to group; entries missing at random."""
+    rng = np.random.default_rng(seed)
+    t = len(shared)
+    groups = np.repeat(np.arange(n_groups), n_rows)
+    b = rng.multivariate_normal(np.zeros(t), shared, n_groups)[groups]
+    scale = rng.uniform(0.5, 2.0, n_groups)[groups, None]  # the groups' own scatter
+    mix = np.array([[1.0, 0.3, 0.0], [0.0, 1.0, -0.4], [0.2, 0.0, 1.0]])[:t, :t]
+    e = scale * rng.standard_normal((len(groups), t)) @ mix.T
+    observed = rng.random((len(groups), t)) > missing
+    return np.where(observed, b + e, np.nan), observed, groups
+
+
+def test_group_mean_covariance_recovers_the_shared_error() -> None:
+    """The method of moments against the covariance the residuals were drawn with: within
+    Monte Carlo error (4 standard errors, from repeating the estimate on fresh draws) for
+    a full covariance, scatter larger than the shared error, and 25 % of entries missing;
+    zero shared error gives (nearly) zero; what the missing entries hold does not matter."""
+    shared = np.array([[1.0, 0.5, -0.2], [0.5, 0.8, 0.1], [-0.2, 0.1, 0.5]]) * 0.25
+    runs = [group_mean_covariance(*_grouped(shared, 1500, 8, 0.25, seed)) for seed in range(6)]
+    estimates = np.array([r[0] for r in runs])
+    assert all(r[1] == 1500 for r in runs)
+    error = estimates.std(axis=0, ddof=1)  # one estimate's standard error
+    assert (np.abs(estimates[0] - shared) < 4 * error + 1e-3).all(), (estimates[0], shared)
+    assert np.abs(estimates.mean(0) - shared).max() < 0.02
+    residuals, observed, groups = _grouped(np.zeros((3, 3)), 1500, 8, 0.25, 7)
+    none, _ = group_mean_covariance(residuals, observed, groups)
+    assert np.abs(none).max() < 0.02 and np.linalg.eigvalsh(none).min() >= -1e-12
+    filled = np.where(observed, residuals, 123.0)
+    np.testing.assert_array_equal(group_mean_covariance(filled, observed, groups)[0], none)
+
+
+def test_group_mean_covariance_needs_each_pair_observed_twice() -> None:
+    residuals, observed, groups = _grouped(np.eye(2), 10, 3, 0.0, 0)
+    observed[:, 1] = False
+    observed[0, 1] = True  # tendon 1 observed once: its variance cannot be separated
+    with pytest.raises(ValueError, match=r"observed twice in no held-out configuration"):
+        group_mean_covariance(residuals, observed, groups)
+
+
+def test_the_ensemble_records_the_error_of_its_means() -> None:
+    """Trained members, then their error on the validation configurations: the model
+    error the ensemble carries is the held-out estimate (reported in millimetres)."""
+    settings = ActuationTrainSettings(
+        n_components=1, width=8, depth=1, max_epochs=30, memory_widths=(5e-4, 1e-3)
+    )
+    fitted = _fitted(0.0)
+    usable = fitted.usable(3e-3)
+    ensemble, summary = train_actuation(fitted, settings, usable=usable, robot_config=None)
+    val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
+    want, n_configs = model_error_covariance(ensemble.members, fitted, np.flatnonzero(usable)[val])
+    np.testing.assert_allclose(ensemble.model_error, want)
+    record = summary["model_error"]
+    assert record["configs"] == n_configs == len(np.unique(fitted.config[usable][val]))
+    np.testing.assert_allclose(record["sd_mm"], 1e3 * np.sqrt(np.diag(want)))

@@ -234,6 +234,15 @@ class ActuationMDN(nn.Module):
         out = pick_offsets(weights, means, tril, u, z)
         return out if memory is None else out + gain[None] * np.asarray(memory)
 
+    def mean_offsets(
+        self, commanded: Tensor | np.ndarray, memory: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``[B, T]`` m: the mixture's mean offset at each commanded configuration, at the
+        motion memory ``memory [B, T]`` (None: no memory term)."""
+        weights, means, _, gain = (x.double().numpy() for x in self.parameters_in_metres(commanded))
+        out = np.einsum("bk,bkt->bt", weights, means)
+        return out if memory is None else out + gain * np.asarray(memory)
+
     def sample_each(
         self,
         commanded: Tensor | np.ndarray,
@@ -287,13 +296,22 @@ class ActuationEnsemble:
     resamples of the captures with different memory widths; a risk estimate is made with
     each, and their spread is the model's own uncertainty.
 
+    The members' spread does not hold how far their mean offsets are from the robot's:
+    ``model_error`` is that error's covariance, measured on captures no member trained on
+    (``tdcr_mdn.training.risk.model_error_covariance``), which risk intervals add.
+
     Args:
         members: the trained models (same tendons, same robot).
         support: ``[N, T]`` m, the commanded displacements of the captures they were
             trained on (the training support a planner stays in), or None (unknown).
+        model_error: ``[T, T]`` m^2, the covariance of the error of the members' mean
+            offset at a configuration (symmetric, positive semi-definite), or None
+            (unknown: older files).
     """
 
-    def __init__(self, members: Sequence[ActuationMDN], support: Any = None) -> None:
+    def __init__(
+        self, members: Sequence[ActuationMDN], support: Any = None, model_error: Any = None
+    ) -> None:
         members = list(members)
         if not members:
             raise ValueError("an actuation ensemble needs at least one member")
@@ -311,6 +329,7 @@ class ActuationEnsemble:
                     f"got shape {d.shape}"
                 )
             self.support = d
+        self.model_error = None if model_error is None else _covariance(model_error, self.n_tendons)
 
     @property
     def n_tendons(self) -> int:
@@ -335,6 +354,8 @@ class ActuationEnsemble:
         }
         if self.support is not None:
             payload["support"] = torch.as_tensor(self.support)
+        if self.model_error is not None:
+            payload["model_error"] = torch.as_tensor(self.model_error)
         return save_torch_file_atomically(payload, path)
 
     @classmethod
@@ -356,11 +377,30 @@ class ActuationEnsemble:
         if not isinstance(items, list) or not items:
             raise ValueError(f"{path}: an actuation ensemble file without members")
         members = [_build_member(path, item, f"member {i}") for i, item in enumerate(items)]
-        support = payload.get("support")
+        support, error = payload.get("support"), payload.get("model_error")
         try:
-            return cls(members, None if support is None else support.double().numpy())
+            return cls(
+                members,
+                None if support is None else support.double().numpy(),
+                None if error is None else error.double().numpy(),
+            )
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from None
+
+
+def _covariance(value: Any, n: int) -> np.ndarray:
+    """``value`` as a finite, symmetric, positive semi-definite ``[n, n]`` matrix (m^2)."""
+    c = np.asarray(value, dtype=np.float64)
+    if c.shape != (n, n) or not np.isfinite(c).all():
+        raise ValueError(
+            f"actuation ensemble: model_error must be finite [{n}, {n}] m^2, got {c.shape}"
+        )
+    scale = max(float(np.abs(c).max()), 1e-30)
+    if not np.allclose(c, c.T, rtol=0, atol=1e-9 * scale):
+        raise ValueError("actuation ensemble: model_error must be symmetric")
+    if float(np.linalg.eigvalsh(0.5 * (c + c.T)).min()) < -1e-9 * scale:
+        raise ValueError("actuation ensemble: model_error must be positive semi-definite")
+    return 0.5 * (c + c.T)
 
 
 def _read_payload(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -58,9 +58,12 @@ For a path the estimate is Monte Carlo over ``n_samples`` realisations of the ac
    cannot tell apart) estimates the rate on the same random numbers.
 
 The estimate is a :class:`~tdcr_mdn.planning.stats.RateEstimate`: ``p`` the members' mean
-rate, the 95 % interval from the lowest to the highest of the members' Clopper-Pearson
-limits (the model's own uncertainty and the Monte Carlo error), the members' rates in
-``members``.
+rate, the members' rates in ``members``, and a 95 % interval from the lowest to the highest
+Clopper-Pearson limit of the members and of the same samples under draws of the model's
+error (:meth:`RiskModel.error_shifts`: how far the mean offsets are from the captures',
+measured on configurations no member trained on). Without that term the interval would
+hold the Monte Carlo error and the members' disagreement only; near contact a 0.1 mm
+error of the mean offset moves the rate by more than either.
 """
 
 from __future__ import annotations
@@ -84,6 +87,10 @@ from tdcr_mdn.tracking.registry import is_mlflow_uri, load_actuation
 
 DEFAULT_PATH = Path("models") / "risk" / "actuation.pt"
 """Where ``make run`` writes the trained actuation model (relative to the project root)."""
+ERROR_DRAWS = 39  # draws of the model's error in an interval (RiskModel.error_shifts)
+# samples each draw is counted on: a quarter of the default 1000, so the interval costs
+# about 4x the estimate, not 14x; their wider Clopper-Pearson limits only widen it
+ERROR_SAMPLES = 250
 JACOBIAN_STEP = 1e-5  # m of tendon displacement in the forward differences
 PART_RADIUS = 2e-2  # m, the body parts' target radius (their centres bound vertex distances)
 _SLACK = 1e-6  # m, spare over open3d's float32 distances before a vertex is called clear
@@ -313,12 +320,15 @@ class RiskModel:
         n_samples: int = 1000,
         seed: int = 0,
         max_body_step: float = 1e-3,
+        model_error: bool = True,
     ) -> RateEstimate:
         """``P_robot`` of the commanded ``path [W, T]`` m (waypoints in order) in ``env``.
 
         Returns a RateEstimate: ``p``, its 95 % interval, ``n = n_samples`` (or 0 with
         ``n_unconverged = n_samples`` when the nominal rod cannot be solved somewhere
-        along the motion: then the risk is unknown, never zero).
+        along the motion: then the risk is unknown, never zero). With ``model_error`` (and
+        a model that records it) the interval also holds the error of the model's mean
+        offsets (:meth:`error_shifts`); ``p`` is the same either way.
         """
         waypoints = np.atleast_2d(np.asarray(path, dtype=np.float64))
         if waypoints.shape[1] != self.robot.n_tendons or not np.isfinite(waypoints).all():
@@ -334,10 +344,35 @@ class RiskModel:
         if not body.converged.all():
             return RateEstimate.from_counts(0, 0, n_unconverged=int(n_samples))
         offsets = self.sample_offsets(states, n_samples, seed)
+        shifts = self.error_shifts(seed) if model_error else np.zeros((0, self.robot.n_tendons))
         reach = np.max([np.abs(o).max(axis=0) for o in offsets], axis=0)  # [W, T]
-        near = self.near_body(body, env, clearance, reach)
+        near = self.near_body(body, env, clearance, reach + np.abs(shifts).max(0, initial=0.0))
         counts = [int(colliding_samples(near, o).sum()) for o in offsets]
-        return RateEstimate.from_members(counts, int(n_samples))
+        m = min(int(n_samples), ERROR_SAMPLES)  # each draw on the first m samples
+        shifted = [
+            int(colliding_samples(near, offsets[j % len(offsets)][:m] + b).sum())
+            for j, b in enumerate(shifts)
+        ]
+        return RateEstimate.from_members(counts, int(n_samples), shifted=shifted, n_shifted=m)
+
+    def error_shifts(self, seed: int) -> np.ndarray:
+        """``[J, T]`` m: ``J = ERROR_DRAWS`` draws of the model's error (a shift of the mean
+        offset, the same at every state of the motion: the error varies slowly with the
+        configuration), from the covariance measured on held-out captures
+        (``ActuationEnsemble.model_error``); none when the model does not record it.
+
+        Draw ``j`` shifts the first ``ERROR_SAMPLES`` samples of member ``j mod M`` (the same
+        samples for every draw: only the shift differs); the estimate's interval spans the
+        lowest to the highest Clopper-Pearson limit over the members and the shifted
+        estimates, and the highest of ``J`` draws exceeds a given quantile of the error's
+        effect with probability ``J / (J + 1)``: 97.5 % either side for ``J = 39``."""
+        error = self.actuation.model_error
+        if error is None:
+            return np.zeros((0, self.robot.n_tendons))
+        values, vectors = np.linalg.eigh(error)
+        factor = vectors * np.sqrt(np.clip(values, 0.0, None))
+        rng = np.random.default_rng([int(seed), 29])  # apart from draws(): p is unchanged
+        return rng.standard_normal((ERROR_DRAWS, len(values))) @ factor.T
 
     def draws(self, n_samples: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The random numbers of ``n_samples`` realisations, in this order from ``seed``:

@@ -21,6 +21,7 @@ motions whose observed rate is above the predictor's 95 % upper limit.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -38,6 +39,8 @@ from tdcr_mdn.planning.predictor import predict_along
 from tdcr_mdn.planning.rollouts import densify_path, simulated_collision_rate
 from tdcr_mdn.planning.validation import body_collisions, body_edges
 from tdcr_mdn.robot import TendonRobot
+
+log = logging.getLogger(__name__)
 
 PREDICTORS = ("robot_risk", "point_bound", "cosserat_margin")
 
@@ -147,6 +150,8 @@ class Calibration:
     bins: list[dict[str, float]]
     significantly_above: float | None = None
     above_upper_expected: float | None = None
+    below_lower: float | None = None
+    mean_width: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -157,6 +162,8 @@ class Calibration:
             "above_upper_fraction": self.above_upper,
             "significantly_above_fraction": self.significantly_above,
             "above_upper_expected": self.above_upper_expected,
+            "below_lower_fraction": self.below_lower,
+            "mean_interval_width": self.mean_width,
             "bins": self.bins,
         }
 
@@ -166,6 +173,7 @@ def calibration(
     observed: Sequence[float],
     *,
     upper: Sequence[float] | None = None,
+    lower: Sequence[float] | None = None,
     observed_lower: Sequence[float] | None = None,
     n_observed: Sequence[int] | None = None,
     n_bins: int = 10,
@@ -186,12 +194,16 @@ def calibration(
     * above_upper_expected: the above_upper share a predictor would show if its ``p``
       were the robot's rate, with these limits and ``n_observed`` rollouts per motion
       (the mean of ``P(Binomial(n, p) / n > upper)``; None without ``n_observed``): an
-      above_upper share near it is the rollouts' noise, one well over it is not.
+      above_upper share near it is the rollouts' noise, one well over it is not;
+    * below_lower, mean_width: with the predictor's ``lower`` limits (None without), the
+      share of motions with ``r`` below them and the intervals' mean width (an interval
+      that holds the rate by being wide everywhere says so here).
     """
     p, r = np.asarray(predicted, dtype=np.float64), np.asarray(observed, dtype=np.float64)
     ok = np.isfinite(p) & np.isfinite(r)
     p, r = p[ok], r[ok]
     u = p if upper is None else np.asarray(upper, dtype=np.float64)[ok]
+    lo = None if lower is None else np.asarray(lower, dtype=np.float64)[ok]
     low = None if observed_lower is None else np.asarray(observed_lower, dtype=np.float64)[ok]
     expected = None
     if n_observed is not None and len(p):
@@ -222,6 +234,8 @@ def calibration(
         bins=bins,
         significantly_above=None if low is None or not len(p) else float(np.mean(low > u + 1e-12)),
         above_upper_expected=expected,
+        below_lower=None if lo is None or not len(p) else float(np.mean(r < lo - 1e-12)),
+        mean_width=None if lo is None or not len(p) else float(np.mean(u - lo)),
     )
 
 
@@ -229,12 +243,21 @@ def evaluate_paths(
     paths: Sequence[np.ndarray],
     predictors: dict[str, Callable[[np.ndarray], Any]],
     truth: Callable[[np.ndarray], Any],
+    label: str = "motions",
 ) -> list[dict[str, Any]]:
     """One row per motion: each predictor's ``p`` (and ``lower``/``upper`` when it gives an
     interval) and the truth's ``observed``, ``observed_lower``/``upper``, ``n``,
     ``n_unconverged``."""
-    rows = []
+    rows, started = [], time.perf_counter()
     for index, path in enumerate(paths):
+        if index and index % 25 == 0:
+            log.info(
+                "%s: %d of %d motions in %.0f s",
+                label,
+                index,
+                len(paths),
+                time.perf_counter() - started,
+            )
         row: dict[str, Any] = {"path": index, "n_waypoints": len(path)}
         for name, predict in predictors.items():
             estimate = predict(path)
@@ -263,6 +286,7 @@ def score(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> dict[str, dic
             [r[name] for r in rows],
             observed,
             upper=[r[f"{name}_upper"] for r in rows] if f"{name}_upper" in rows[0] else None,
+            lower=[r[f"{name}_lower"] for r in rows] if f"{name}_lower" in rows[0] else None,
             observed_lower=[r["observed_lower"] for r in rows],
             n_observed=[r["n_rollouts"] - r.get("n_unconverged", 0) for r in rows],
         ).to_dict()
@@ -422,7 +446,7 @@ def validate_environment(
         ),
         "cosserat_margin": lambda p: cosserat_margin(robot, env, p, run.margin, run.max_body_step),
     }
-    rows = evaluate_paths(paths, predictors, truth)
+    rows = evaluate_paths(paths, predictors, truth, label=env.name)
     resolution = resolution_check(paths[: run.resolution_paths], robot_risk, truth)
     return {
         "rows": rows,
@@ -482,6 +506,8 @@ RISK_HEADLINE = {
     for score in ("ece", "brier", "spearman")
 } | {
     "robot_risk_above_upper_fraction": "pooled.robot_risk.above_upper_fraction",
+    "robot_risk_below_lower_fraction": "pooled.robot_risk.below_lower_fraction",
+    "robot_risk_mean_interval_width": "pooled.robot_risk.mean_interval_width",
     "motions": "n_paths",
     "unconverged_rollouts": lambda r: sum(
         e.get("unconverged_rollouts", 0) for e in r["environments"].values()

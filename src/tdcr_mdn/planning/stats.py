@@ -66,16 +66,28 @@ class RateEstimate:
 
     @classmethod
     def from_members(
-        cls, ks: Sequence[int], n: int, *, n_unconverged: int = 0, confidence: float = 0.95
+        cls,
+        ks: Sequence[int],
+        n: int,
+        *,
+        n_unconverged: int = 0,
+        confidence: float = 0.95,
+        shifted: Sequence[int] = (),
+        n_shifted: int | None = None,
     ) -> RateEstimate:
         """Several estimators' ``k_m`` of ``n`` each (an ensemble on the same samples): ``p``
         their mean, the interval from the lowest lower to the highest upper limit, so it
         holds the estimators' disagreement as well as each one's sampling error; ``k`` is
-        the members' mean count rounded to an integer (``p`` is the exact mean)."""
+        the members' mean count rounded to an integer (``p`` is the exact mean).
+        ``shifted``: counts of ``n_shifted`` (None: ``n``) under draws of the model's error,
+        whose limits the interval also spans (they do not enter ``p``)."""
         ks = [int(k) for k in np.asarray(ks).reshape(-1)]
         if len(ks) == 0:
             raise ValueError("from_members: no estimates")
+        drawn = [int(k) for k in np.asarray(shifted, dtype=np.int64).reshape(-1)]
+        m = n if n_shifted is None else int(n_shifted)
         limits = [clopper_pearson(k, n, confidence) for k in ks]
+        limits += [clopper_pearson(k, m, confidence) for k in drawn]
         p = float(np.mean(ks)) / n if n > 0 else float("nan")
         return cls(
             p,

@@ -10,7 +10,10 @@ same):
    (full-batch Adam on the negative log-likelihood, the best epoch on a validation set of
    whole configurations, early stopping). Where the split records each capture's
    commanded approach (``starts.npy``), the model also learns how the offsets follow the
-   direction of that motion (the motion memory, ``tdcr_mdn.models.actuation``).
+   direction of that motion (the motion memory, ``tdcr_mdn.models.actuation``);
+3. on the validation configurations (no member trained on them) the error of the
+   members' mean offsets is measured (:func:`model_error_covariance`): the ensemble
+   carries it, and ``P_robot``'s interval adds it.
 
 :func:`train_risk_model` returns the model and a JSON-ready record of what happened.
 """
@@ -70,9 +73,12 @@ class ActuationTrainSettings:
     depth: int = 2
     activation: str = "silu"
     memory_widths: tuple[float, ...] = (2.5e-4, 5e-4, 1e-3)  # m, one member each
-    bootstrap: bool = True  # each member on a resample of the configurations
+    # each member on a resample of the configurations: off, as the error of the means is
+    # measured on held-out configurations instead (model_error_covariance); resampling
+    # leaves each member about 63 % of the configurations and a worse fit
+    bootstrap: bool = False
     val_seed: int = 0  # which configurations validate (the same for every member)
-    lr: float = 1e-3
+    lr: float = 1e-2
     weight_decay: float = 0.0
     gradient_clip: float = 1.0
     max_epochs: int = 3000
@@ -295,13 +301,89 @@ def train_actuation(
         )
         members.append(member)
         records.append(record)
+    # the members' error, on the configurations that validated them (none trained on them)
+    val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
+    error, n_configs = model_error_covariance(members, fitted, np.flatnonzero(usable)[val])
     summary = {
         "members": records,
         "best_val_nll": float(np.mean([r["best_val_nll"] for r in records])),
         "memory_widths": [r["memory_width"] for r in records],
+        "model_error": {
+            "configs": n_configs,
+            "sd_mm": (1e3 * np.sqrt(np.diag(error))).tolist(),
+            "covariance_mm2": (1e6 * error).tolist(),
+        },
         "units": "nll: nats per capture, offsets in millimetres",
     }
-    return ActuationEnsemble(members, support=np.unique(fitted.commanded[usable], axis=0)), summary
+    support = np.unique(fitted.commanded[usable], axis=0)
+    return ActuationEnsemble(members, support=support, model_error=error), summary
+
+
+def model_error_covariance(
+    members: list[ActuationMDN], fitted: FittedCaptures, rows: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """``([T, T] m^2, configurations used)``: how far the members' mean offset is from the
+    captures', measured on the captures ``rows`` (configurations no member trained on).
+
+    Each capture's residual is its fitted offset less the member's mean offset at its
+    commanded displacements and approach (taut tendons only: a slack one is not observed);
+    :func:`group_mean_covariance` separates the error every capture of a configuration
+    shares from the captures' own scatter. The members' estimates are averaged."""
+    d, offsets = fitted.commanded[rows], fitted.offsets[rows]
+    estimates, n_configs = [], 0
+    for member in members:
+        memory = None
+        if member.memory_width is not None and fitted.starts is not None:
+            memory = motion_memory(d, fitted.starts[rows], member.memory_width)
+        residual = offsets - member.mean_offsets(d, memory)
+        covariance, n_configs = group_mean_covariance(
+            residual, fitted.taut[rows], fitted.config[rows]
+        )
+        estimates.append(covariance)
+    return np.mean(estimates, axis=0), n_configs
+
+
+def group_mean_covariance(
+    residuals: np.ndarray, observed: np.ndarray, groups: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """``([T, T], groups used)``: the covariance of an error shared within each group, from
+    ``residuals [N, T]`` (entries valid where ``observed [N, T]``) of rows in ``groups [N]``.
+
+    The model is ``r_i = b_g + e_i``: ``b_g`` the group's error (covariance ``B``, what this
+    returns), ``e_i`` independent scatter within the group (its own covariance ``S_g``). For
+    tendons ``j, k`` a group's mean residuals satisfy ``E[m_j m_k] = B_jk + n_jk S_jk /
+    (n_j n_k)`` (``n_j``: rows observing ``j``, ``n_jk``: both); ``S_jk`` is estimated from the
+    rows observing both (unbiased, ddof 1), so the method of moments ``B_jk = mean_g(m_j m_k
+    - n_jk S_jk / (n_j n_k))`` is unbiased over groups with ``n_jk >= 2``. The result is
+    projected on the positive semi-definite matrices (negative eigenvalues set to 0)."""
+    r = np.where(observed, residuals, 0.0)
+    o = np.asarray(observed, dtype=np.float64)
+    t = r.shape[1]
+    total, count, used = np.zeros((t, t)), np.zeros((t, t)), set()
+    for g in np.unique(groups):
+        rows = groups == g
+        rg, og = r[rows], o[rows]
+        n = og.sum(0)  # [T]
+        both = og.T @ og  # [T, T]: rows observing j and k
+        mean = rg.sum(0) / np.maximum(n, 1)
+        sum_j = rg.T @ og  # [j, k]: sum of r_j over the rows observing both
+        ok = both >= 2
+        cross = rg.T @ rg  # sum of r_j r_k over the rows observing both (zeros elsewhere)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            centred = (cross - sum_j * sum_j.T / both) / (both - 1)
+            term = np.outer(mean, mean) - both * centred / np.outer(n, n)
+        total[ok] += term[ok]
+        count[ok] += 1
+        if ok.any():
+            used.add(int(g))
+    if not count.all():
+        raise ValueError(
+            "model error: some pair of tendons is observed twice in no held-out "
+            "configuration; more captures per configuration are needed"
+        )
+    b = total / count
+    values, vectors = np.linalg.eigh(0.5 * (b + b.T))
+    return (vectors * np.clip(values, 0.0, None)) @ vectors.T, len(used)
 
 
 def _fit_network(
@@ -432,6 +514,7 @@ RISK_MODEL_HEADLINE = {
     "residual_rms_mm_median": "fit.residual_rms_mm.median",
     "residual_rms_mm_p90": "fit.residual_rms_mm.p90",
     "best_val_nll": "training.best_val_nll",
+    "model_error_sd_mm": lambda r: max(r["training"]["model_error"]["sd_mm"]),
     "members": lambda r: len(r["training"]["members"]),
 }
 
