@@ -139,7 +139,7 @@ bench: $(STAMP)
 	$(VENV)/bin/tdcr-bench plan $(PIPELINE_TRACKING)
 
 # The full validation of P_robot (README): 4 environments x 125 near-contact motions (nominal
-# body -2..4 mm from the surface), 200 simulated rollouts each. About 15 min on 2 cores;
+# body -2..4 mm from the surface), 200 simulated rollouts each. About 30 min on 2 cores;
 # needs `make run`'s models and ../shared/data.
 risk-full: $(STAMP)
 	$(VENV)/bin/tdcr-risk environments=[cavity,obstacle,collapse,effusion] motions.n_paths=125 \

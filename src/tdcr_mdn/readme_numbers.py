@@ -76,8 +76,11 @@ TEMPLATE = """\
   instead of early stopping.
 - **Risk model** (`reports/metrics/risk.json`, reduced set of {risk.motions!n} motions):
   `P_robot` ECE {risk.robot_risk_ece:.3f}, Brier {risk.robot_risk_brier:.3f}, Spearman
-  {risk.robot_risk_spearman:.2f}; the point bound ECE {risk.point_bound_ece:.3f}, the
-  noise-free body with a margin {risk.cosserat_margin_ece:.3f}.
+  {risk.robot_risk_spearman:.2f}; the observed rate above the 95 % interval in
+  {risk.robot_risk_above_upper_fraction:.1%} of the motions and below it in
+  {risk.robot_risk_below_lower_fraction:.1%} (mean width {risk.robot_risk_mean_interval_width:.3f});
+  the point bound ECE {risk.point_bound_ece:.3f}, the noise-free body with a margin
+  {risk.cosserat_margin_ece:.3f}.
 - **Planning** (`reports/metrics/plan.json`, cavity, {plan.tasks!n} tasks):
   {plan.tasks_solved!n} solved of {plan.tasks_solvable!n} solvable
   ({plan.planning_timeouts!n} stopped by the PRM's time cap); mean point bound
