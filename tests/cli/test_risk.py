@@ -157,7 +157,8 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     # the error of the means, measured on the validation configurations, travels with it
     error = summary["training"]["model_error"]
     np.testing.assert_allclose(1e-6 * np.array(error["covariance_mm2"]), ensemble.model_error)
-    assert error["configs"] >= 1 and numbers["model_error_sd_mm"] == max(error["sd_mm"]) > 0
+    assert error["configs"] >= 1 and numbers["model_error_sd_mm"] == error["sd_mm_max"] > 0
+    assert error["sd_mm_max"] == pytest.approx(max(error["sd_mm"]))
     with np.load(root / "models" / "risk" / "fitted_captures.npz") as fits:
         config, trial = fits["config"], fits["trial"]
         assert {(int(c), int(t)) for c, t in zip(config, trial, strict=True)} == captures
@@ -179,7 +180,7 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     metrics = trained.data.metrics
     assert metrics["risk/best_val_nll"] == pytest.approx(summary["training"]["best_val_nll"])
     assert metrics["risk/fit/captures"] == len(captures)
-    assert metrics["risk/model_error_sd_mm/0"] == pytest.approx(error["sd_mm"][0])
+    assert metrics["risk/model_error/sd_mm_max"] == pytest.approx(max(error["sd_mm"]))
     assert metrics["risk/fit/usable_fraction"] == pytest.approx(summary["fit"]["usable_fraction"])
     for i, member in enumerate(members):
         val = client.get_metric_history(trained.info.run_id, f"risk/member{i}/val_nll")

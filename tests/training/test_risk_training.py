@@ -82,22 +82,31 @@ def test_group_mean_covariance_recovers_the_shared_error() -> None:
     shared = np.array([[1.0, 0.5, -0.2], [0.5, 0.8, 0.1], [-0.2, 0.1, 0.5]]) * 0.25
     runs = [group_mean_covariance(*_grouped(shared, 1500, 8, 0.25, seed)) for seed in range(6)]
     estimates = np.array([r[0] for r in runs])
-    assert all(r[1] == 1500 for r in runs)
+    assert all(r[1] == 1500 and r[2] == [] for r in runs)
     error = estimates.std(axis=0, ddof=1)  # one estimate's standard error
     assert (np.abs(estimates[0] - shared) < 4 * error + 1e-3).all(), (estimates[0], shared)
     assert np.abs(estimates.mean(0) - shared).max() < 0.02
     residuals, observed, groups = _grouped(np.zeros((3, 3)), 1500, 8, 0.25, 7)
-    none, _ = group_mean_covariance(residuals, observed, groups)
+    none, _, _ = group_mean_covariance(residuals, observed, groups)
     assert np.abs(none).max() < 0.02 and np.linalg.eigvalsh(none).min() >= -1e-12
     filled = np.where(observed, residuals, 123.0)
     np.testing.assert_array_equal(group_mean_covariance(filled, observed, groups)[0], none)
 
 
-def test_group_mean_covariance_needs_each_pair_observed_twice() -> None:
-    residuals, observed, groups = _grouped(np.eye(2), 10, 3, 0.0, 0)
+def test_a_tendon_never_observed_twice_gets_the_largest_variance() -> None:
+    """Conservative where the captures say nothing (a tendon slack in nearly every held-out
+    capture): the largest variance measured, uncorrelated; none measured is an error."""
+    shared = np.diag([1.0, 0.5, 2.0])
+    residuals, observed, groups = _grouped(shared, 400, 6, 0.0, 0)
     observed[:, 1] = False
     observed[0, 1] = True  # tendon 1 observed once: its variance cannot be separated
-    with pytest.raises(ValueError, match=r"observed twice in no held-out configuration"):
+    estimate, _, uninformed = group_mean_covariance(residuals, observed, groups)
+    assert uninformed == [1]
+    assert estimate[1, 1] == pytest.approx(max(estimate[0, 0], estimate[2, 2]), rel=1e-9)
+    assert estimate[1, 1] > 1.0 and estimate[0, 1] == pytest.approx(0.0, abs=1e-12)
+    observed[:] = False
+    observed[0] = True
+    with pytest.raises(ValueError, match=r"no tendon is observed twice in any held-out"):
         group_mean_covariance(residuals, observed, groups)
 
 
@@ -111,7 +120,9 @@ def test_the_ensemble_records_the_error_of_its_means() -> None:
     usable = fitted.usable(3e-3)
     ensemble, summary = train_actuation(fitted, settings, usable=usable, robot_config=None)
     val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
-    want, n_configs = model_error_covariance(ensemble.members, fitted, np.flatnonzero(usable)[val])
+    want, n_configs, _ = model_error_covariance(
+        ensemble.members, fitted, np.flatnonzero(usable)[val]
+    )
     np.testing.assert_allclose(ensemble.model_error, want)
     record = summary["model_error"]
     assert record["configs"] == n_configs == len(np.unique(fitted.config[usable][val]))

@@ -3,7 +3,7 @@
 Writes ``outputs.model`` (what ``RiskModel.load()`` reads), the fitted captures, the
 summary (DVC metrics) and a figure, and one MLflow run (``tdcr.stage=train-risk``: fit
 statistics, each ensemble member's NLL curves ``risk/member<i>/train_nll`` and
-``risk/member<i>/val_nll``, ``risk/best_val_nll``, the registered model).
+``risk/member<i>/val_nll``, ``risk/best_val_nll``, ``risk/model_error/*``, the model).
 """
 
 from __future__ import annotations
@@ -89,11 +89,7 @@ def _log(tracker: Tracker, cfg: DictConfig, model: Any, summary: dict, histories
         blocks = {k: to_plain(cfg[k]) for k in ("fit", "actuation", "robot")}
         tracker.log_params(run_id, params_of({**blocks, "seed": cfg.seed}))
         tracker.log_metrics(run_id, metrics_of(summary["fit"], "risk/fit"))
-        training = summary["training"]
-        error = {
-            f"risk/model_error_sd_mm/{j}": v for j, v in enumerate(training["model_error"]["sd_mm"])
-        }
-        tracker.log_metrics(run_id, {"risk/best_val_nll": training["best_val_nll"], **error})
+        tracker.log_metrics(run_id, metrics_of(summary["training"], "risk"))  # NLL, model error
         for i, history in enumerate(histories):
             tracker.log_curve(run_id, f"risk/member{i}/train_nll", history["train"])
             tracker.log_curve(run_id, f"risk/member{i}/val_nll", history["val"])
@@ -114,8 +110,8 @@ def main(cfg: DictConfig) -> None:
     fit, training = summary["fit"], summary["training"]
     print(
         f"tdcr-train-risk: {fit['captures']} captures ({100 * fit['usable_fraction']:.0f} % "
-        f"usable), val NLL {training['best_val_nll']:.3f} nats, error of the mean offsets "
-        f"{max(training['model_error']['sd_mm']):.3f} mm (held out); {cfg.outputs.model}"
+        f"usable), val NLL {training['best_val_nll']:.3f} nats, mean offsets' error "
+        f"{training['model_error']['sd_mm_max']:.3f} mm (held out); {cfg.outputs.model}"
     )
 
 

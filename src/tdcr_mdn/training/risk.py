@@ -303,14 +303,18 @@ def train_actuation(
         records.append(record)
     # the members' error, on the configurations that validated them (none trained on them)
     val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
-    error, n_configs = model_error_covariance(members, fitted, np.flatnonzero(usable)[val])
+    error, n_configs, uninformed = model_error_covariance(
+        members, fitted, np.flatnonzero(usable)[val]
+    )
     summary = {
         "members": records,
         "best_val_nll": float(np.mean([r["best_val_nll"] for r in records])),
         "memory_widths": [r["memory_width"] for r in records],
         "model_error": {
             "configs": n_configs,
+            "uninformed_tendons": uninformed,
             "sd_mm": (1e3 * np.sqrt(np.diag(error))).tolist(),
+            "sd_mm_max": float(1e3 * np.sqrt(np.diag(error).max())),
             "covariance_mm2": (1e6 * error).tolist(),
         },
         "units": "nll: nats per capture, offsets in millimetres",
@@ -321,9 +325,10 @@ def train_actuation(
 
 def model_error_covariance(
     members: list[ActuationMDN], fitted: FittedCaptures, rows: np.ndarray
-) -> tuple[np.ndarray, int]:
-    """``([T, T] m^2, configurations used)``: how far the members' mean offset is from the
-    captures', measured on the captures ``rows`` (configurations no member trained on).
+) -> tuple[np.ndarray, int, list[int]]:
+    """``([T, T] m^2, configurations used, tendons not informed)``: how far the members'
+    mean offset is from the captures', measured on the captures ``rows`` (configurations
+    no member trained on).
 
     Each capture's residual is its fitted offset less the member's mean offset at its
     commanded displacements and approach (taut tendons only: a slack one is not observed);
@@ -336,18 +341,19 @@ def model_error_covariance(
         if member.memory_width is not None and fitted.starts is not None:
             memory = motion_memory(d, fitted.starts[rows], member.memory_width)
         residual = offsets - member.mean_offsets(d, memory)
-        covariance, n_configs = group_mean_covariance(
+        covariance, n_configs, uninformed = group_mean_covariance(
             residual, fitted.taut[rows], fitted.config[rows]
         )
         estimates.append(covariance)
-    return np.mean(estimates, axis=0), n_configs
+    return np.mean(estimates, axis=0), n_configs, uninformed
 
 
 def group_mean_covariance(
     residuals: np.ndarray, observed: np.ndarray, groups: np.ndarray
-) -> tuple[np.ndarray, int]:
-    """``([T, T], groups used)``: the covariance of an error shared within each group, from
-    ``residuals [N, T]`` (entries valid where ``observed [N, T]``) of rows in ``groups [N]``.
+) -> tuple[np.ndarray, int, list[int]]:
+    """``([T, T], groups used, tendons not informed)``: the covariance of an error shared
+    within each group, from ``residuals [N, T]`` (entries valid where ``observed [N, T]``)
+    of rows in ``groups [N]``.
 
     The model is ``r_i = b_g + e_i``: ``b_g`` the group's error (covariance ``B``, what this
     returns), ``e_i`` independent scatter within the group (its own covariance ``S_g``). For
@@ -355,7 +361,9 @@ def group_mean_covariance(
     (n_j n_k)`` (``n_j``: rows observing ``j``, ``n_jk``: both); ``S_jk`` is estimated from the
     rows observing both (unbiased, ddof 1), so the method of moments ``B_jk = mean_g(m_j m_k
     - n_jk S_jk / (n_j n_k))`` is unbiased over groups with ``n_jk >= 2``. The result is
-    projected on the positive semi-definite matrices (negative eigenvalues set to 0)."""
+    projected on the positive semi-definite matrices (negative eigenvalues set to 0). A
+    tendon no group observes twice gets the largest variance measured and no correlation
+    (conservative); the third value lists such tendons. ValueError when no tendon is."""
     r = np.where(observed, residuals, 0.0)
     o = np.asarray(observed, dtype=np.float64)
     t = r.shape[1]
@@ -376,14 +384,23 @@ def group_mean_covariance(
         count[ok] += 1
         if ok.any():
             used.add(int(g))
-    if not count.all():
+    informed = np.diag(count) > 0
+    if not informed.any():
         raise ValueError(
-            "model error: some pair of tendons is observed twice in no held-out "
-            "configuration; more captures per configuration are needed"
+            "model error: no tendon is observed twice in any held-out configuration; "
+            "more captures per configuration are needed"
         )
-    b = total / count
+    b = np.divide(total, count, out=np.zeros_like(total), where=count > 0)
+    uninformed = [int(j) for j in np.flatnonzero(~informed)]
+    if uninformed:  # conservative: the largest variance measured, no correlation
+        b[uninformed, uninformed] = max(float(np.diag(b)[informed].max()), 0.0)
+        log.warning(
+            "model error: tendons %s observed twice in no held-out configuration; "
+            "given the largest variance measured",
+            uninformed,
+        )
     values, vectors = np.linalg.eigh(0.5 * (b + b.T))
-    return (vectors * np.clip(values, 0.0, None)) @ vectors.T, len(used)
+    return (vectors * np.clip(values, 0.0, None)) @ vectors.T, len(used), uninformed
 
 
 def _fit_network(
@@ -514,7 +531,7 @@ RISK_MODEL_HEADLINE = {
     "residual_rms_mm_median": "fit.residual_rms_mm.median",
     "residual_rms_mm_p90": "fit.residual_rms_mm.p90",
     "best_val_nll": "training.best_val_nll",
-    "model_error_sd_mm": lambda r: max(r["training"]["model_error"]["sd_mm"]),
+    "model_error_sd_mm": "training.model_error.sd_mm_max",
     "members": lambda r: len(r["training"]["members"]),
 }
 
