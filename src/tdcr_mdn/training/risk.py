@@ -139,6 +139,18 @@ class FittedCaptures:
                 out[j] = values.std() + 1e-7
         return out
 
+    def memory(self, rows: Any, width: float | None) -> np.ndarray | None:
+        """``[n, T]``: the motion memory of the captures ``rows`` (an index or a mask) for a
+        play of half-width ``width`` m after their approach moves; None for ``width`` None."""
+        if width is None:
+            return None
+        if self.starts is None:
+            raise ValueError(
+                f"a motion memory of width {width} m needs the captures' approach moves "
+                "(starts.npy); this split does not record them"
+            )
+        return motion_memory(self.commanded[rows], self.starts[rows], width)
+
     def usable(self, max_residual: float) -> np.ndarray:
         """``[C]`` bool: converged, with an RMS residual within ``max_residual``."""
         return self.converged & (self.residual_rms <= max_residual)
@@ -235,9 +247,7 @@ def train_member(
     d, offsets, observed = fitted.commanded[usable], fitted.offsets[usable], fitted.taut[usable]
     val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
     repeats = _bootstrap(fitted.config[usable], ~val, seed) if bootstrap else np.ones(len(d), int)
-    memory = None
-    if memory_width is not None:
-        memory = motion_memory(d, fitted.starts[usable], memory_width)
+    memory = fitted.memory(usable, memory_width)
     model = ActuationMDN(
         n_tendons=d.shape[1],
         n_components=settings.n_components,
@@ -337,10 +347,7 @@ def model_error_covariance(
     d, offsets = fitted.commanded[rows], fitted.offsets[rows]
     estimates, n_configs = [], 0
     for member in members:
-        memory = None
-        if member.memory_width is not None and fitted.starts is not None:
-            memory = motion_memory(d, fitted.starts[rows], member.memory_width)
-        residual = offsets - member.mean_offsets(d, memory)
+        residual = offsets - member.mean_offsets(d, fitted.memory(rows, member.memory_width))
         covariance, n_configs, uninformed = group_mean_covariance(
             residual, fitted.taut[rows], fitted.config[rows]
         )
@@ -485,9 +492,7 @@ def sampled_offsets(model: ActuationEnsemble, fitted: FittedCaptures, seed: int)
     member = model.members[0]
     rng = np.random.default_rng(seed)
     n, t = len(fitted.commanded), member.n_tendons
-    memory = None
-    if member.memory_width is not None and fitted.starts is not None:
-        memory = motion_memory(fitted.commanded, fitted.starts, member.memory_width)
+    memory = fitted.memory(slice(None), member.memory_width)
     return member.sample_each(fitted.commanded, rng.random(n), rng.standard_normal((n, t)), memory)
 
 
