@@ -372,6 +372,7 @@ stages:
       - src/tdcr_mdn/cli/train_risk.py
       - src/tdcr_mdn/config.py
       - src/tdcr_mdn/data/__init__.py
+      - src/tdcr_mdn/data/captures.py
       - src/tdcr_mdn/data/format.py
       - src/tdcr_mdn/data/presets.py
       - src/tdcr_mdn/data/split.py
@@ -408,6 +409,7 @@ stages:
       - src/tdcr_mdn/tracking/runs.py
       - src/tdcr_mdn/tracking/tags.py
       - src/tdcr_mdn/training/__init__.py
+      - src/tdcr_mdn/training/fit_noise.py
       - src/tdcr_mdn/training/risk.py
     params:
       - params.yaml:

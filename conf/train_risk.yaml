@@ -25,6 +25,7 @@ fit:                  # tdcr_mdn.training.risk.ActuationFitSettings
   iterations: 15
   robust_scale: 2.0e-3
   max_residual: 3.0e-3
+  noise_captures: 256 # captures refitted as two halves: the fit's own error (0: not measured)
 
 actuation:            # tdcr_mdn.training.risk.ActuationTrainSettings
   n_components: 4
@@ -33,6 +34,7 @@ actuation:            # tdcr_mdn.training.risk.ActuationTrainSettings
   memory_widths: [2.5e-4, 5.0e-4, 1.0e-3]  # m: the motion memory of each ensemble member
   lr: 1.0e-2          # full-batch AdamW; the best validation epoch is kept
   bootstrap: false    # true: each member on a resample of the configurations
+  deconvolve: true    # the likelihood adds the fit's measured error, samples leave it out
   val_fraction: 0.15  # configurations held out: early stopping and the model's error
 
 registry:

@@ -159,7 +159,13 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     np.testing.assert_allclose(1e-6 * np.array(error["covariance_mm2"]), ensemble.model_error)
     assert error["configs"] >= 1 and numbers["model_error_sd_mm"] == error["sd_mm_max"] > 0
     assert error["sd_mm_max"] == pytest.approx(max(error["sd_mm"]))
+    # the fit's own error, measured by split-half refits, and deconvolved in training
+    noise = summary["fit"]["noise"]
+    assert noise["measured"] and 10 <= noise["captures"] <= noise["tried"] <= len(captures)
+    assert summary["training"]["deconvolved"] is True
+    assert numbers["fit_noise_sd_mm"] == noise["sd_mm_max"] == pytest.approx(max(noise["sd_mm"]))
     with np.load(root / "models" / "risk" / "fitted_captures.npz") as fits:
+        np.testing.assert_allclose(1e6 * fits["fit_noise"], noise["covariance_mm2"])
         config, trial = fits["config"], fits["trial"]
         assert {(int(c), int(t)) for c, t in zip(config, trial, strict=True)} == captures
         np.testing.assert_array_equal(fits["commanded"], split.configs[config].astype(np.float64))
@@ -181,6 +187,7 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     assert metrics["risk/best_val_nll"] == pytest.approx(summary["training"]["best_val_nll"])
     assert metrics["risk/fit/captures"] == len(captures)
     assert metrics["risk/model_error/sd_mm_max"] == pytest.approx(max(error["sd_mm"]))
+    assert metrics["risk/fit/noise/sd_mm_max"] == pytest.approx(noise["sd_mm_max"])
     assert metrics["risk/fit/usable_fraction"] == pytest.approx(summary["fit"]["usable_fraction"])
     for i, member in enumerate(members):
         val = client.get_metric_history(trained.info.run_id, f"risk/member{i}/val_nll")

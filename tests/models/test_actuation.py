@@ -100,6 +100,42 @@ def test_unobserved_entries_are_integrated_out(model: ActuationMDN) -> None:
         model.log_prob(torch.from_numpy(d), torch.from_numpy(x), observed=observed[:, :3])
 
 
+def test_a_measurement_noise_convolves_every_component(model: ActuationMDN) -> None:
+    """With ``noise``, the density is scipy's mixture with every component's covariance
+    plus the noise, also over each row's observed entries alone; the sampled mixture (its
+    parameters) stays the same. A noise of the wrong shape is refused."""
+    patterns = np.array(list(itertools.product([False, True], repeat=4)))[1:]  # [15, 4]
+    rng = np.random.default_rng(4)
+    d = rng.uniform(-0.01, 0.04, (15, 4)).astype(np.float32)
+    x = rng.normal(0, 5e-4, (15, 4)).astype(np.float32)
+    a = rng.normal(0, 1.5e-4, (4, 4))
+    noise = a @ a.T + np.full((4, 4), 1e-8)  # correlated, like the fit's common mode
+    before = [v.clone() for v in model.parameters_in_metres(d)]
+    weights, means, tril, _ = (v.double().numpy() for v in before)
+    want = []
+    for b, o in enumerate(patterns):
+        cov = tril[b] @ tril[b].transpose(0, 2, 1) + noise
+        want.append(
+            np.log(
+                sum(
+                    weights[b, k]
+                    * multivariate_normal(means[b, k][o], cov[k][np.ix_(o, o)]).pdf(x[b][o])
+                    for k in range(3)
+                )
+            )
+        )
+    observed = torch.from_numpy(patterns)
+    got = model.log_prob(torch.from_numpy(d), torch.from_numpy(x), observed=observed, noise=noise)
+    np.testing.assert_allclose(got.detach().double().numpy(), want, rtol=1e-4)
+    full = model.log_prob(torch.from_numpy(d), torch.from_numpy(x), noise=noise)
+    torch.testing.assert_close(full[-1], got[-1])
+    assert (got < model.log_prob(torch.from_numpy(d), torch.from_numpy(x), observed=observed)).any()
+    for old, new in zip(before, model.parameters_in_metres(d), strict=True):
+        torch.testing.assert_close(old, new)
+    with pytest.raises(ValueError, match=r"noise: expected a finite \[4, 4\] covariance"):
+        model.log_prob(torch.from_numpy(d), torch.from_numpy(x), noise=noise[:3, :3])
+
+
 def test_shared_random_numbers_sample_the_mixture(model: ActuationMDN) -> None:
     rng = np.random.default_rng(2)
     d = np.array([[0.0, 0.01, 0.02, 0.005], [0.02, 0.0, 0.0, 0.01]], dtype=np.float32)

@@ -7,25 +7,17 @@ and end to end against the simulated lab, whose true effective displacements are
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import open3d as o3d
 import pytest
 import torch
 import trimesh
-from omegaconf import OmegaConf
 
-from tdcr_mdn.config import build
-from tdcr_mdn.data.presets import DataPreset
 from tdcr_mdn.robot import TendonRobot, inverse
 from tdcr_mdn.robot.inverse import ActuationFit, body_distance, body_signed_distance, fit_actuation
-from tdcr_mdn.sim.hysteresis import HysteresisConfig
-from tdcr_mdn.sim.protocol import generate_dataset
-from tdcr_mdn.sim.sensor import SensorConfig
-from tests.helpers.configs import compose_config
+from tests.helpers.lab import simulated_lab
 from tests.helpers.robot_configs import robot_cfg
 
 CIRCLE = 64  # mesh vertices per circle: the mesh's faceting stays far below the tolerances
@@ -203,34 +195,14 @@ def test_fit_stops_at_once_when_no_tendon_is_taut(robot) -> None:
 
 
 # ------------------------------------------------------------------ the simulated lab
-def _plain(cfg, group: str) -> dict:
-    return OmegaConf.to_container(cfg[group], resolve=True)
-
-
 @pytest.fixture(scope="module")
 def lab_captures(tmp_path_factory):
     """A tiny simulated data set and the simulator's true effective displacement of each of
     its captures (read from the protocol's trial shards: tests only, never by the fit)."""
-    cfg = compose_config("simulate")
-    plain = {group: _plain(cfg, group) for group in ("robot", "sensor", "uncertainty")}
-    robot = TendonRobot.from_config(plain["robot"])
-    preset = DataPreset(name="fit", grid_points=4, n_configs=8, n_test=1, n_starts=4, shard_size=8,
-                        feasibility_batch=256)  # fmt: skip
-    tmp = tmp_path_factory.mktemp("lab")
-    result = generate_dataset(
-        robot,
-        hysteresis=build(HysteresisConfig, plain["uncertainty"], field="uncertainty"),
-        sensor=build(SensorConfig, plain["sensor"], field="sensor"),
-        protocol=preset,
-        out_dir=tmp / "data",
-        cache_dir=tmp / "cache",
-        meta={**plain, "data": dataclasses.asdict(preset)},
-        progress=False,
-    )
-    truth = {}
-    for shard in sorted(Path(tmp / "cache").rglob("trials-*.npz")):
-        with np.load(shard) as stored:
-            truth.update(zip(stored["indices"].tolist(), stored["effective"], strict=True))
+    robot, result, truth = simulated_lab(
+        tmp_path_factory.mktemp("lab"), name="fit", grid_points=4, n_configs=8, n_test=1,
+        n_starts=4, shard_size=8,
+    )  # fmt: skip
     clouds, commanded, true = [], [], []
     for split in (result.train, result.test):
         for i, grid_index in enumerate(split.meta["grid_indices"]):

@@ -127,3 +127,43 @@ def test_the_ensemble_records_the_error_of_its_means() -> None:
     record = summary["model_error"]
     assert record["configs"] == n_configs == len(np.unique(fitted.config[usable][val]))
     np.testing.assert_allclose(record["sd_mm"], 1e3 * np.sqrt(np.diag(want)))
+
+
+def test_training_deconvolves_the_fits_error() -> None:
+    """Offsets fitted with an error of known covariance N (mostly common mode, like the
+    fit's): with N deconvolved the learned mixture's covariance is the robot's own scatter
+    (the sample covariance of the realised offsets; within 30 % on the diagonal, measured
+    11-27 % above it at the best validation epoch), without it that of the fitted ones,
+    about twice as large (within 20 %)."""
+    rng = np.random.default_rng(5)
+    n_configs, n_trials, t = 150, 8, 3
+    config = np.repeat(np.arange(n_configs), n_trials)
+    commanded = rng.uniform(-0.01, 0.04, (n_configs, t))[config]
+    scatter = np.diag([1.0, 0.6, 0.8]) * 1e-8  # m^2: (0.1 mm)^2 and less
+    noise = np.full((t, t), 0.9e-8) + np.diag([0.1e-8] * t)
+    realised = rng.multivariate_normal(np.zeros(t), scatter, len(config))
+    fitted = FittedCaptures(
+        config=config,
+        trial=np.tile(np.arange(n_trials), n_configs),
+        commanded=commanded,
+        effective=commanded + realised + rng.multivariate_normal(np.zeros(t), noise, len(config)),
+        residual_rms=np.full(len(config), 5e-4),
+        converged=np.ones(len(config), dtype=bool),
+        taut=np.ones((len(config), t), dtype=bool),
+        fit_noise=noise,
+    )
+    learned = {}
+    for deconvolve in (True, False):
+        settings = ActuationTrainSettings(
+            n_components=1, width=8, depth=1, max_epochs=1500, patience=100,
+            memory_widths=(5e-4,), deconvolve=deconvolve,
+        )  # fmt: skip
+        ensemble, summary = train_actuation(fitted, settings, usable=fitted.usable(3e-3),
+                                            robot_config=None)  # fmt: skip
+        assert summary["deconvolved"] is deconvolve
+        _, _, tril, _ = ensemble.members[0].parameters_in_metres(commanded[:50])
+        learned[deconvolve] = (tril @ tril.transpose(-1, -2)).double().numpy()[:, 0].mean(0)
+    robot, measured = np.diag(np.cov(realised.T)), np.diag(np.cov(fitted.offsets.T))
+    np.testing.assert_allclose(np.diag(learned[True]), robot, rtol=0.3)
+    assert (np.diag(learned[True]) < 0.7 * measured).all()
+    np.testing.assert_allclose(np.diag(learned[False]), measured, rtol=0.2)

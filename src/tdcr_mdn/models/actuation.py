@@ -166,6 +166,7 @@ class ActuationMDN(nn.Module):
         offsets: Tensor,
         memory: Tensor | None = None,
         observed: Tensor | None = None,
+        noise: Tensor | np.ndarray | None = None,
     ) -> Tensor:
         """``log p(offsets | commanded, memory)``: ``[B, T]`` m, ``[B, T]`` m, ``[B, T]`` in
         [-1, 1] (None: no memory) -> ``[B]``, nats per m^T.
@@ -173,10 +174,18 @@ class ActuationMDN(nn.Module):
         ``observed [B, T]`` bool (None: every entry) gives the density of each row's
         observed entries alone (nats per m^n, n of them), the mixture's marginal over the
         others: a slack tendon's offset does not show in the cloud, so it is integrated
-        out rather than filled in."""
+        out rather than filled in.
+
+        ``noise [T, T]`` m^2 (None: none) is the covariance of an independent measurement
+        error of the offsets: the density is then that of the mixture convolved with it
+        (every component's covariance plus ``noise``), the likelihood of offsets fitted to
+        clouds whose fit has that error, while the mixture itself (what
+        :meth:`sample_offsets` draws) stays the robot's."""
         logits, means, tril, gain = self.normalised(commanded)
         x = offsets / self.offset_scale - (0.0 if memory is None else gain * memory)
         log_scale = torch.log(self.offset_scale)
+        if noise is not None:
+            tril = self._convolved(tril, noise)
         if observed is None:
             mixture = MixtureSameFamily(
                 Categorical(logits=logits), MultivariateNormal(means, scale_tril=tril)
@@ -189,6 +198,16 @@ class ActuationMDN(nn.Module):
             )
         marginal = marginal_log_prob(logits, means, tril, x, observed)
         return marginal - (observed.to(x.dtype) * log_scale).sum(-1)
+
+    def _convolved(self, tril: Tensor, noise: Tensor | np.ndarray) -> Tensor:
+        """The Cholesky factor of ``L L^T + noise`` in the network's units (``noise [T, T]``
+        m^2, symmetric positive semi-definite)."""
+        t = self.n_tendons
+        n = torch.as_tensor(np.asarray(noise, dtype=np.float64)).to(tril)
+        if n.shape != (t, t) or not bool(torch.isfinite(n).all()):
+            raise ValueError(f"noise: expected a finite [{t}, {t}] covariance (m^2), got {n.shape}")
+        n = 0.5 * (n + n.T) / torch.outer(self.offset_scale, self.offset_scale)
+        return torch.linalg.cholesky(tril @ tril.transpose(-1, -2) + n)
 
     def parameters_in_metres(
         self, commanded: Tensor | np.ndarray
@@ -486,11 +505,13 @@ def offset_nll(
     offsets: Tensor,
     memory: Tensor | None = None,
     observed: Tensor | None = None,
+    noise: Tensor | np.ndarray | None = None,
 ) -> Tensor:
     """Mean negative log-likelihood of ``offsets [B, T]`` m given ``commanded [B, T]`` m, in
     nats per sample with the offsets measured in millimetres (readable numbers: the density
     per m^n is ``n log 1000`` nats higher, n the entries observed; ``observed [B, T]`` bool,
-    None: every entry, see :meth:`ActuationMDN.log_prob`)."""
-    log_prob = model.log_prob(commanded, offsets, memory, observed)
+    None: every entry; ``noise [T, T]`` m^2, the offsets' measurement error, None: none; see
+    :meth:`ActuationMDN.log_prob`)."""
+    log_prob = model.log_prob(commanded, offsets, memory, observed, noise)
     n = model.n_tendons if observed is None else observed.sum(-1).to(log_prob.dtype)
     return -(log_prob - n * math.log(1e3)).mean()

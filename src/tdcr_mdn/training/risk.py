@@ -31,12 +31,14 @@ import numpy as np
 import torch
 
 from tdcr_mdn.data import DataSplit
+from tdcr_mdn.data.captures import capture_clouds
 from tdcr_mdn.headline import write_record
 from tdcr_mdn.io import atomic_open, atomic_savefig
 from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN, motion_memory, offset_nll
 from tdcr_mdn.models.figures import offsets_figure
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.inverse import fit_actuation
+from tdcr_mdn.training.fit_noise import measure_fit_noise
 
 log = logging.getLogger(__name__)
 
@@ -50,16 +52,21 @@ class ActuationFitSettings:
         iterations: Gauss-Newton / Levenberg-Marquardt iterations.
         robust_scale: scale of the robust point-to-body loss, m (outliers beyond it count less).
         max_residual: captures whose RMS residual exceeds this (m) are left out of training.
+        noise_captures: captures refitted as two halves to measure the fit's own error
+            (``tdcr_mdn.training.fit_noise``); 0: not measured.
     """
 
     max_points: int = 512
     iterations: int = 15
     robust_scale: float = 2e-3
     max_residual: float = 3e-3
+    noise_captures: int = 256
 
     def __post_init__(self) -> None:
         if self.max_points < 8 or self.iterations < 1:
             raise ValueError(f"fit.max_points={self.max_points} (>= 8), iterations >= 1")
+        if isinstance(self.noise_captures, bool) or self.noise_captures < 0:
+            raise ValueError(f"fit.noise_captures={self.noise_captures!r}: must be >= 0")
         if not (self.robust_scale > 0 and self.max_residual > 0):
             raise ValueError("fit.robust_scale and fit.max_residual must be > 0 (m)")
 
@@ -77,6 +84,9 @@ class ActuationTrainSettings:
     # measured on held-out configurations instead (model_error_covariance); resampling
     # leaves each member about 63 % of the configurations and a worse fit
     bootstrap: bool = False
+    # the likelihood of the fitted offsets is the mixture's convolved with the fit's
+    # measured error (fit.noise_captures), so the mixture is the robot's own scatter
+    deconvolve: bool = True
     val_seed: int = 0  # which configurations validate (the same for every member)
     lr: float = 1e-2
     weight_decay: float = 0.0
@@ -112,6 +122,8 @@ class FittedCaptures:
             tendon's effective displacement does not show in the cloud).
         starts: ``[C, T]`` m, the commanded start of the capture's approach move, or None
             when the split does not record it.
+        fit_noise: ``[T, T]`` m^2, the covariance of the fit's own error
+            (``tdcr_mdn.training.fit_noise``), or None (not measured).
     """
 
     config: np.ndarray
@@ -122,6 +134,7 @@ class FittedCaptures:
     converged: np.ndarray
     taut: np.ndarray
     starts: np.ndarray | None = None
+    fit_noise: np.ndarray | None = None
 
     @property
     def offsets(self) -> np.ndarray:
@@ -161,14 +174,8 @@ class FittedCaptures:
 
 def captures_of(split: DataSplit) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """``(config [C], trial [C], clouds)``: every (configuration, trial) with points."""
-    configs, trials, clouds = [], [], []
-    for i in range(split.n_configs):
-        points, trial = np.asarray(split.cloud(i)), np.asarray(split.cloud_trials(i))
-        for m in np.unique(trial):
-            configs.append(i)
-            trials.append(int(m))
-            clouds.append(points[trial == m].astype(np.float64))
-    return np.asarray(configs, np.int64), np.asarray(trials, np.int64), clouds
+    index, clouds = capture_clouds(split)
+    return index.configs, index.trials, clouds
 
 
 def fit_captures(
@@ -237,11 +244,13 @@ def train_member(
     seed: int,
     memory_width: float | None,
     bootstrap: bool,
+    noise: np.ndarray | None = None,
 ) -> tuple[ActuationMDN, dict[str, Any]]:
     """One member: trained on the ``usable`` captures (resampled by configuration when
-    ``bootstrap``), with the motion memory of ``memory_width`` m (None: none); returns it at
-    its best validation epoch and ``{history: {train, val}, best_epoch, best_val_nll, ...}``
-    (NLL in nats per capture, offsets in millimetres)."""
+    ``bootstrap``), with the motion memory of ``memory_width`` m (None: none), the fitted
+    offsets' error ``noise [T, T]`` m^2 deconvolved (None: none); returns it at its best
+    validation epoch and ``{history: {train, val}, best_epoch, best_val_nll, ...}`` (NLL
+    in nats per capture of the fitted offsets, in millimetres)."""
     torch.manual_seed(seed)
     # a slack tendon's offset is not observed: the likelihood integrates it out (observed)
     d, offsets, observed = fitted.commanded[usable], fitted.offsets[usable], fitted.taut[usable]
@@ -268,7 +277,7 @@ def train_member(
         )
         for name, r in rows.items()
     }
-    history = _fit_network(model, tensors, settings)
+    history = _fit_network(model, tensors, settings, noise)
     record = {
         "history": history,
         "best_epoch": int(np.argmin(history["val"])),
@@ -298,6 +307,7 @@ def train_actuation(
         if fitted.starts is not None
         else [None] * len(settings.memory_widths)
     )
+    noise = fitted.fit_noise if settings.deconvolve else None
     members, records = [], []
     for i, width in enumerate(widths):
         member, record = train_member(
@@ -308,6 +318,7 @@ def train_actuation(
             seed=seed + 100 * i,
             memory_width=width,
             bootstrap=settings.bootstrap and len(widths) > 1,
+            noise=noise,
         )
         members.append(member)
         records.append(record)
@@ -320,6 +331,7 @@ def train_actuation(
         "members": records,
         "best_val_nll": float(np.mean([r["best_val_nll"] for r in records])),
         "memory_widths": [r["memory_width"] for r in records],
+        "deconvolved": noise is not None,
         "model_error": {
             "configs": n_configs,
             "uninformed_tendons": uninformed,
@@ -414,21 +426,23 @@ def _fit_network(
     model: ActuationMDN,
     data: dict[str, tuple[torch.Tensor | None, ...]],
     s: ActuationTrainSettings,
+    noise: np.ndarray | None = None,
 ) -> dict[str, list[float]]:
     """Full-batch Adam with early stopping; the best validation state is restored."""
+    n = None if noise is None else torch.from_numpy(np.asarray(noise, dtype=np.float64)).float()
     optimiser = torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=s.weight_decay)
     history: dict[str, list[float]] = {"train": [], "val": []}
     best, best_state, since = float("inf"), None, 0
     for _ in range(s.max_epochs):
         model.train()
         optimiser.zero_grad()
-        loss = offset_nll(model, *data["train"])
+        loss = offset_nll(model, *data["train"], noise=n)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), s.gradient_clip)
         optimiser.step()
         model.eval()
         with torch.no_grad():
-            val = float(offset_nll(model, *data["val"]))
+            val = float(offset_nll(model, *data["val"], noise=n))
         history["train"].append(float(loss.detach()))
         history["val"].append(val)
         if val < best - 1e-4:
@@ -465,6 +479,9 @@ def train_risk_model(
             f"{split.path}: only {int(usable.sum())} of {len(usable)} captures fitted within "
             f"fit.max_residual={fit_settings.max_residual} m; nothing to learn from"
         )
+    fitted.fit_noise, noise_record = measure_fit_noise(
+        robot, split, (fitted.config, fitted.trial, fitted.commanded), usable, fit_settings, seed
+    )
     model, training = train_actuation(
         fitted, train_settings, usable=usable, robot_config=robot_config, seed=seed
     )
@@ -480,20 +497,25 @@ def train_risk_model(
             },
             "offset_rms_mm": (1e3 * np.sqrt(np.nanmean(offsets**2, axis=0))).tolist(),
             "slack_fraction": float(1.0 - fitted.taut[usable].mean()),
+            "noise": noise_record,
         },
         "training": training,
     }
     return model, fitted, record
 
 
-def sampled_offsets(model: ActuationEnsemble, fitted: FittedCaptures, seed: int) -> np.ndarray:
+def sampled_offsets(
+    model: ActuationEnsemble, fitted: FittedCaptures, seed: int, noise: np.ndarray | None
+) -> np.ndarray:
     """``[C, T]`` m: one sample of the first member per capture (at its commanded
-    displacements and, with a memory, its approach move), for comparing with the fits."""
+    displacements and, with a memory, its approach move) plus a draw of the fit's error
+    ``noise [T, T]`` m^2 (None: none), for comparing with the fits."""
     member = model.members[0]
     rng = np.random.default_rng(seed)
     n, t = len(fitted.commanded), member.n_tendons
     memory = fitted.memory(slice(None), member.memory_width)
-    return member.sample_each(fitted.commanded, rng.random(n), rng.standard_normal((n, t)), memory)
+    out = member.sample_each(fitted.commanded, rng.random(n), rng.standard_normal((n, t)), memory)
+    return out if noise is None else out + rng.multivariate_normal(np.zeros(t), noise, n)
 
 
 def summary_record(record: dict[str, Any]) -> dict[str, Any]:
@@ -521,7 +543,8 @@ def write_outputs(
     with atomic_open(fits_file, "wb") as f:
         np.savez(f, allow_pickle=False, **fitted.arrays())
     usable = fitted.usable(max_residual)
-    sampled = sampled_offsets(model, fitted, seed)
+    noise = fitted.fit_noise if record["training"]["deconvolved"] else None
+    sampled = sampled_offsets(model, fitted, seed, noise)
     history = record["training"]["members"][0]["history"]
     figure = offsets_figure(fitted.offsets[usable], sampled[usable], history)
     atomic_savefig(figure, figure_file, dpi=110)
@@ -536,6 +559,7 @@ RISK_MODEL_HEADLINE = {
     "residual_rms_mm_median": "fit.residual_rms_mm.median",
     "residual_rms_mm_p90": "fit.residual_rms_mm.p90",
     "best_val_nll": "training.best_val_nll",
+    "fit_noise_sd_mm": "fit.noise.sd_mm_max",
     "model_error_sd_mm": "training.model_error.sd_mm_max",
     "members": lambda r: len(r["training"]["members"]),
 }
