@@ -164,8 +164,10 @@ def test_train_risk_then_risk_writes_reports_and_tracks_runs(root: Path, mlflow_
     assert noise["measured"] and 10 <= noise["captures"] <= noise["tried"] <= len(captures)
     assert summary["training"]["deconvolved"] is True
     assert numbers["fit_noise_sd_mm"] == noise["sd_mm_max"] == pytest.approx(max(noise["sd_mm"]))
+    assert noise["scale"] > 0 and len(noise["split_half_sd_mm"]) == 4
     with np.load(root / "models" / "risk" / "fitted_captures.npz") as fits:
-        np.testing.assert_allclose(1e6 * fits["fit_noise"], noise["covariance_mm2"])
+        assert float(fits["noise_scale"]) == noise["scale"]
+        assert fits["covariance"].shape == (len(captures), 4, 4)
         config, trial = fits["config"], fits["trial"]
         assert {(int(c), int(t)) for c, t in zip(config, trial, strict=True)} == captures
         np.testing.assert_array_equal(fits["commanded"], split.configs[config].astype(np.float64))

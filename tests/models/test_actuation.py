@@ -102,8 +102,9 @@ def test_unobserved_entries_are_integrated_out(model: ActuationMDN) -> None:
 
 def test_a_measurement_noise_convolves_every_component(model: ActuationMDN) -> None:
     """With ``noise``, the density is scipy's mixture with every component's covariance
-    plus the noise, also over each row's observed entries alone; the sampled mixture (its
-    parameters) stays the same. A noise of the wrong shape is refused."""
+    plus the noise, also over each row's observed entries alone, and with one noise per
+    row each row's own; the sampled mixture (its parameters) stays the same. A noise of the
+    wrong shape is refused."""
     patterns = np.array(list(itertools.product([False, True], repeat=4)))[1:]  # [15, 4]
     rng = np.random.default_rng(4)
     d = rng.uniform(-0.01, 0.04, (15, 4)).astype(np.float32)
@@ -132,7 +133,15 @@ def test_a_measurement_noise_convolves_every_component(model: ActuationMDN) -> N
     assert (got < model.log_prob(torch.from_numpy(d), torch.from_numpy(x), observed=observed)).any()
     for old, new in zip(before, model.parameters_in_metres(d), strict=True):
         torch.testing.assert_close(old, new)
-    with pytest.raises(ValueError, match=r"noise: expected a finite \[4, 4\] covariance"):
+    # one noise per row: row b's density is the mixture convolved with its own
+    scales = rng.uniform(0.2, 3.0, 15)
+    rows = scales[:, None, None] * noise
+    each = model.log_prob(torch.from_numpy(d), torch.from_numpy(x), observed=observed, noise=rows)
+    for b in (0, 7, 14):
+        one = model.log_prob(torch.from_numpy(d[b : b + 1]), torch.from_numpy(x[b : b + 1]),
+                             observed=observed[b : b + 1], noise=rows[b])  # fmt: skip
+        torch.testing.assert_close(each[b : b + 1], one)
+    with pytest.raises(ValueError, match=r"noise: expected a finite \[4, 4\] or \[B=15, 4, 4\]"):
         model.log_prob(torch.from_numpy(d), torch.from_numpy(x), noise=noise[:3, :3])
 
 

@@ -130,28 +130,35 @@ def test_the_ensemble_records_the_error_of_its_means() -> None:
 
 
 def test_training_deconvolves_the_fits_error() -> None:
-    """Offsets fitted with an error of known covariance N (mostly common mode, like the
-    fit's): with N deconvolved the learned mixture's covariance is the robot's own scatter
-    (the sample covariance of the realised offsets; within 30 % on the diagonal, measured
-    11-27 % above it at the best validation epoch), without it that of the fitted ones,
-    about twice as large (within 20 %)."""
+    """Offsets fitted with errors whose covariance differs from capture to capture (each a
+    multiple of a mostly common-mode matrix, known up to the factor ``noise_scale``, like
+    the fit's): with them deconvolved the learned mixture's covariance is the robot's own
+    scatter (the sample covariance of the realised offsets; within 30 % on the diagonal),
+    without them that of the fitted ones, about twice as large (within 20 %)."""
     rng = np.random.default_rng(5)
     n_configs, n_trials, t = 150, 8, 3
     config = np.repeat(np.arange(n_configs), n_trials)
     commanded = rng.uniform(-0.01, 0.04, (n_configs, t))[config]
     scatter = np.diag([1.0, 0.6, 0.8]) * 1e-8  # m^2: (0.1 mm)^2 and less
-    noise = np.full((t, t), 0.9e-8) + np.diag([0.1e-8] * t)
+    shape = np.full((t, t), 0.45e-8) + np.diag([0.05e-8] * t)
+    estimate = rng.uniform(0.3, 1.7, len(config))[:, None, None] * shape  # what the fit says
+    noise = 2.0 * estimate  # what the fit's error is
     realised = rng.multivariate_normal(np.zeros(t), scatter, len(config))
+    error = np.einsum(
+        "cij,cj->ci", np.linalg.cholesky(noise), rng.standard_normal((len(config), t))
+    )
     fitted = FittedCaptures(
         config=config,
         trial=np.tile(np.arange(n_trials), n_configs),
         commanded=commanded,
-        effective=commanded + realised + rng.multivariate_normal(np.zeros(t), noise, len(config)),
+        effective=commanded + realised + error,
         residual_rms=np.full(len(config), 5e-4),
         converged=np.ones(len(config), dtype=bool),
         taut=np.ones((len(config), t), dtype=bool),
-        fit_noise=noise,
+        covariance=estimate,
+        noise_scale=2.0,
     )
+    np.testing.assert_allclose(fitted.fit_noise, noise)
     learned = {}
     for deconvolve in (True, False):
         settings = ActuationTrainSettings(

@@ -176,8 +176,9 @@ class ActuationMDN(nn.Module):
         others: a slack tendon's offset does not show in the cloud, so it is integrated
         out rather than filled in.
 
-        ``noise [T, T]`` m^2 (None: none) is the covariance of an independent measurement
-        error of the offsets: the density is then that of the mixture convolved with it
+        ``noise [T, T]`` or ``[B, T, T]`` m^2 (None: none) is the covariance of each row's
+        independent measurement error: the density is then that of the mixture convolved
+        with it
         (every component's covariance plus ``noise``), the likelihood of offsets fitted to
         clouds whose fit has that error, while the mixture itself (what
         :meth:`sample_offsets` draws) stays the robot's."""
@@ -201,12 +202,16 @@ class ActuationMDN(nn.Module):
 
     def _convolved(self, tril: Tensor, noise: Tensor | np.ndarray) -> Tensor:
         """The Cholesky factor of ``L L^T + noise`` in the network's units (``noise [T, T]``
-        m^2, symmetric positive semi-definite)."""
-        t = self.n_tendons
-        n = torch.as_tensor(np.asarray(noise, dtype=np.float64)).to(tril)
-        if n.shape != (t, t) or not bool(torch.isfinite(n).all()):
-            raise ValueError(f"noise: expected a finite [{t}, {t}] covariance (m^2), got {n.shape}")
-        n = 0.5 * (n + n.T) / torch.outer(self.offset_scale, self.offset_scale)
+        or, one per row, ``[B, T, T]`` m^2, symmetric positive semi-definite)."""
+        t, b = self.n_tendons, tril.shape[0]
+        n = torch.as_tensor(noise).to(tril)
+        if n.shape not in ((t, t), (b, t, t)) or not bool(torch.isfinite(n).all()):
+            raise ValueError(
+                f"noise: expected a finite [{t}, {t}] or [B={b}, {t}, {t}] covariance (m^2), "
+                f"got {tuple(n.shape)}"
+            )
+        n = 0.5 * (n + n.transpose(-1, -2)) / torch.outer(self.offset_scale, self.offset_scale)
+        n = n if n.dim() == 2 else n[:, None]  # the same for every component
         return torch.linalg.cholesky(tril @ tril.transpose(-1, -2) + n)
 
     def parameters_in_metres(
@@ -510,7 +515,8 @@ def offset_nll(
     """Mean negative log-likelihood of ``offsets [B, T]`` m given ``commanded [B, T]`` m, in
     nats per sample with the offsets measured in millimetres (readable numbers: the density
     per m^n is ``n log 1000`` nats higher, n the entries observed; ``observed [B, T]`` bool,
-    None: every entry; ``noise [T, T]`` m^2, the offsets' measurement error, None: none; see
+    None: every entry; ``noise [T, T]`` or ``[B, T, T]`` m^2, the offsets' measurement error,
+    None: none; see
     :meth:`ActuationMDN.log_prob`)."""
     log_prob = model.log_prob(commanded, offsets, memory, observed, noise)
     n = model.n_tendons if observed is None else observed.sum(-1).to(log_prob.dtype)

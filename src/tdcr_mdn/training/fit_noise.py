@@ -7,17 +7,22 @@ fitted offsets alone, the actuation model's spread would hold that error as if i
 the robot's, and ``P_robot`` would be computed for a robot with more scatter than the real
 one.
 
-The error is measured from the captures alone: each of a seeded set of captures is split
-into two disjoint random halves of its points and both are fitted. Their difference
-``a - b`` has covariance ``2 N`` for a fit error of covariance ``N`` (the halves'
-errors are independent and alike), so ``N = E[(a - b)(a - b)^T] / 2``
-(:func:`half_difference_covariance`). A half has about half the points of the full cloud
-but each fit uses at most ``fit.max_points`` of them (512 of about 880 in the default
-data); under pure sampling noise the halves' error would be ``max_points / (n / 2)`` (about
-1.2 times) the full fit's, and the simulator's hidden state (a diagnosis only) puts the
-full fit's tip error at 0.11 mm per axis against 0.09-0.12 mm from the halves, so ``N`` is
-used as it is. Training then maximises the likelihood of the mixture convolved with
-``N`` (``ActuationMDN.log_prob(..., noise=N)``) and samples the mixture without it.
+How large the error is differs from capture to capture (by about 7 times between the 10th
+and 90th percentiles in the default data: the bend, the slack tendons and what the cameras
+see change what the cloud constrains). The fit estimates it for each capture, the sandwich
+covariance ``G`` of ``tdcr_mdn.robot.inverse.fit_actuation``; that estimate treats the
+points' errors as independent and reads about half the real error. The scale is measured
+from the captures alone: each of a seeded set of captures is split into two disjoint
+random halves of its points and both are fitted. Their difference ``a - b`` has
+covariance ``c (G_a + G_b)`` when each fit's error is ``c G`` (the halves' errors are
+independent), so ``c`` is the mean of ``(a - b)^T (G_a + G_b)^-1 (a - b)`` per tendon
+compared (:func:`sandwich_scale`). A capture's fit error is then ``c G`` (its full fit's
+``G``): training maximises the likelihood of the mixture convolved with it
+(``ActuationMDN.log_prob(..., noise=c G)``) and samples the mixture without it.
+:func:`half_difference_covariance` gives the average error covariance the same pairs
+measure, for the record. On the simulated lab (where the hidden state gives the true
+error: a diagnosis only, ``tests/training/test_fit_noise.py``) both agree with the full
+fit's error about its mean.
 """
 
 from __future__ import annotations
@@ -63,6 +68,31 @@ def half_difference_covariance(
     return (vectors * np.clip(values, 0.0, None)) @ vectors.T, pairs.astype(np.int64)
 
 
+def sandwich_scale(
+    differences: np.ndarray, covariances: np.ndarray, observed: np.ndarray
+) -> tuple[float, int]:
+    """``(c, entries)``: the factor by which the fits' own covariance estimates ``G`` must
+    be multiplied to be their errors' covariance, from the differences ``[C, T]`` of two
+    independent fits of each capture and the sum of their estimates ``covariances [C, T,
+    T]`` (``G_a + G_b``), over the entries ``observed [C, T]``: ``c = sum_b d_b^T (G_a +
+    G_b)^-1 d_b / sum_b n_b`` (each block restricted to its ``n_b`` observed entries; a
+    block whose estimate is singular is left out)."""
+    total, entries = 0.0, 0
+    for d, g, o in zip(differences, covariances, observed, strict=True):
+        if not o.any():
+            continue
+        block = g[np.ix_(o, o)]
+        try:
+            solved = np.linalg.solve(block, d[o])
+        except np.linalg.LinAlgError:
+            continue
+        if np.linalg.eigvalsh(block).min() <= 0:
+            continue
+        total += float(d[o] @ solved)
+        entries += int(o.sum())
+    return (total / entries if entries else float("nan")), entries
+
+
 def split_half_noise(
     robot: TendonRobot,
     clouds: list[np.ndarray],
@@ -75,12 +105,13 @@ def split_half_noise(
     robust_scale: float,
     max_residual: float,
     seed: int,
-) -> tuple[np.ndarray | None, dict[str, Any]]:
-    """``(N [T, T] m^2 or None, record)``: the fit's error covariance from split-half refits
-    of up to ``captures`` of the ``candidates`` (indices into ``clouds`` / ``commanded``),
-    fitted like the full captures. Only pairs whose halves both converge within
-    ``max_residual`` count, and only the tendons taut in both. None (and a record saying
-    why) when fewer than 10 pairs are left."""
+) -> tuple[float | None, dict[str, Any]]:
+    """``(c or None, record)``: the scale of the fit's covariance estimate
+    (:func:`sandwich_scale`) from split-half refits of up to ``captures`` of the
+    ``candidates`` (indices into ``clouds`` / ``commanded``), fitted like the full captures.
+    Only pairs whose halves both converge within ``max_residual`` count, and only the
+    tendons taut in both. None (and a record saying why) when fewer than 10 pairs are
+    left."""
     rng = np.random.default_rng([seed, 31])
     rows = np.sort(rng.choice(candidates, size=min(captures, len(candidates)), replace=False))
     halves: list[list[np.ndarray]] = [[], []]
@@ -117,22 +148,22 @@ def split_half_noise(
         log.warning("fit noise: only %d split-half pairs fitted; not measured", int(ok.sum()))
         return None, {**record, "measured": False}
     difference = np.asarray(fits[0].effective) - np.asarray(fits[1].effective)
-    noise, pairs = half_difference_covariance(difference, observed)
-    sd = np.sqrt(np.diag(noise))
+    estimates = np.asarray(fits[0].covariance) + np.asarray(fits[1].covariance)
+    scale, entries = sandwich_scale(difference, estimates, observed)
+    average, _ = half_difference_covariance(difference, observed)
     log.info(
-        "fit noise from %d split-half refits in %.0f s: sd %s mm per tendon",
+        "fit noise from %d split-half refits in %.0f s: %.2f times the fit's own estimate",
         int(ok.sum()),
         time.perf_counter() - started,
-        np.array2string(1e3 * sd, precision=3),
+        scale,
     )
-    return noise, {
+    return scale, {
         **record,
         "measured": True,
-        "observed_pairs": pairs.tolist(),
-        "sd_mm": (1e3 * sd).tolist(),
-        "sd_mm_max": float(1e3 * sd.max()),
-        "largest_sd_mm": float(1e3 * np.sqrt(max(np.linalg.eigvalsh(noise).max(), 0.0))),
-        "covariance_mm2": (1e6 * noise).tolist(),
+        "entries": entries,
+        "scale": scale,
+        "split_half_sd_mm": (1e3 * np.sqrt(np.diag(average))).tolist(),
+        "split_half_covariance_mm2": (1e6 * average).tolist(),
     }
 
 
@@ -143,11 +174,11 @@ def measure_fit_noise(
     usable: np.ndarray,
     settings: FitSettings,
     seed: int,
-) -> tuple[np.ndarray | None, dict[str, Any]]:
-    """The fit's error covariance (:func:`split_half_noise`) on ``settings.noise_captures``
-    of the ``usable [C]`` captures, and its record; ``(None, record)`` for 0 captures.
-    ``fitted`` is ``(config [C], trial [C], commanded [C, T] m)`` of the fitted captures,
-    which must be ``split``'s."""
+) -> tuple[float | None, dict[str, Any]]:
+    """The scale of the fit's covariance estimate (:func:`split_half_noise`) on
+    ``settings.noise_captures`` of the ``usable [C]`` captures, and its record; ``(None,
+    record)`` for 0 captures. ``fitted`` is ``(config [C], trial [C], commanded [C, T] m)``
+    of the fitted captures, which must be ``split``'s."""
     if settings.noise_captures == 0:
         return None, {"measured": False, "captures": 0}
     config, trial, commanded = fitted
@@ -166,3 +197,17 @@ def measure_fit_noise(
         max_residual=settings.max_residual,
         seed=seed,
     )
+
+
+def noise_summary(noise: np.ndarray, observed: np.ndarray) -> dict[str, Any]:
+    """The per-capture fit errors ``noise [C, T, T]`` m^2 at a glance: each tendon's RMS
+    standard deviation over the captures observing it, and its 10th-90th percentiles (mm)."""
+    variances = np.diagonal(noise, axis1=1, axis2=2)
+    sd = [np.sqrt(variances[observed[:, j], j]) for j in range(noise.shape[1])]
+    rms = [float(1e3 * np.sqrt(np.mean(s**2))) if s.size else 0.0 for s in sd]
+    return {
+        "sd_mm": rms,
+        "sd_mm_max": max(rms),
+        "sd_mm_p10": [float(1e3 * np.quantile(s, 0.1)) if s.size else 0.0 for s in sd],
+        "sd_mm_p90": [float(1e3 * np.quantile(s, 0.9)) if s.size else 0.0 for s in sd],
+    }

@@ -38,7 +38,7 @@ from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN, motion_me
 from tdcr_mdn.models.figures import offsets_figure
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.inverse import fit_actuation
-from tdcr_mdn.training.fit_noise import measure_fit_noise
+from tdcr_mdn.training.fit_noise import measure_fit_noise, noise_summary
 
 log = logging.getLogger(__name__)
 
@@ -122,8 +122,10 @@ class FittedCaptures:
             tendon's effective displacement does not show in the cloud).
         starts: ``[C, T]`` m, the commanded start of the capture's approach move, or None
             when the split does not record it.
-        fit_noise: ``[T, T]`` m^2, the covariance of the fit's own error
-            (``tdcr_mdn.training.fit_noise``), or None (not measured).
+        covariance: ``[C, T, T]`` m^2, the fit's own estimate of its error covariance (the
+            sandwich estimate of ``fit_actuation``; 0 for slack tendons), or None.
+        noise_scale: the factor that makes ``covariance`` the fit's real error, measured by
+            split-half refits (``tdcr_mdn.training.fit_noise``), or None (not measured).
     """
 
     config: np.ndarray
@@ -134,7 +136,16 @@ class FittedCaptures:
     converged: np.ndarray
     taut: np.ndarray
     starts: np.ndarray | None = None
-    fit_noise: np.ndarray | None = None
+    covariance: np.ndarray | None = None
+    noise_scale: float | None = None
+
+    @property
+    def fit_noise(self) -> np.ndarray | None:
+        """``[C, T, T]`` m^2: each capture's fit error covariance (``noise_scale`` times
+        ``covariance``), or None when either is unknown."""
+        if self.covariance is None or self.noise_scale is None:
+            return None
+        return float(self.noise_scale) * self.covariance
 
     @property
     def offsets(self) -> np.ndarray:
@@ -209,6 +220,7 @@ def fit_captures(
         residual_rms=np.asarray(fit.residual_rms),
         converged=np.asarray(fit.converged, dtype=bool),
         taut=np.asarray(fit.taut, dtype=bool),
+        covariance=np.asarray(fit.covariance, dtype=np.float64),
         starts=None
         if split.starts is None
         else np.asarray(split.starts, np.float64)[config, trial],
@@ -247,13 +259,14 @@ def train_member(
     noise: np.ndarray | None = None,
 ) -> tuple[ActuationMDN, dict[str, Any]]:
     """One member: trained on the ``usable`` captures (resampled by configuration when
-    ``bootstrap``), with the motion memory of ``memory_width`` m (None: none), the fitted
-    offsets' error ``noise [T, T]`` m^2 deconvolved (None: none); returns it at its best
+    ``bootstrap``), with the motion memory of ``memory_width`` m (None: none), each fitted
+    offset's error ``noise [C, T, T]`` m^2 deconvolved (None: none); returns it at its best
     validation epoch and ``{history: {train, val}, best_epoch, best_val_nll, ...}`` (NLL
     in nats per capture of the fitted offsets, in millimetres)."""
     torch.manual_seed(seed)
     # a slack tendon's offset is not observed: the likelihood integrates it out (observed)
     d, offsets, observed = fitted.commanded[usable], fitted.offsets[usable], fitted.taut[usable]
+    noise = None if noise is None else noise[usable]
     val = _validation_mask(fitted.config[usable], settings.val_fraction, settings.val_seed)
     repeats = _bootstrap(fitted.config[usable], ~val, seed) if bootstrap else np.ones(len(d), int)
     memory = fitted.memory(usable, memory_width)
@@ -274,10 +287,11 @@ def train_member(
         name: (
             *(None if x is None else torch.from_numpy(x[r]).float() for x in (d, offsets, memory)),
             torch.from_numpy(observed[r]),
+            None if noise is None else torch.from_numpy(noise[r]).float(),
         )
         for name, r in rows.items()
     }
-    history = _fit_network(model, tensors, settings, noise)
+    history = _fit_network(model, tensors, settings)
     record = {
         "history": history,
         "best_epoch": int(np.argmin(history["val"])),
@@ -426,23 +440,21 @@ def _fit_network(
     model: ActuationMDN,
     data: dict[str, tuple[torch.Tensor | None, ...]],
     s: ActuationTrainSettings,
-    noise: np.ndarray | None = None,
 ) -> dict[str, list[float]]:
     """Full-batch Adam with early stopping; the best validation state is restored."""
-    n = None if noise is None else torch.from_numpy(np.asarray(noise, dtype=np.float64)).float()
     optimiser = torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=s.weight_decay)
     history: dict[str, list[float]] = {"train": [], "val": []}
     best, best_state, since = float("inf"), None, 0
     for _ in range(s.max_epochs):
         model.train()
         optimiser.zero_grad()
-        loss = offset_nll(model, *data["train"], noise=n)
+        loss = offset_nll(model, *data["train"])
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), s.gradient_clip)
         optimiser.step()
         model.eval()
         with torch.no_grad():
-            val = float(offset_nll(model, *data["val"], noise=n))
+            val = float(offset_nll(model, *data["val"]))
         history["train"].append(float(loss.detach()))
         history["val"].append(val)
         if val < best - 1e-4:
@@ -479,9 +491,11 @@ def train_risk_model(
             f"{split.path}: only {int(usable.sum())} of {len(usable)} captures fitted within "
             f"fit.max_residual={fit_settings.max_residual} m; nothing to learn from"
         )
-    fitted.fit_noise, noise_record = measure_fit_noise(
+    fitted.noise_scale, noise_record = measure_fit_noise(
         robot, split, (fitted.config, fitted.trial, fitted.commanded), usable, fit_settings, seed
     )
+    if fitted.fit_noise is not None:
+        noise_record.update(noise_summary(fitted.fit_noise[usable], fitted.taut[usable]))
     model, training = train_actuation(
         fitted, train_settings, usable=usable, robot_config=robot_config, seed=seed
     )
@@ -508,14 +522,18 @@ def sampled_offsets(
     model: ActuationEnsemble, fitted: FittedCaptures, seed: int, noise: np.ndarray | None
 ) -> np.ndarray:
     """``[C, T]`` m: one sample of the first member per capture (at its commanded
-    displacements and, with a memory, its approach move) plus a draw of the fit's error
-    ``noise [T, T]`` m^2 (None: none), for comparing with the fits."""
+    displacements and, with a memory, its approach move) plus a draw of its fit's error
+    ``noise [C, T, T]`` m^2 (None: none), for comparing with the fits."""
     member = model.members[0]
     rng = np.random.default_rng(seed)
     n, t = len(fitted.commanded), member.n_tendons
     memory = fitted.memory(slice(None), member.memory_width)
     out = member.sample_each(fitted.commanded, rng.random(n), rng.standard_normal((n, t)), memory)
-    return out if noise is None else out + rng.multivariate_normal(np.zeros(t), noise, n)
+    if noise is None:
+        return out
+    values, vectors = np.linalg.eigh(noise)  # a square root of each (PSD) covariance
+    root = vectors * np.sqrt(np.clip(values, 0.0, None))[:, None, :]
+    return out + np.einsum("cij,cj->ci", root, rng.standard_normal((n, t)))
 
 
 def summary_record(record: dict[str, Any]) -> dict[str, Any]:
