@@ -10,7 +10,10 @@ same):
    (full-batch Adam on the negative log-likelihood, the best epoch on a validation set of
    whole configurations, early stopping). Where the split records each capture's
    commanded approach (``starts.npy``), the model also learns how the offsets follow the
-   direction of that motion (the motion memory, ``tdcr_mdn.models.actuation``);
+   direction of that motion (the motion memory, ``tdcr_mdn.models.actuation``). Each
+   fitted offset carries the fit's own error, measured by split-half refits
+   (``tdcr_mdn.training.fit_noise``): the likelihood is that of the mixture convolved
+   with it, so the mixture is the robot's own scatter;
 3. on the validation configurations (no member trained on them) the error of the
    members' mean offsets is measured (:func:`model_error_covariance`): the ensemble
    carries it, and ``P_robot``'s interval adds it.
