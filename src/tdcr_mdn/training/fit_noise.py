@@ -64,8 +64,14 @@ def half_difference_covariance(
     o = np.asarray(observed, dtype=np.float64)
     pairs = o.T @ o
     n = np.divide(d.T @ d, 2.0 * pairs, out=np.zeros((d.shape[1],) * 2), where=pairs > 0)
-    values, vectors = np.linalg.eigh(0.5 * (n + n.T))
-    return (vectors * np.clip(values, 0.0, None)) @ vectors.T, pairs.astype(np.int64)
+    return nearest_psd(n), pairs.astype(np.int64)
+
+
+def nearest_psd(matrix: np.ndarray) -> np.ndarray:
+    """The symmetric part of ``matrix`` with its negative eigenvalues set to 0 (the nearest
+    positive semi-definite matrix in the Frobenius norm)."""
+    values, vectors = np.linalg.eigh(0.5 * (matrix + matrix.T))
+    return (vectors * np.clip(values, 0.0, None)) @ vectors.T
 
 
 def sandwich_scale(
@@ -82,13 +88,9 @@ def sandwich_scale(
         if not o.any():
             continue
         block = g[np.ix_(o, o)]
-        try:
-            solved = np.linalg.solve(block, d[o])
-        except np.linalg.LinAlgError:
+        if np.linalg.eigvalsh(block).min() <= 0:  # singular: nothing to scale
             continue
-        if np.linalg.eigvalsh(block).min() <= 0:
-            continue
-        total += float(d[o] @ solved)
+        total += float(d[o] @ np.linalg.solve(block, d[o]))
         entries += int(o.sum())
     return (total / entries if entries else float("nan")), entries
 

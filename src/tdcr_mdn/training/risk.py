@@ -41,7 +41,7 @@ from tdcr_mdn.models.actuation import ActuationEnsemble, ActuationMDN, motion_me
 from tdcr_mdn.models.figures import offsets_figure
 from tdcr_mdn.robot import TendonRobot
 from tdcr_mdn.robot.inverse import fit_actuation
-from tdcr_mdn.training.fit_noise import measure_fit_noise, noise_summary
+from tdcr_mdn.training.fit_noise import measure_fit_noise, nearest_psd, noise_summary
 
 log = logging.getLogger(__name__)
 
@@ -435,8 +435,7 @@ def group_mean_covariance(
             "given the largest variance measured",
             uninformed,
         )
-    values, vectors = np.linalg.eigh(0.5 * (b + b.T))
-    return (vectors * np.clip(values, 0.0, None)) @ vectors.T, len(used), uninformed
+    return nearest_psd(b), len(used), uninformed
 
 
 def _fit_network(
